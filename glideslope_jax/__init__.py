@@ -1,0 +1,37 @@
+"""glideslope_jax: a JAX differentiable solver for multi-impulse glideslope rendezvous guidance.
+
+After Liang, Luo & Tang, "Glideslope Guidance Algorithm for Close Range Rendezvous of
+Spacecraft" (2009). Enable float64 yourself (``jax.config.update("jax_enable_x64", True)``);
+the library never switches it on for you.
+"""
+
+from ._cases import PAPER_T as PAPER_T
+from ._cases import TABLE1 as TABLE1
+from ._cases import paper_approach as paper_approach
+from ._cases import paper_departure as paper_departure
+from ._cw import cw_blocks as cw_blocks
+from ._cw import cw_position as cw_position
+from ._cw import cw_propagate as cw_propagate
+from ._cw import cw_stm as cw_stm
+from ._cw import cw_target as cw_target
+from ._cw import mean_motion as mean_motion
+from ._plan import Plan as Plan
+from ._plan import evaluate as evaluate
+from ._plan import los_angle as los_angle
+from ._plan import scenario_beta as scenario_beta
+from ._profile import linear_transfer_time as linear_transfer_time
+from ._profile import reachable as reachable
+from ._profile import rho_at_times as rho_at_times
+from ._profile import rhodot as rhodot
+from ._profile import solve_beta as solve_beta
+from ._profile import transfer_time as transfer_time
+from ._results import RESULTS as RESULTS
+from ._results import GlideslopeError as GlideslopeError
+from ._scenario import Scenario as Scenario
+from ._scenario import line as line
+from ._timing import equal_times as equal_times
+from ._timing import logmap_n_bound as logmap_n_bound
+from ._timing import logmap_times as logmap_times
+from ._timing import logmap_valid as logmap_valid
+
+__version__ = "0.1.0"

@@ -1,0 +1,221 @@
+"""A rendezvous scenario (MODEL.md sections 1, 2, 6), its ideal line, and input validation.
+
+A :class:`Scenario` is a pytree of arrays only, so scenarios stack into batches and every
+physical number stays traced: a new value never recompiles. Sizes (the number of impulses N)
+are passed separately, as static arguments.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._cw import mean_motion as _mean_motion
+from ._profile import linear_transfer_time, reachable
+
+
+class Scenario(NamedTuple):
+    """One glideslope problem. All fields are arrays (a leading batch axis is allowed).
+
+    Attributes:
+        r0: (3,) chaser position before the first impulse [m], LVLH (x V-bar, z R-bar).
+        v0: (3,) chaser velocity before the first impulse [m/s].
+        rT: (3,) position at the last impulse [m].
+        vT: (3,) velocity after the last impulse [m/s].
+        duration: () transfer time T [s].
+        mean_motion: () target's mean motion n [rad/s].
+        fov: () full field-of-view cone angle theta_FOV [rad]; inf for no constraint.
+        min_gap: () smallest allowed gap between impulses tau [s]; 0 for none.
+        max_dv: () largest allowed impulse [m/s]; inf for none.
+        axis: (3,) unit vector of the sensor's approach axis, target to chaser.
+    """
+
+    r0: jnp.ndarray
+    v0: jnp.ndarray
+    rT: jnp.ndarray
+    vT: jnp.ndarray
+    duration: jnp.ndarray
+    mean_motion: jnp.ndarray
+    fov: jnp.ndarray
+    min_gap: jnp.ndarray
+    max_dv: jnp.ndarray
+    axis: jnp.ndarray
+
+    @classmethod
+    def create(
+        cls,
+        r0,
+        v0,
+        rT,
+        vT,
+        duration=None,
+        *,
+        altitude=None,
+        mean_motion=None,
+        fov_deg=None,
+        min_gap=None,
+        max_dv=None,
+        axis_angle_deg=None,
+        axis=None,
+        validate=True,
+    ) -> Scenario:
+        """Build and check a scenario; errors name the offending field.
+
+        Args:
+            r0, v0, rT, vT: 3-vectors [m], [m/s] in the MODEL.md frame.
+            duration: transfer time T [s]; default the b = 1 (linear profile) time.
+            altitude: target altitude [m] (default 400 km), or give ``mean_motion`` [rad/s].
+            fov_deg: full field-of-view cone angle [deg]; None for no constraint.
+            min_gap: smallest gap between impulses [s]; None for none.
+            max_dv: largest impulse [m/s]; None for none.
+            axis_angle_deg: approach axis in the x-z plane, angle A from +x toward +z [deg].
+            axis: or the axis as a 3-vector. Default: toward the far end of the line.
+            validate: raise ValueError on bad input (default). Batches pass False and read
+                the row's status instead.
+
+        >>> s = Scenario.create([10000, 0, 0], [-10, 0, 0], [150, 0, 0], [-0.1, 0, 0])
+        >>> round(float(s.duration), 2)
+        4581.91
+        """
+        dtype = jnp.result_type(float)
+        vec = {k: _vector(k, v, validate) for k, v in (("r0", r0), ("v0", v0), ("rT", rT), ("vT", vT))}
+        if mean_motion is not None and altitude is not None and validate:
+            raise ValueError("altitude, mean_motion: give one or the other, not both")
+        if mean_motion is None:
+            alt = 400e3 if altitude is None else _scalar("altitude", altitude, validate, positive=False)
+            if validate and alt <= -6378137.0:
+                raise ValueError(f"altitude: {alt} m is inside the Earth")
+            n = float(_mean_motion(alt))
+        else:
+            n = _scalar("mean_motion", mean_motion, validate, positive=True)
+        d = vec["rT"] - vec["r0"]
+        rho_T = float(np.linalg.norm(d))
+        if validate and rho_T == 0.0:
+            raise ValueError("rT: equals r0; the ideal line needs two distinct ends")
+        u = d / rho_T if rho_T > 0 else np.array([1.0, 0.0, 0.0])
+        rd0, rdT = float(vec["v0"] @ u), float(vec["vT"] @ u)
+        if validate:
+            if not rd0 > 0:
+                raise ValueError(
+                    f"v0: range rate along the line rhodot_0 = v0 . u = {rd0:.6g} m/s must be > 0 "
+                    "(u points from r0 to rT)"
+                )
+            if not rdT > 0:
+                raise ValueError(
+                    f"vT: range rate along the line rhodot_T = vT . u = {rdT:.6g} m/s must be > 0 "
+                    "(u points from r0 to rT)"
+                )
+        if duration is None:
+            T = float(linear_transfer_time(rd0, rdT, rho_T)) if rd0 > 0 and rdT > 0 else float("nan")
+        else:
+            T = _scalar("duration", duration, validate, positive=True)
+        if validate:
+            check_reachable(T, rd0, rdT, rho_T)
+        fov = math.inf if fov_deg is None else math.radians(_scalar("fov_deg", fov_deg, validate, positive=True))
+        if validate and fov_deg is not None and fov_deg > 360:
+            raise ValueError(f"fov_deg: {fov_deg} deg is more than a full turn")
+        gap = 0.0 if min_gap is None else _scalar("min_gap", min_gap, validate, positive=False)
+        if validate and gap < 0:
+            raise ValueError(f"min_gap: {gap} s must be >= 0")
+        dvm = math.inf if max_dv is None else _scalar("max_dv", max_dv, validate, positive=True)
+        if axis is not None and axis_angle_deg is not None and validate:
+            raise ValueError("axis, axis_angle_deg: give one or the other, not both")
+        if axis_angle_deg is not None:
+            A = math.radians(_scalar("axis_angle_deg", axis_angle_deg, validate, positive=False))
+            e = np.array([math.cos(A), 0.0, math.sin(A)])
+        elif axis is not None:
+            e = _vector("axis", axis, validate)
+            ne = np.linalg.norm(e)
+            if validate and ne == 0:
+                raise ValueError("axis: must be a non-zero 3-vector")
+            e = e / ne if ne > 0 else np.array([1.0, 0.0, 0.0])
+        else:
+            e = default_axis(vec["r0"], vec["rT"])
+        arr = lambda v: jnp.asarray(v, dtype)  # noqa: E731
+        return cls(
+            arr(vec["r0"]), arr(vec["v0"]), arr(vec["rT"]), arr(vec["vT"]), arr(T), arr(n),
+            arr(fov), arr(gap), arr(dvm), arr(e),
+        )  # fmt: skip
+
+
+def default_axis(r0, rT):
+    """Unit vector toward the far end of the line, as seen from the target (numpy)."""
+    r0, rT = np.asarray(r0, float), np.asarray(rT, float)
+    far = r0 if np.linalg.norm(r0) >= np.linalg.norm(rT) else rT
+    nf = np.linalg.norm(far)
+    return far / nf if nf > 0 else np.array([1.0, 0.0, 0.0])
+
+
+def _vector(name, v, validate):
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        if validate:
+            raise ValueError(f"{name}: must be a list of 3 numbers, got {v!r}") from None
+        return np.full(3, np.nan)
+    if a.shape != (3,):
+        if validate:
+            raise ValueError(f"{name}: must be a list of 3 numbers, got shape {a.shape}")
+        return np.full(3, np.nan)
+    if validate and not np.all(np.isfinite(a)):
+        raise ValueError(f"{name}: must be finite, got {a.tolist()}")
+    return a
+
+
+def _scalar(name, v, validate, positive):
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        if validate:
+            raise ValueError(f"{name}: must be a number, got {v!r}") from None
+        return math.nan
+    if validate and not math.isfinite(x):
+        raise ValueError(f"{name}: must be finite, got {x}")
+    if validate and positive and not x > 0:
+        raise ValueError(f"{name}: must be > 0, got {x}")
+    return x
+
+
+def check_reachable(T, rhodot_0, rhodot_T, rho_T):
+    """Raise ValueError naming ``duration`` and the reachable range if T has no beta."""
+    if bool(reachable(T, rhodot_0, rhodot_T, rho_T)):
+        return
+    lim = rho_T / rhodot_0
+    if rhodot_T < rhodot_0:
+        rng = f"an approach needs T > rho_T / rhodot_0 = {lim:.6g} s"
+    elif rhodot_T > rhodot_0:
+        rng = f"a departure needs 0 < T < rho_T / rhodot_0 = {lim:.6g} s"
+    else:
+        rng = f"equal boundary range rates need T = rho_T / rhodot_0 = {lim:.6g} s"
+    raise ValueError(f"duration: T = {T:.6g} s cannot be reached by the exponential profile: {rng}")
+
+
+def line(scn: Scenario):
+    """The ideal line (MODEL.md section 2), traceable.
+
+    Returns:
+        u (..., 3) unit vector r0 -> rT, rho_T (...) length [m], rhodot_0 and rhodot_T (...)
+        boundary range rates [m/s].
+    """
+    d = scn.rT - scn.r0
+    sq = jnp.sum(d * d, axis=-1)
+    rho_T = jnp.sqrt(jnp.where(sq > 0, sq, 1.0))
+    u = d / rho_T[..., None]
+    rho_T = jnp.where(sq > 0, rho_T, 0.0)
+    return u, rho_T, jnp.sum(scn.v0 * u, axis=-1), jnp.sum(scn.vT * u, axis=-1)
+
+
+def input_flags(scn: Scenario):
+    """Traceable: (invalid, unreachable) bool flags for a scenario (batched rows)."""
+    _, rho_T, rd0, rdT = line(scn)
+    leaves = [scn.r0, scn.v0, scn.rT, scn.vT, scn.axis]
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x), axis=-1) for x in leaves]), axis=0)
+    finite &= jnp.isfinite(scn.duration) & jnp.isfinite(scn.mean_motion)
+    finite &= ~jnp.isnan(scn.fov) & ~jnp.isnan(scn.min_gap) & ~jnp.isnan(scn.max_dv)
+    invalid = ~finite | (rho_T <= 0) | ~(rd0 > 0) | ~(rdT > 0) | ~(scn.mean_motion > 0)
+    invalid |= ~(scn.fov > 0) | ~(scn.min_gap >= 0) | ~(scn.max_dv > 0) | ~(scn.duration > 0)
+    unreachable = ~reachable(scn.duration, rd0, rdT, jnp.where(rho_T > 0, rho_T, 1.0))
+    return invalid, unreachable & ~invalid

@@ -1,0 +1,82 @@
+"""Firing times: equal spacing and the logarithmic mapping (paper eq. 8-11, MODEL.md section 4)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+def equal_times(T, N):
+    """Equally spaced firing times t_m = m T / (N - 1).
+
+    Args:
+        T: () transfer time [s]. N: static number of impulses, >= 2.
+
+    Returns:
+        (N,) times [s], exactly 0 and T at the ends.
+
+    >>> equal_times(10.0, 3).tolist()
+    [0.0, 5.0, 10.0]
+    """
+    s = jnp.linspace(0.0, 1.0, N, dtype=jnp.result_type(T, float))
+    return (s * T).at[-1].set(T)
+
+
+def logmap_fraction(s, a, n):
+    """Logarithmic mapping of the unit grid, paper eq. 8: log_a[1 + (a - 1) s^n].
+
+    a > 0, a != 1, n > 0. Near a = 1 the second-order expansion
+    s^n [1 + (a - 1)(1 - s^n)/2] is used, which is the a -> 1 limit s^n plus its first
+    correction, so the map is smooth (and differentiable) through a = 1.
+    """
+    p = s**n
+    e = a - 1.0
+    near = jnp.abs(e) < 1e-5
+    safe_a = jnp.where(near, 2.0, a)
+    exact = jnp.log1p((safe_a - 1.0) * p) / jnp.log(safe_a)
+    return jnp.where(near, p * (1.0 + 0.5 * e * (1.0 - p)), exact)
+
+
+def logmap_times(T, N, a, n):
+    """Firing times of the logarithmic mapping, paper eq. 8: t'_m = T log_a[1 + (a-1) s_m^n].
+
+    Args:
+        T: () transfer time [s]. N: static number of impulses. a: () base, > 0.
+        n: () exponent, > 0. a and n broadcast (a grid of (a, n) gives (..., N)).
+
+    Returns:
+        (..., N) times [s] with exactly 0 and T at the ends.
+
+    >>> [round(t, 2) for t in logmap_times(4581.91, 6, 8.6, 1.3).tolist()]
+    [0.0, 1408.8, 2548.34, 3389.33, 4045.95, 4581.91]
+    """
+    a = jnp.asarray(a, jnp.result_type(a, float))[..., None]
+    n = jnp.asarray(n, jnp.result_type(n, float))[..., None]
+    s = jnp.linspace(0.0, 1.0, N, dtype=jnp.result_type(T, a, n))
+    t = T * logmap_fraction(s, a, n)
+    return t.at[..., 0].set(0.0).at[..., -1].set(T)
+
+
+def logmap_n_bound(a, N):
+    """Bound on n from eq. 10/11: min and max over i = 1..N-2 of log_{s_i}((a^{s_i} - 1)/(a - 1)).
+
+    The mapped times lie after the equal ones (long gaps first, an approach) when
+    n < the minimum (eq. 10), and before them (a departure) when n > the maximum (eq. 11).
+
+    Args:
+        a: (...) base, > 0, != 1. N: static number of impulses, >= 3.
+
+    Returns:
+        (n_max_approach, n_min_departure), each (...).
+    """
+    a = jnp.asarray(a, jnp.result_type(a, float))[..., None]
+    s = jnp.linspace(0.0, 1.0, N, dtype=a.dtype)[1:-1]
+    vals = jnp.log((a**s - 1.0) / (a - 1.0)) / jnp.log(s)
+    return jnp.min(vals, axis=-1), jnp.max(vals, axis=-1)
+
+
+def logmap_valid(a, n, N, approach):
+    """Whether (a, n) satisfies eq. 10 (approach) or eq. 11 (departure); (...) bool."""
+    if N < 3:
+        return jnp.ones(jnp.broadcast_shapes(jnp.shape(a), jnp.shape(n)), bool)
+    lo, hi = logmap_n_bound(a, N)
+    return jnp.where(approach, n < lo, n > hi)
