@@ -125,9 +125,7 @@ def transfer_time(beta: float, rd0: float, rdT: float, rho_T: float) -> float:
 
     def inv_rate(sig: float) -> float:
         arg = beta * (sig - 1.0)
-        if (
-            arg > 700.0
-        ):  # departure with very negative beta: rhodot is astronomically large
+        if arg > 700.0:  # departure with very negative beta: rhodot is astronomically large
             return 0.0
         return 1.0 / (rd0 + dr * sig * math.exp(arg))
 
@@ -136,9 +134,7 @@ def transfer_time(beta: float, rd0: float, rdT: float, rho_T: float) -> float:
     points = None
     if beta > 10.0:
         points = [1.0 - 1.0 / beta]
-    value, _ = integrate.quad(
-        inv_rate, 0.0, 1.0, epsabs=0.0, epsrel=1e-13, limit=200, points=points
-    )
+    value, _ = integrate.quad(inv_rate, 0.0, 1.0, epsabs=0.0, epsrel=1e-13, limit=200, points=points)
     return rho_T * value
 
 
@@ -178,13 +174,9 @@ def solve_beta(T: float, rd0: float, rdT: float, rho_T: float) -> float:
         return 0.0
     approach = rdT < rd0
     if approach and not T > t_min_or_max:
-        raise ValueError(
-            f"approach needs T > rho_T/rhodot_0 = {t_min_or_max:.6g} s, got {T}"
-        )
+        raise ValueError(f"approach needs T > rho_T/rhodot_0 = {t_min_or_max:.6g} s, got {T}")
     if not approach and not (0.0 < T < t_min_or_max):
-        raise ValueError(
-            f"departure needs 0 < T < rho_T/rhodot_0 = {t_min_or_max:.6g} s, got {T}"
-        )
+        raise ValueError(f"departure needs 0 < T < rho_T/rhodot_0 = {t_min_or_max:.6g} s, got {T}")
 
     def f(b: float) -> float:
         return transfer_time(b, rd0, rdT, rho_T) - T
@@ -199,9 +191,7 @@ def solve_beta(T: float, rd0: float, rdT: float, rho_T: float) -> float:
         while (f(b) > 0.0) == approach:
             a, b = b, 2.0 * b
             if b > 1e12:
-                raise ValueError(
-                    "T too close to its limit rho_T/rhodot_0 to resolve beta"
-                )
+                raise ValueError("T too close to its limit rho_T/rhodot_0 to resolve beta")
     elif approach:
         # T diverges as beta falls to the floor, so halve the distance to it until T is passed.
         floor = _approach_beta_floor(rd0, rdT)
@@ -217,9 +207,7 @@ def solve_beta(T: float, rd0: float, rdT: float, rho_T: float) -> float:
             if a < -1e6:
                 raise ValueError("T too small to resolve beta")
     lo, hi = min(a, b), max(a, b)
-    return optimize.brentq(
-        f, lo, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=500
-    )
+    return optimize.brentq(f, lo, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=500)
 
 
 @lru_cache(maxsize=256)
@@ -330,7 +318,7 @@ def evaluate(
     """
     r0, v0, rT, vT = (np.asarray(x, dtype=float) for x in (r0, v0, rT, vT))
     times = np.atleast_2d(np.asarray(times, dtype=float))
-    C, N = times.shape
+    C = times.shape[0]
     u, rho_T, rd0, rdT = line_geometry(r0, v0, rT, vT)
     e = default_axis(r0, rT) if axis is None else np.asarray(axis, dtype=float)
     e = e / np.linalg.norm(e)
@@ -343,9 +331,7 @@ def evaluate(
     r_m, r_next = r[:, :-1], r[:, 1:]
     rhs = r_next - np.einsum("cmij,cmj->cmi", prr, r_m)
     v_plus = np.linalg.solve(prv, rhs[..., None])[..., 0]  # (C, N-1, 3)
-    v_minus_next = np.einsum("cmij,cmj->cmi", pvr, r_m) + np.einsum(
-        "cmij,cmj->cmi", pvv, v_plus
-    )
+    v_minus_next = np.einsum("cmij,cmj->cmi", pvr, r_m) + np.einsum("cmij,cmj->cmi", pvv, v_plus)
 
     v_plus_all = np.concatenate([v_plus, np.broadcast_to(vT, (C, 1, 3))], axis=1)
     v_minus_all = np.concatenate([np.broadcast_to(v0, (C, 1, 3)), v_minus_next], axis=1)
@@ -411,9 +397,16 @@ def scenario_beta(sc: dict) -> float:
 def evaluate_scenario(sc: dict, times, **kw) -> dict:
     """``evaluate`` for a scenario dict and times (C, N) or (N,)."""
     return evaluate(
-        sc["r0"], sc["v0"], sc["rT"], sc["vT"], sc["n"], times, scenario_beta(sc),
-        axis=sc.get("axis"), **kw,
-    )  # fmt: skip
+        sc["r0"],
+        sc["v0"],
+        sc["rT"],
+        sc["vT"],
+        sc["n"],
+        times,
+        scenario_beta(sc),
+        axis=sc.get("axis"),
+        **kw,
+    )
 
 
 def _full_times(x, sc: dict) -> np.ndarray:
@@ -427,9 +420,7 @@ def fuel_and_constraints(x, sc: dict, steps_per_arc: int = 64, fov_samples: int 
     Returns (total_dv, g) with g = [min_gap - tau (s), fov/2 - max angle (deg),
     dv_max - largest dv (m/s)]; every entry >= 0 when feasible.
     """
-    res = evaluate_scenario(
-        sc, _full_times(x, sc), steps_per_arc=steps_per_arc, fov_samples=fov_samples
-    )
+    res = evaluate_scenario(sc, _full_times(x, sc), steps_per_arc=steps_per_arc, fov_samples=fov_samples)
     g = np.array(
         [
             res["min_gap"][0] - sc["min_gap"],
@@ -440,9 +431,7 @@ def fuel_and_constraints(x, sc: dict, steps_per_arc: int = 64, fov_samples: int 
     return float(res["total_dv"][0]), g
 
 
-def objective_interior(
-    x, sc: dict, penalty: float = 0.0, steps_per_arc: int = 64, fov_samples: int = 64
-) -> float:
+def objective_interior(x, sc: dict, penalty: float = 0.0, steps_per_arc: int = 64, fov_samples: int = 64) -> float:
     """Total dv (m/s) for interior times x, plus penalty * sum(violation^2) when penalty > 0.
 
     Returns 1e6 for an arc that cannot be targeted (singular Prv, e.g. a zero gap), so that

@@ -134,16 +134,15 @@ def arc_fov_max(n, dts, r_start, v_plus, axis, samples, refine_iters=30):
 
     c = hi - _GOLDEN * (hi - lo)
     d = lo + _GOLDEN * (hi - lo)
-    n_stop = lax.stop_gradient(n)
-    del n_stop
     lo, hi, c, d, fc, fd = lax.fori_loop(0, refine_iters, body, (lo, hi, c, d, ang(c), ang(d)))
     t_star = lax.stop_gradient(jnp.where(fc > fd, c, d))
     refined = los_angle(cw_position(n, t_star, r_start, v_plus), axis)
     return jnp.maximum(jnp.max(theta, axis=1), refined), theta
 
 
-def _evaluate(scn: Scenario, times, beta, check_root, steps_per_arc, fov_samples):
-    """Traceable core of :func:`evaluate`; returns a Plan and never raises."""
+def evaluate_with_samples(scn: Scenario, times, beta, check_root, steps_per_arc, fov_samples):
+    """Traceable core of :func:`evaluate`: the Plan and the sampled angles (N-1, fov_samples)
+    [rad] that the smoothed constraints of the optimisers need. Never raises."""
     dtype = jnp.result_type(times, scn.r0)
     times = jnp.asarray(times, dtype)
     u, rho_T, rd0, rdT = line(scn)
@@ -162,7 +161,7 @@ def _evaluate(scn: Scenario, times, beta, check_root, steps_per_arc, fov_samples
     v_plus = jnp.concatenate([vp_arc, scn.vT[None]])
     dv = v_plus - v_minus
     dv_norm = safe_norm(dv)
-    fov_arc, _ = arc_fov_max(n, dts, pos[:-1], vp_arc, scn.axis, fov_samples)
+    fov_arc, theta = arc_fov_max(n, dts, pos[:-1], vp_arc, scn.axis, fov_samples)
     max_fov = jnp.max(fov_arc)
     min_gap = jnp.min(dts)
     largest = jnp.max(dv_norm)
@@ -180,10 +179,15 @@ def _evaluate(scn: Scenario, times, beta, check_root, steps_per_arc, fov_samples
         infeasible=~feasible,
     )
     b = jnp.exp(beta / rho_safe)
-    return Plan(
+    plan = Plan(
         times, pos, v_minus, v_plus, dv, dv_norm, jnp.sum(dv_norm), jnp.degrees(fov_arc),
         jnp.degrees(max_fov), min_gap, largest, fov_ok, gap_ok, dv_ok, feasible, beta, b, code,
     )  # fmt: skip
+    return plan, theta
+
+
+def _evaluate(scn: Scenario, times, beta, check_root, steps_per_arc, fov_samples):
+    return evaluate_with_samples(scn, times, beta, check_root, steps_per_arc, fov_samples)[0]
 
 
 _evaluate_jit = jax.jit(_evaluate, static_argnums=(3, 4, 5))

@@ -14,7 +14,7 @@ from scipy.linalg import expm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 
-import numpy_model as nm  # noqa: E402
+import numpy_model as nm
 
 T_PAPER = 4581.91
 
@@ -71,9 +71,7 @@ def _cw_system_matrix(n: float) -> np.ndarray:
 
 
 def test_mean_motion_400km():
-    assert nm.mean_motion() == pytest.approx(
-        math.sqrt(3.986004418e14 / 6778137.0**3), rel=1e-15
-    )
+    assert nm.mean_motion() == pytest.approx(math.sqrt(3.986004418e14 / 6778137.0**3), rel=1e-15)
 
 
 @pytest.mark.parametrize("t", [0.0, 1.0, 916.382, 2500.0, -700.0, 6000.0])
@@ -91,13 +89,12 @@ def test_stm_batched_shape_and_composition():
     t = np.array([[100.0, 200.0, 300.0], [400.0, 50.0, 1.5]])
     phi = nm.cw_stm(n, t)
     assert phi.shape == (2, 3, 6, 6)
-    np.testing.assert_allclose(
-        nm.cw_stm(n, t[0, 0] + t[0, 1]), phi[0, 1] @ phi[0, 0], rtol=1e-12, atol=1e-12
-    )
+    np.testing.assert_allclose(nm.cw_stm(n, t[0, 0] + t[0, 1]), phi[0, 1] @ phi[0, 0], rtol=1e-12, atol=1e-12)
 
 
 def test_linear_profile_closed_form(scenario):
-    u, rho_T, rd0, rdT = nm.line_geometry(scenario["r0"], scenario["v0"], scenario["rT"], scenario["vT"])  # fmt: skip
+    sc = scenario
+    _, rho_T, rd0, rdT = nm.line_geometry(sc["r0"], sc["v0"], sc["rT"], sc["vT"])
     assert (rd0, rdT, rho_T) == (10.0, 0.1, 9850.0)
     t_lin = nm.linear_profile_time(rd0, rdT, rho_T)
     assert abs(t_lin - 4581.91175) < 5e-6
@@ -105,11 +102,10 @@ def test_linear_profile_closed_form(scenario):
 
 
 def test_rho_at_times_matches_linear_profile(scenario):
-    _, rho_T, rd0, rdT = nm.line_geometry(scenario["r0"], scenario["v0"], scenario["rT"], scenario["vT"])  # fmt: skip
+    sc = scenario
+    _, rho_T, rd0, rdT = nm.line_geometry(sc["r0"], sc["v0"], sc["rT"], sc["vT"])
     t_lin = nm.linear_profile_time(rd0, rdT, rho_T)
-    times = np.vstack(
-        [np.linspace(0.0, t_lin, 6), nm.logmap_times([8.6, 2.0], [1.3, 1.0], t_lin, 6)]
-    )
+    times = np.vstack([np.linspace(0.0, t_lin, 6), nm.logmap_times([8.6, 2.0], [1.3, 1.0], t_lin, 6)])
     rho = nm.rho_at_times(times, 0.0, rd0, rdT, rho_T)
     k = (rdT - rd0) / rho_T
     exact = rd0 * np.expm1(k * times) / k
@@ -141,13 +137,9 @@ def test_solve_beta_round_trip(case, T):
 
 def test_solve_beta_rejects_unreachable_times():
     with pytest.raises(ValueError):
-        nm.solve_beta(
-            985.0, 10.0, 0.1, 9850.0
-        )  # approach needs T > rho_T / rd0 = 985 s
+        nm.solve_beta(985.0, 10.0, 0.1, 9850.0)  # approach needs T > rho_T / rd0 = 985 s
     with pytest.raises(ValueError):
-        nm.solve_beta(
-            1e5, 0.1, 10.0, 9850.0
-        )  # departure needs T < rho_T / rd0 = 98500 s
+        nm.solve_beta(1e5, 0.1, 10.0, 9850.0)  # departure needs T < rho_T / rd0 = 98500 s
     with pytest.raises(ValueError):
         nm.solve_beta(-1.0, 0.1, 10.0, 9850.0)
 
@@ -159,7 +151,7 @@ def test_beta_for_paper_T_is_small_and_positive(scenario):
 
 def test_logmap_reproduces_printed_times():
     t = nm.logmap_times(np.array([8.6]), np.array([1.3]), T_PAPER, 6)[0]
-    for got, printed in zip(t, TABLE1["logmap"][0]):
+    for got, printed in zip(t, TABLE1["logmap"][0], strict=True):
         assert abs(got - float(printed)) <= 0.5 * 10.0 ** -_decimals(printed)
     assert t[0] == 0.0 and t[-1] == T_PAPER
 
@@ -169,14 +161,12 @@ def test_logmap_limits_and_batch():
     s = np.linspace(0.0, 1.0, 5)
     np.testing.assert_allclose(t[0], 6000.0 * s**2, rtol=1e-15)
     np.testing.assert_allclose(t[1], 6000.0 * s**2, rtol=1e-9)
-    np.testing.assert_allclose(
-        t[2], 6000.0 * np.log(1 + 3.0 * s**2.4) / np.log(4.0), rtol=1e-14
-    )
+    np.testing.assert_allclose(t[2], 6000.0 * np.log(1 + 3.0 * s**2.4) / np.log(4.0), rtol=1e-14)
 
 
 def test_equal_column_times_match_printed():
     t = _column_times("equal")
-    for got, printed in zip(t[1:-1], ["916.382", "1832.76", "2749.15", "3665.53"]):
+    for got, printed in zip(t[1:-1], ["916.382", "1832.76", "2749.15", "3665.53"], strict=True):
         assert abs(got - float(printed)) <= 0.5 * 10.0 ** -_decimals(printed)
 
 
@@ -188,14 +178,14 @@ def test_table1(scenario, name):
     want = np.array([float(s) for s in dv_printed])
     assert np.max(np.abs(dv - want)) < 6e-5
     # Stronger: every impulse rounds to the printed digits.
-    for got, printed in zip(dv, dv_printed):
+    for got, printed in zip(dv, dv_printed, strict=True):
         assert abs(got - float(printed)) <= 0.5 * 10.0 ** -_decimals(printed)
     # The printed total is the sum of the printed (rounded) impulses: for the log-map column
     # the unrounded sum is 18.40205, one rounding step above the printed 18.4020. So compare
     # to within one unit of the last printed digit, and check the paper's rounding exactly.
     unit = 10.0 ** -_decimals(total_printed)
     assert abs(res["total_dv"][0] - float(total_printed)) < unit
-    rounded_sum = sum(round(g, _decimals(p)) for g, p in zip(dv, dv_printed))
+    rounded_sum = sum(round(g, _decimals(p)) for g, p in zip(dv, dv_printed, strict=True))
     assert round(rounded_sum, _decimals(total_printed)) == float(total_printed)
     assert abs(res["max_fov_deg"][0] - float(fov_printed)) < 1e-3
 
@@ -217,9 +207,7 @@ def test_evaluate_lands_on_line_and_batches(scenario):
         np.testing.assert_allclose(nxt[:, :3], r[:, m + 1], rtol=0, atol=1e-8)
         v_minus[:, m + 1] = nxt[:, 3:]
     v_end = v_minus[:, -1] + res["dv"][:, -1]
-    np.testing.assert_allclose(
-        v_end, np.broadcast_to(sc["vT"], v_end.shape), atol=1e-12
-    )
+    np.testing.assert_allclose(v_end, np.broadcast_to(sc["vT"], v_end.shape), atol=1e-12)
     for i, k in enumerate(TABLE1):
         one = nm.evaluate_scenario(sc, _column_times(k)[None], fov_samples=16)
         for key in ("dv", "total_dv", "max_fov_deg", "min_gap", "largest_dv"):
@@ -239,9 +227,7 @@ def test_fov_sampling_matches_full_stm_propagation():
     phi = nm.cw_stm(n, ts)
     pos = np.einsum("cmkij,cmj->cmki", phi[..., :3, :3], r)
     pos += np.einsum("cmkij,cmj->cmki", phi[..., :3, 3:], v)
-    ref = np.arctan2(np.linalg.norm(np.cross(pos, e), axis=-1), pos @ e).max(
-        axis=(1, 2)
-    )
+    ref = np.arctan2(np.linalg.norm(np.cross(pos, e), axis=-1), pos @ e).max(axis=(1, 2))
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-14)
 
 
@@ -260,6 +246,4 @@ def test_optimiser_helpers_at_printed_optimum(scenario):
     # A violated gap is penalised.
     bad = x.copy()
     bad[3] = bad[2] + 10.0
-    assert nm.objective_interior(bad, scenario, penalty=1e3) > nm.objective_interior(
-        bad, scenario
-    )
+    assert nm.objective_interior(bad, scenario, penalty=1e3) > nm.objective_interior(bad, scenario)

@@ -1,0 +1,223 @@
+"""The ``glideslope`` command line. Every command runs in float64."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+
+def _x64():
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+
+
+class UsageError(Exception):
+    """Bad input file or argument: exit code 2 with a one-line message."""
+
+
+def _load_json(path):
+    try:
+        text = Path(path).read_text()
+    except OSError as e:
+        raise UsageError(f"{path}: cannot read ({e.strerror})") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise UsageError(f"{path}: malformed JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+
+
+# ------------------------------------------------------------------------------------------ plan
+
+
+def _plan_one(d, validate=True, seed=0):
+    """Plan one scenario dict; returns a JSON-ready dict. Raises ValueError on bad input."""
+    import jax.numpy as jnp
+
+    from ._io import plan_to_dict, scenario_from_dict
+    from ._pipeline import STAGES, plan
+    from ._plan import evaluate, scenario_beta
+    from ._timing import equal_times, logmap_times
+
+    scn, N, (kind, payload) = scenario_from_dict(d, validate=validate)
+    out = {}
+    if kind in ("equal", "logmap", "times"):
+        if kind == "equal":
+            times = equal_times(scn.duration, N)
+        elif kind == "logmap":
+            times = logmap_times(scn.duration, N, *payload)
+        else:
+            times = jnp.asarray(payload)
+        p = evaluate(scn, times, scenario_beta(scn), throw=False)
+        out.update(plan_to_dict(p))
+        out["method"] = kind
+        return out
+    res = plan(scn, N, method=kind, seed=seed, throw=False)
+    out.update(plan_to_dict(res.best))
+    out["status"] = _status(res.result)
+    out["method"] = kind
+    out["best_stage"] = STAGES[int(res.stage)]
+    out["stages"] = {
+        "equal": _stage(res.equal),
+        "grid": {**_stage(res.grid.plan), "a": float(res.grid.best_a), "n": float(res.grid.best_n),
+                 "candidates": int(res.grid.fuel.size), "feasible_candidates": int(res.grid.feasible.sum())},
+        "refined": {**_stage(res.refined.plan), "a": float(res.refined.params[0]), "n": float(res.refined.params[1]),
+                    **_opt_info(res.refined)},
+    }  # fmt: skip
+    if kind == "optimize":
+        out["stages"]["optimized"] = {**_stage(res.optimized.plan), **_opt_info(res.optimized)}
+    return out
+
+
+def _status(code):
+    from ._results import RESULTS
+
+    return RESULTS(int(code)).name
+
+
+def _stage(p):
+    return {"total_dv": float(p.total_dv), "feasible": bool(p.feasible), "max_fov_deg": float(p.max_fov_deg),
+            "times": [float(t) for t in p.times]}  # fmt: skip
+
+
+def _opt_info(r):
+    return {"iterations": int(r.iterations), "final_penalty": float(r.final_penalty), "converged": bool(r.converged),
+            "improved": bool(r.improved), "stop_reason": r.stop_reason}  # fmt: skip
+
+
+UNITS = {"times": "s", "positions": "m", "dv": "m/s", "dv_norm": "m/s", "total_dv": "m/s", "max_fov_deg": "deg",
+         "fov_arc_deg": "deg", "min_gap": "s", "largest_dv": "m/s", "beta": "1 (rho_T ln b)", "b": "1"}  # fmt: skip
+
+
+def cmd_plan(args):
+    _x64()
+    d = _load_json(args.scenario)
+    try:
+        out = _plan_one(d, seed=args.seed)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    out["units"] = UNITS
+    json.dump(out, sys.stdout, indent=2)
+    sys.stdout.write("\n")
+    return 0
+
+
+# ------------------------------------------------------------------------------------- reproduce
+
+
+def cmd_reproduce(args):
+    _x64()
+    import numpy as np
+
+    from ._cases import TABLE1, paper_approach
+    from ._pipeline import plan
+    from ._plan import evaluate, scenario_beta
+    from ._timing import equal_times
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    scn = paper_approach()
+    beta = scenario_beta(scn)
+    printed = {}
+    for col, ref in TABLE1.items():
+        times = equal_times(scn.duration, 6) if ref["times"] is None else np.asarray(ref["times"])
+        printed[col] = evaluate(scn, times, beta)
+    print("Table 1 of Liang, Luo & Tang (2009), from the paper's printed firing times", file=sys.stderr)
+    res = plan(scn, 6, method="optimize")
+    ours = {"equal": res.equal, "logmap": res.refined.plan, "optimized": res.optimized.plan}
+    rows = []
+    hdr = f"{'':>9} | {'paper':>9} {'ours@paper t':>12} | {'ours':>9}"
+    names = {"equal": "equal spacing", "logmap": "log mapping", "optimized": "optimised times"}
+    lines = []
+    for col, ref in TABLE1.items():
+        p, q = printed[col], ours[col]
+        lines.append(f"\n{names[col]}  (ours: {'' if col == 'equal' else 'our '}"
+                     f"{'equal spacing' if col == 'equal' else 'grid + optax (a, n)' if col == 'logmap' else 'optax times'})")  # fmt: skip
+        lines.append(hdr + f"  {'t paper [s]':>11} {'t ours [s]':>10}")
+        t_paper = np.asarray(p.times)
+        for m in range(6):
+            lines.append(f"  dv{m + 1} m/s | {ref['dv'][m]:9.6g} {float(p.dv_norm[m]):12.6f} | {float(q.dv_norm[m]):9.6f}"
+                         f"  {t_paper[m]:11.2f} {float(q.times[m]):10.2f}")  # fmt: skip
+            rows.append({"column": col, "impulse": m + 1, "t_paper_s": float(t_paper[m]), "dv_paper_mps": ref["dv"][m],
+                         "dv_ours_at_paper_times_mps": float(p.dv_norm[m]), "t_ours_s": float(q.times[m]),
+                         "dv_ours_mps": float(q.dv_norm[m])})  # fmt: skip
+        saved = ref["total"] - float(q.total_dv)
+        lines.append(f"  total m/s | {ref['total']:9.6g} {float(p.total_dv):12.6f} | {float(q.total_dv):9.6f}"
+                     f"  saved vs paper: {saved:+.4f} m/s ({100 * saved / ref['total']:+.3f}%)")  # fmt: skip
+        lines.append(f"  max FOV ° | {ref['max_fov_deg']:9.6g} {float(p.max_fov_deg):12.4f} | {float(q.max_fov_deg):9.4f}"
+                     f"  (limit 20°; ours feasible: {bool(q.feasible)})")  # fmt: skip
+    a, n = float(res.refined.params[0]), float(res.refined.params[1])
+    lines.append(f"\nour log mapping: grid best a = {float(res.grid.best_a):.1f}, n = {float(res.grid.best_n):.1f} "
+                 f"({float(res.grid.best_fuel):.6f} m/s; paper a = 8.6, n = 1.3), refined a = {a:.4f}, n = {n:.4f}")  # fmt: skip
+    print("\n".join(lines))
+    summary = {
+        "paper": TABLE1,
+        "ours_at_paper_times": {c: _stage(p) | {"dv_norm": [float(x) for x in p.dv_norm]} for c, p in printed.items()},
+        "ours": {c: _stage(p) | {"dv_norm": [float(x) for x in p.dv_norm]} for c, p in ours.items()},
+        "grid_best": {"a": float(res.grid.best_a), "n": float(res.grid.best_n), "total_dv": float(res.grid.best_fuel)},
+        "refined": {"a": a, "n": n},
+        "units": {"times": "s", "dv": "m/s", "max_fov_deg": "deg"},
+    }
+    (out / "table1.json").write_text(json.dumps(summary, indent=2))
+    with open(out / "table1.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    written = ["table1.csv", "table1.json"]
+    try:
+        from ._figures import write_figures
+    except ImportError:
+        write_figures = None
+    if write_figures is not None and not args.no_figures:
+        written += write_figures(out, res)
+    print(f"\nwrote {', '.join(written)} to {out}/", file=sys.stderr)
+    return 0
+
+
+# ------------------------------------------------------------------------------------------ main
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog="glideslope", description="Multi-impulse glideslope rendezvous guidance (JAX).")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("reproduce", help="reproduce Table 1 of the paper (and its figures)")
+    r.add_argument("--out", default="out", help="output folder for CSV, JSON and PNG files (default: out)")
+    r.add_argument("--no-figures", action="store_true", help="skip the figures")
+    r.set_defaults(func=cmd_reproduce)
+    q = sub.add_parser("plan", help="plan one scenario from a JSON file; prints the JSON result")
+    q.add_argument("scenario", help="scenario JSON file")
+    q.add_argument("--seed", type=int, default=0, help="seed of the optimiser's random starts")
+    q.set_defaults(func=cmd_plan)
+    for mod in ("._batch_cli", "._montecarlo_cli"):
+        try:
+            m = _import(mod)
+        except ImportError:
+            continue
+        m.add_parser(sub)
+    return p
+
+
+def _import(mod):
+    import importlib
+
+    return importlib.import_module(mod, __package__)
+
+
+def main(argv=None):
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except UsageError as e:
+        print(f"glideslope {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except ValueError as e:
+        print(f"glideslope {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,298 @@
+"""``glideslope montecarlo``: closed- vs open-loop Monte Carlo of a scenario file.
+
+    glideslope montecarlo SCENARIO.json --runs 10000 --seed 0 --out DIR \\
+        [--nav-pos-sigma M] [--nav-vel-sigma M_PER_S] [--burn-scale-sigma FRACTION] \\
+        [--burn-point-sigma-deg DEG] [--truth {cw,nonlinear}]
+
+Scenario file (JSON): r0, v0, rT, vT (m, m/s, LVLH: x V-bar, z R-bar toward the Earth);
+altitude (m, default 400000) or mean_motion (rad/s); duration (s, default the b = 1 time);
+impulses (N, default 6); constraints {fov_deg, min_gap, max_dv, axis_angle_deg};
+firing: "equal" | {"logmap": {"a": .., "n": ..}} | {"times": [...]}; and optionally
+errors {nav_pos_sigma, nav_vel_sigma, burn_scale_sigma, burn_point_sigma_deg}, which the
+command-line options override (unset ones take :data:`DEFAULT_ERRORS`).
+
+Exit codes: 0 done, 2 bad input (the message names the field).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+
+ERROR_KEYS = ("nav_pos_sigma", "nav_vel_sigma", "burn_scale_sigma", "burn_point_sigma_deg")
+_TOP_KEYS = {
+    "r0", "v0", "rT", "vT", "altitude", "mean_motion", "duration", "impulses", "constraints", "firing", "errors",
+}  # fmt: skip
+_CONSTRAINT_KEYS = ("fov_deg", "min_gap", "max_dv", "axis_angle_deg")
+
+
+class InputError(ValueError):
+    """A scenario-file or option error; the message starts with the offending field."""
+
+
+def add_parser(subparsers):
+    """Add the ``montecarlo`` subcommand to an argparse subparsers object; returns its parser.
+
+    The parser's ``func`` default is :func:`run`, which takes the parsed args and returns an
+    exit code.
+    """
+    p = subparsers.add_parser(
+        "montecarlo",
+        help="closed- vs open-loop Monte Carlo with navigation and burn errors",
+        description=(
+            "Fly the scenario's nominal glideslope plan thousands of times with navigation and burn-execution "
+            "errors, re-targeting each burn from the measured state (closed loop) and flying the nominal "
+            "impulses blind (open loop); print terminal-error, fuel and field-of-view statistics and write "
+            "PNGs and summary.json."
+        ),
+    )
+    p.add_argument("scenario", help="scenario JSON file")
+    p.add_argument("--runs", type=int, default=10000, help="number of Monte Carlo runs (default 10000)")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed (default 0)")
+    p.add_argument("--out", default="montecarlo_out", help="output directory for PNGs and summary.json")
+    p.add_argument("--nav-pos-sigma", type=float, help="navigation position error, 1-sigma per axis [m]")
+    p.add_argument("--nav-vel-sigma", type=float, help="navigation velocity error, 1-sigma per axis [m/s]")
+    p.add_argument("--burn-scale-sigma", type=float, help="burn magnitude scale error, 1-sigma [fraction]")
+    p.add_argument("--burn-point-sigma-deg", type=float, help="burn pointing error, 1-sigma [deg]")
+    p.add_argument("--truth", choices=("cw", "nonlinear"), default="nonlinear", help="truth dynamics (default nonlinear)")
+    p.add_argument("--steps-per-arc", type=int, default=None, help="RK4 steps per arc, nonlinear truth (default 256)")
+    p.add_argument("--fov-samples", type=int, default=None, help="position samples per arc for the FOV (default 32)")
+    p.add_argument("--chunk-size", type=int, default=None, help="largest runs per vmapped call (default 5000)")
+    p.add_argument("--plot-runs", type=int, default=50, help="runs drawn in the trajectory plot (default 50)")
+    p.set_defaults(func=run)
+    return p
+
+
+def load_scenario(path):
+    """Read a scenario file: returns (data dict, Scenario, (N,) firing times array).
+
+    Raises InputError naming the field.
+    """
+    try:
+        with open(path) as f:
+            data = json.load(f)
+    except OSError as e:
+        raise InputError(f"scenario: cannot read {path}: {e.strerror}") from None
+    except json.JSONDecodeError as e:
+        raise InputError(f"scenario: {path} is not valid JSON: {e}") from None
+    if not isinstance(data, dict):
+        raise InputError("scenario: the file must hold a JSON object")
+    scn, times = scenario_from_dict(data)
+    return data, scn, times
+
+
+def scenario_from_dict(data):
+    """(Scenario, (N,) times) from a parsed scenario object; raises InputError naming the field."""
+    import jax.numpy as jnp
+
+    from ._scenario import Scenario
+    from ._timing import equal_times, logmap_times
+
+    for k in data:
+        if k not in _TOP_KEYS:
+            print(f"warning: scenario: unknown key {k!r} ignored", file=sys.stderr)
+    for k in ("r0", "v0", "rT", "vT"):
+        if k not in data:
+            raise InputError(f"{k}: missing (a list of 3 numbers)")
+    cons = data.get("constraints", {}) or {}
+    if not isinstance(cons, dict):
+        raise InputError("constraints: must be an object with keys " + ", ".join(_CONSTRAINT_KEYS))
+    for k in cons:
+        if k not in _CONSTRAINT_KEYS:
+            raise InputError(f"constraints.{k}: unknown key (expected one of {', '.join(_CONSTRAINT_KEYS)})")
+    N = data.get("impulses")
+    if N is not None and (isinstance(N, bool) or not isinstance(N, int) or N < 2):
+        raise InputError(f"impulses: must be an integer >= 2, got {N!r}")
+    firing = data.get("firing", "equal")
+    times = None
+    duration = data.get("duration")
+    if isinstance(firing, dict) and "times" in firing:
+        times = _number_list("firing.times", firing["times"])
+        if len(times) < 2:
+            raise InputError("firing.times: need at least 2 firing times")
+        if N is not None and N != len(times):
+            raise InputError(f"firing.times: {len(times)} times but impulses = {N}")
+        if duration is None:
+            duration = times[-1]
+        elif not math.isclose(float(_number("duration", duration)), times[-1], rel_tol=1e-9):
+            raise InputError(f"firing.times: the last time {times[-1]} s must equal duration = {duration} s")
+    kwargs = {k: cons[k] for k in _CONSTRAINT_KEYS if cons.get(k) is not None}
+    try:
+        scn = Scenario.create(
+            data["r0"], data["v0"], data["rT"], data["vT"], duration,
+            altitude=data.get("altitude"), mean_motion=data.get("mean_motion"), **kwargs,
+        )  # fmt: skip
+    except ValueError as e:
+        raise InputError(str(e)) from None
+    N = 6 if N is None else N
+    T = scn.duration
+    if times is not None:
+        t = jnp.asarray(times, scn.r0.dtype)
+    elif firing == "equal":
+        t = equal_times(T, N)
+    elif isinstance(firing, dict) and "logmap" in firing:
+        lm = firing["logmap"]
+        if not isinstance(lm, dict) or "a" not in lm or "n" not in lm:
+            raise InputError('firing.logmap: must be an object {"a": .., "n": ..}')
+        a, n = _number("firing.logmap.a", lm["a"]), _number("firing.logmap.n", lm["n"])
+        if not a > 0:
+            raise InputError(f"firing.logmap.a: must be > 0, got {a}")
+        if not n > 0:
+            raise InputError(f"firing.logmap.n: must be > 0, got {n}")
+        t = logmap_times(T, N, a, n)
+    else:
+        raise InputError(f'firing: must be "equal", {{"logmap": {{"a": .., "n": ..}}}} or {{"times": [...]}}, got {firing!r}')
+    return scn, t
+
+
+def errors_from(data, args):
+    """GuidanceErrors: command-line options over the file's "errors" object over the defaults."""
+    from ._closedloop import DEFAULT_ERRORS, GuidanceErrors
+
+    fe = data.get("errors", {}) or {}
+    if not isinstance(fe, dict):
+        raise InputError("errors: must be an object with keys " + ", ".join(ERROR_KEYS))
+    for k in fe:
+        if k not in ERROR_KEYS:
+            raise InputError(f"errors.{k}: unknown key (expected one of {', '.join(ERROR_KEYS)})")
+    defaults = {
+        "nav_pos_sigma": DEFAULT_ERRORS.nav_pos_sigma,
+        "nav_vel_sigma": DEFAULT_ERRORS.nav_vel_sigma,
+        "burn_scale_sigma": DEFAULT_ERRORS.burn_scale_sigma,
+        "burn_point_sigma_deg": DEFAULT_ERRORS.burn_point_sigma_deg,
+    }
+    vals = {}
+    for k in ERROR_KEYS:
+        opt = getattr(args, k, None)
+        if opt is not None:
+            v, where = opt, "--" + k.replace("_", "-")
+        elif k in fe:
+            v, where = _number(f"errors.{k}", fe[k]), f"errors.{k}"
+        else:
+            v, where = defaults[k], k
+        if not (math.isfinite(v) and v >= 0):
+            raise InputError(f"{where}: a sigma must be finite and >= 0, got {v}")
+        vals[k] = float(v)
+    return GuidanceErrors.create(**vals)
+
+
+def run(args) -> int:
+    """Run the ``montecarlo`` subcommand from parsed args; returns the exit code."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from ._closedloop import DEFAULT_CHUNK, DEFAULT_FOV_SAMPLES, DEFAULT_STEPS_PER_ARC, monte_carlo, plot_monte_carlo
+    from ._plan import evaluate
+    from ._results import GlideslopeError
+
+    try:
+        if args.runs < 1:
+            raise InputError(f"--runs: must be >= 1, got {args.runs}")
+        steps = DEFAULT_STEPS_PER_ARC if args.steps_per_arc is None else args.steps_per_arc
+        samples = DEFAULT_FOV_SAMPLES if args.fov_samples is None else args.fov_samples
+        chunk = DEFAULT_CHUNK if args.chunk_size is None else args.chunk_size
+        if samples < 1:
+            raise InputError(f"--fov-samples: must be >= 1, got {samples}")
+        if args.truth == "nonlinear" and (steps < 1 or steps % samples):
+            raise InputError(f"--steps-per-arc: must be a positive multiple of --fov-samples = {samples}, got {steps}")
+        if chunk < 1:
+            raise InputError(f"--chunk-size: must be >= 1, got {chunk}")
+        data, scn, times = load_scenario(args.scenario)
+        errors = errors_from(data, args)
+        try:
+            plan = evaluate(scn, times)
+        except (GlideslopeError, ValueError) as e:
+            raise InputError(f"firing: the nominal plan cannot be evaluated: {e}") from None
+    except InputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if not bool(plan.feasible):
+        print("warning: the nominal plan violates its constraints (flying it anyway)", file=sys.stderr)
+
+    def progress(i, n):
+        print(f"  chunk {i}/{n} done", file=sys.stderr, flush=True)
+
+    print(f"Monte Carlo: {args.runs} runs, {args.truth} truth, seed {args.seed} ...", file=sys.stderr, flush=True)
+    res = monte_carlo(
+        scn, plan, errors, args.seed, args.runs, truth=args.truth, steps_per_arc=steps, fov_samples=samples,
+        chunk_size=chunk, keep_trajectories=max(args.plot_runs, 0), progress=progress,
+    )  # fmt: skip
+    print(format_summary(res))
+    os.makedirs(args.out, exist_ok=True)
+    paths = plot_monte_carlo(res, args.out, max_trajectories=max(args.plot_runs, 0))
+    summary = res.summary()
+    summary["scenario_file"] = os.path.abspath(args.scenario)
+    summary["seed"] = args.seed
+    summary["steps_per_arc"] = steps
+    summary["fov_samples"] = samples
+    summary["plots"] = {k: os.path.basename(v) for k, v in paths.items()}
+    spath = os.path.join(args.out, "summary.json")
+    with open(spath, "w") as f:
+        json.dump(summary, f, indent=2)
+    print(f"wrote {spath} and {', '.join(os.path.basename(p) for p in paths.values())} to {args.out}")
+    return 0
+
+
+def format_summary(res) -> str:
+    """Human-readable statistics of a MonteCarloResult, with units."""
+    e, cl, ol, p = res.errors, res.closed_loop, res.open_loop, res.nominal
+    v3 = lambda a, f: "[" + ", ".join(f.format(x) for x in a) + "]"  # noqa: E731
+    lines = [
+        f"Monte Carlo: {res.runs} runs, {res.truth} truth, {res.wall_time_s:.2f} s wall (compilation included)",
+        f"errors (1-sigma): navigation {float(e.nav_pos_sigma):g} m, {float(e.nav_vel_sigma):g} m/s per axis; "
+        f"burn scale {100 * float(e.burn_scale_sigma):g} %, pointing {float(e.burn_point_sigma_deg):g} deg",
+        f"nominal plan: fuel {float(p.total_dv):.4f} m/s, largest FOV angle {float(p.max_fov_deg):.3f} deg "
+        f"(limit {res.half_fov_deg:.3f} deg)",
+        f"{'':36s}{'closed loop':>30s}{'open loop':>30s}",
+    ]
+    rows = [
+        ("terminal position error mean [m]", v3(cl.pos_mean, "{:.3g}"), v3(ol.pos_mean, "{:.3g}")),
+        ("terminal position 3-sigma x,y,z [m]", v3(cl.pos_3sigma, "{:.3g}"), v3(ol.pos_3sigma, "{:.3g}")),
+        ("|position error| 99.73 % [m]", f"{cl.pos_norm_p997:.4g}", f"{ol.pos_norm_p997:.4g}"),
+        ("terminal velocity 3-sigma [m/s]", v3(cl.vel_3sigma, "{:.3g}"), v3(ol.vel_3sigma, "{:.3g}")),
+        ("|velocity error| 99.73 % [m/s]", f"{cl.vel_norm_p997:.4g}", f"{ol.vel_norm_p997:.4g}"),
+        ("fuel mean +- std [m/s]", f"{cl.fuel_mean:.4f} +- {cl.fuel_std:.4f}", f"{ol.fuel_mean:.4f} +- {ol.fuel_std:.4f}"),
+        ("fuel over nominal, mean [m/s]", f"{cl.fuel_excess_mean:+.4f}", f"{ol.fuel_excess_mean:+.4f}"),
+        ("fuel 99.73 % [m/s]", f"{cl.fuel_p997:.4f}", f"{ol.fuel_p997:.4f}"),
+        ("largest FOV angle mean [deg]", f"{cl.max_fov_deg_mean:.3f}", f"{ol.max_fov_deg_mean:.3f}"),
+        ("largest FOV angle 99.73 % [deg]", f"{cl.max_fov_deg_p997:.3f}", f"{ol.max_fov_deg_p997:.3f}"),
+        (
+            "P(leave FOV)",
+            f"{cl.p_fov_exit:.4f} +- {cl.p_fov_exit_stderr:.4f}",
+            f"{ol.p_fov_exit:.4f} +- {ol.p_fov_exit_stderr:.4f}",
+        ),
+    ]
+    if cl.n_singular:
+        rows.append(("runs with a singular re-targeting arc", f"{int(cl.n_singular)}", "-"))
+    lines += [f"  {a:34s}{b:>30s}{c:>30s}" for a, b, c in rows]
+    return "\n".join(lines)
+
+
+def _number(name, v):
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise InputError(f"{name}: must be a number, got {v!r}")
+    if not math.isfinite(v):
+        raise InputError(f"{name}: must be finite, got {v}")
+    return float(v)
+
+
+def _number_list(name, v):
+    if not isinstance(v, list):
+        raise InputError(f"{name}: must be a list of numbers, got {v!r}")
+    return [_number(f"{name}[{i}]", x) for i, x in enumerate(v)]
+
+
+def main(argv=None) -> int:
+    """Stand-alone entry point: ``python -m glideslope_jax._montecarlo_cli montecarlo ...``."""
+    parser = argparse.ArgumentParser(prog="glideslope")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_parser(sub)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,401 @@
+"""Gradient refinement with optax under penalty-smoothed constraints.
+
+Two refiners share one machinery: :func:`refine_logmap` moves (a, n) of the log-mapping, and
+:func:`optimize_times` moves the interior firing times themselves (the paper's case 3, which
+it solved with a genetic algorithm). Both minimise fuel + mu * penalty with mu growing over
+the run (penalty continuation), track the best iterate that passes the *exact* constraint
+check of :func:`glideslope_jax.evaluate`, and never return worse than their start.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jax import lax
+
+from ._plan import Plan, evaluate_with_samples, raise_for, scenario_beta
+from ._results import RESULTS
+from ._scenario import Scenario, line
+from ._timing import logmap_n_bound, logmap_times
+
+FOV_SHARPNESS = (10.0, 1000.0)
+"""Sharpness of the log-sum-exp maximum of the field-of-view angle [1/deg], at the start and
+the end of a run (it grows geometrically with the penalty weight)."""
+
+
+def smooth_max(x, sharpness, axis=None):
+    """Log-sum-exp maximum: max(x) <= smooth_max(x) <= max(x) + log(count)/sharpness."""
+    m = lax.stop_gradient(jnp.max(x, axis=axis, keepdims=True))
+    return jnp.squeeze(m, axis) + jnp.log(jnp.sum(jnp.exp(sharpness * (x - m)), axis=axis)) / sharpness
+
+
+def constraint_penalty(scn: Scenario, plan: Plan, theta, sharpness=FOV_SHARPNESS[1]):
+    """Smooth penalty of the three constraints (MODEL.md section 6), zero inside them.
+
+    Squared hinge of: the log-sum-exp maximum of the field-of-view angle over every arc sample
+    and refined arc maximum [deg], each impulse above max_dv [m/s], and each gap below
+    min_gap [per 100 s]. The log-sum-exp bounds the true maximum from above, so a zero
+    penalty leaves a small margin on the field of view rather than a violation.
+    """
+    ang = jnp.concatenate([jnp.degrees(theta).ravel(), plan.fov_arc_deg])
+    lim = jnp.degrees(0.5 * scn.fov)
+    p_fov = jax.nn.relu(smooth_max(ang, sharpness) - lim) ** 2
+    p_dv = jnp.sum(jax.nn.relu(plan.dv_norm - scn.max_dv) ** 2)
+    p_gap = jnp.sum(jax.nn.relu((scn.min_gap - jnp.diff(plan.times)) / 100.0) ** 2)
+    return p_fov + p_dv + p_gap
+
+
+class RefineState(NamedTuple):
+    """optax optimiser state of one run, plus the best exactly-feasible iterate so far."""
+
+    params: jnp.ndarray
+    opt_state: optax.OptState
+    best_params: jnp.ndarray
+    best_fuel: jnp.ndarray
+    step: jnp.ndarray
+
+
+class RefineResult(NamedTuple):
+    """Result of :func:`refine_logmap` or :func:`optimize_times`.
+
+    Attributes:
+        plan: the returned plan (exactly checked); its fuel is never above ``start_plan``'s
+            when the start was feasible.
+        start_plan: the plan the run started from (the best start, for several starts).
+        params: () a and n (refine_logmap: shape (2,)), or the interior times (N-2,) [s]
+            (optimize_times; with a free duration the last entry is T).
+        improved: () bool, the run found a feasible plan better than its start.
+        converged: () bool, the best fuel changed by less than 1e-6 relative over the last
+            quarter of the run and the final penalty is below 1e-6.
+        iterations: () optimiser steps taken (per start).
+        final_penalty: () smoothed-constraint penalty at the last iterate.
+        history_fuel, history_penalty: (steps,) fuel [m/s] and penalty at every step
+            (of the start that won).
+        grads_finite: () bool, every gradient of every start and step was finite.
+        result: () int32 code (``ok``, ``infeasible_constraints`` if nothing feasible was
+            found, or the start's failure).
+    """
+
+    plan: Plan
+    start_plan: Plan
+    params: jnp.ndarray
+    improved: jnp.ndarray
+    converged: jnp.ndarray
+    iterations: jnp.ndarray
+    final_penalty: jnp.ndarray
+    history_fuel: jnp.ndarray
+    history_penalty: jnp.ndarray
+    grads_finite: jnp.ndarray
+    result: jnp.ndarray
+
+    @property
+    def stop_reason(self) -> str:
+        """Why the run stopped, in words (concrete results only)."""
+        if not bool(self.grads_finite):
+            return "a gradient was not finite; the best finite iterate was kept"
+        if bool(self.converged):
+            return "converged: the best feasible fuel stopped improving and the penalty vanished"
+        if not bool(self.improved):
+            return "iteration cap reached without a feasible improvement; the start was returned"
+        return "iteration cap reached while still improving"
+
+
+def _run(loss_and_aux, params0, start_fuel, steps, lr, project=lambda p: p):
+    """One penalty-continuation run: a lax.scan of jitted optax steps. Traceable, vmappable.
+
+    ``project`` maps the parameters back onto their feasible set after every step (projected
+    Adam), so a bound such as the minimum gap can be met with equality.
+    """
+    sched = optax.cosine_decay_schedule(lr, steps, alpha=0.05)
+    opt = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(sched))
+    grad_fn = jax.value_and_grad(loss_and_aux, has_aux=True)
+    # mu grows geometrically from 1 to 1e5 and the smooth maximum sharpens over the first 80%
+    # of the run, then both hold: early steps see a smooth landscape, late ones the true one.
+    ramp = jnp.minimum(jnp.arange(steps) / (0.8 * steps), 1.0)
+    mus = 10.0 ** (5.0 * ramp)
+    s0, s1 = FOV_SHARPNESS
+    sharp = s0 * (s1 / s0) ** ramp
+    sched_in = jnp.stack([mus, sharp], axis=-1)
+
+    def step(state: RefineState, ms):
+        (_, (fuel, pen, feasible)), g = grad_fn(state.params, ms)
+        finite = jnp.all(jnp.isfinite(g))
+        better = feasible & (fuel < state.best_fuel)
+        best_p = jnp.where(better, state.params, state.best_params)
+        best_f = jnp.where(better, fuel, state.best_fuel)
+        g = jnp.where(finite, g, 0.0)
+        updates, opt_state = opt.update(g, state.opt_state, state.params)
+        params = project(optax.apply_updates(state.params, updates))
+        return RefineState(params, opt_state, best_p, best_f, state.step + 1), (fuel, pen, finite, best_f)
+
+    state0 = RefineState(params0, opt.init(params0), params0, start_fuel, jnp.zeros((), jnp.int32))
+    state, (fuel_h, pen_h, finite_h, best_h) = lax.scan(step, state0, sched_in)
+    # The last iterate has not been checked yet.
+    (_, (fuel, pen, feasible)), _ = grad_fn(state.params, sched_in[-1])
+    better = feasible & (fuel < state.best_fuel)
+    best_p = jnp.where(better, state.params, state.best_params)
+    best_f = jnp.where(better, fuel, state.best_fuel)
+    q = max(steps // 4, 1)
+    ref = best_h[-q]
+    stalled = jnp.where(jnp.isfinite(ref), jnp.abs(ref - best_f) <= 1e-6 * jnp.abs(best_f), False)
+    converged = stalled & (pen < 1e-6)
+    return best_p, best_f, converged, pen, fuel_h, pen_h, jnp.all(finite_h), state.step
+
+
+# ---------------------------------------------------------------------------------------------
+# (a, n) refinement
+
+
+def _logmap_from_params(p):
+    # a = exp(p0) > 0 and n = exp(p1) > 0 by construction; a = 1 is harmless (eq. 8's limit).
+    return jnp.exp(p[0]), jnp.exp(p[1])
+
+
+def _refine_logmap_core(scn, beta, a0, n0, N, enforce_bounds, steps, lr, steps_per_arc, fov_samples):
+    T = scn.duration
+    _, _, rd0, rdT = line(scn)
+    approach = rdT < rd0
+
+    def evaluate_an(p, sharp=FOV_SHARPNESS[1]):
+        a, n = _logmap_from_params(p)
+        plan, theta = evaluate_with_samples(scn, logmap_times(T, N, a, n), beta, False, steps_per_arc, fov_samples)
+        pen = constraint_penalty(scn, plan, theta, sharp)
+        feasible = plan.feasible & ((plan.result == RESULTS.ok) | (plan.result == RESULTS.infeasible_constraints))
+        if enforce_bounds and N >= 3:
+            lo, hi = logmap_n_bound(a, N)
+            gap = jnp.where(approach, n - lo, hi - n)
+            pen = pen + jax.nn.relu(gap + 1e-3) ** 2
+            feasible &= gap < 0
+        return plan, pen, feasible
+
+    def loss(p, ms):
+        mu, sharp = ms[0], ms[1]
+        plan, pen, feasible = evaluate_an(p, sharp)
+        return plan.total_dv + mu * pen, (plan.total_dv, pen, feasible)
+
+    p0 = jnp.log(jnp.stack([a0, n0]))
+    start_plan, _, start_feasible = evaluate_an(p0)
+    start_fuel = jnp.where(start_feasible, start_plan.total_dv, jnp.inf)
+    best_p, best_f, conv, pen, fh, ph, finite, it = _run(loss, p0, start_fuel, steps, lr)
+    a, n = _logmap_from_params(best_p)
+    plan = evaluate_with_samples(scn, logmap_times(T, N, a, n), beta, True, steps_per_arc, fov_samples)[0]
+    improved = jnp.isfinite(best_f) & (best_f < start_fuel)
+    return _result(plan, start_plan, jnp.stack([a, n]), improved, conv, it, pen, fh, ph, finite, best_f)
+
+
+def _result(plan, start_plan, params, improved, conv, it, pen, fh, ph, finite, best_f):
+    code = jnp.where(
+        jnp.isfinite(best_f) | (plan.result != RESULTS.infeasible_constraints), plan.result, RESULTS.infeasible_constraints
+    )
+    return RefineResult(plan, start_plan, params, improved, conv, it, pen, fh, ph, finite, code.astype(jnp.int32))
+
+
+@functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8, 9))
+def _refine_logmap_jit(scn, beta, a0, n0, N, enforce_bounds, steps, lr, steps_per_arc, fov_samples):
+    return _refine_logmap_core(scn, beta, a0, n0, N, enforce_bounds, steps, lr, steps_per_arc, fov_samples)
+
+
+def refine_logmap(
+    scn: Scenario,
+    N: int,
+    a0,
+    n0,
+    *,
+    enforce_bounds: bool = True,
+    steps: int = 300,
+    learning_rate: float = 0.02,
+    steps_per_arc: int = 64,
+    fov_samples: int = 32,
+    throw: bool = True,
+) -> RefineResult:
+    """Refine the log-mapping parameters (a, n) with optax from a start (the grid's best).
+
+    Minimises fuel + mu * penalty (see :func:`constraint_penalty`, plus eq. 10/11 when
+    ``enforce_bounds``) over log a and log n with Adam, mu growing over the run. Every iterate
+    is checked exactly; the best feasible one is returned, or the start if none beats it.
+
+    Args:
+        scn: scenario. N: static number of impulses. a0, n0: () starting point.
+        steps: static optimiser steps. learning_rate: Adam step in log a, log n.
+
+    >>> import jax; jax.config.update("jax_enable_x64", True)
+    >>> from glideslope_jax import paper_approach
+    >>> r = refine_logmap(paper_approach(), 6, 8.6, 1.3)
+    >>> bool(r.plan.total_dv <= r.start_plan.total_dv) and bool(r.plan.feasible)
+    True
+    """
+    dtype = jnp.result_type(float)
+    beta = scenario_beta(scn)
+    res = _refine_logmap_jit(
+        scn, beta, jnp.asarray(a0, dtype), jnp.asarray(n0, dtype), N, enforce_bounds, steps, learning_rate,
+        steps_per_arc, fov_samples,
+    )  # fmt: skip
+    if throw:
+        raise_for(res.result)
+    return res
+
+
+# ---------------------------------------------------------------------------------------------
+# Direct optimisation of the firing times
+
+
+def times_from_slack(w, T, tau):
+    """Firing times from slack fractions w on the unit simplex (w >= 0, sum 1).
+
+    Gap m is tau + (T - (N-1) tau) w_m: ordered, at least tau apart and summing to T by
+    construction, and w_m = 0 puts a gap exactly on the minimum (which the optimum often does).
+
+    Args:
+        w: (N-1,) slack fractions. T: () transfer time [s]. tau: () minimum gap [s].
+
+    Returns:
+        (N,) times [s], exactly 0 and T at the ends.
+    """
+    m = w.shape[-1]
+    gaps = tau + (T - m * tau) * w
+    t = jnp.concatenate([jnp.zeros(1, gaps.dtype), jnp.cumsum(gaps)])
+    return t.at[-1].set(T)
+
+
+def slack_from_times(times, tau):
+    """Inverse of :func:`times_from_slack`, projected onto the simplex for gaps below tau."""
+    gaps = jnp.diff(times)
+    T = times[-1]
+    m = gaps.shape[-1]
+    return optax.projections.projection_simplex((gaps - tau) / (T - m * tau))
+
+
+def _optimize_core(
+    scn, beta0, times0, key, N, starts, steps, lr, spread, t_bounds, time_weight, steps_per_arc, fov_samples
+):
+    T0 = scn.duration
+    tau = scn.min_gap
+    free_T = t_bounds is not None
+    _, rho_T, rd0, rdT = line(scn)
+    rho_safe = jnp.where(rho_T > 0, rho_T, 1.0)
+
+    def unpack(p):
+        if free_T:
+            lo, hi = t_bounds
+            T = lo + (hi - lo) * jax.nn.sigmoid(p[-1])
+            beta = scenario_beta(scn, T)
+            return times_from_slack(p[:-1], T, tau), beta, T
+        return times_from_slack(p, T0, tau), beta0, T0
+
+    def project(p):
+        if free_T:
+            return jnp.concatenate([optax.projections.projection_simplex(p[:-1]), p[-1:]])
+        return optax.projections.projection_simplex(p)
+
+    def evaluate_p(p, sharp=FOV_SHARPNESS[1]):
+        times, beta, T = unpack(p)
+        plan, theta = evaluate_with_samples(scn, times, beta, free_T, steps_per_arc, fov_samples)
+        pen = constraint_penalty(scn, plan, theta, sharp)
+        feasible = plan.feasible & (plan.result == RESULTS.ok)
+        return plan, pen, feasible, T
+
+    def loss(p, ms):
+        mu, sharp = ms[0], ms[1]
+        plan, pen, feasible, T = evaluate_p(p, sharp)
+        obj = plan.total_dv + time_weight * T
+        return obj + mu * pen, (obj, pen, feasible)
+
+    z0 = slack_from_times(times0, tau)
+    # Starts: the given plan, equal spacing, then random perturbations of the given plan
+    # (multiplicative, so that they stay on the simplex after normalising).
+    noise = jnp.exp(spread * jax.random.normal(key, (max(starts - 2, 0), N - 1), z0.dtype))
+    rand = (z0 + 1e-3) * noise
+    rand = rand / jnp.sum(rand, axis=1, keepdims=True)
+    zs = jnp.concatenate([z0[None], jnp.full((1, N - 1), 1.0 / (N - 1), z0.dtype), rand])[:starts]
+    if free_T:
+        lo, hi = t_bounds
+        frac = jnp.clip((T0 - lo) / (hi - lo), 1e-3, 1 - 1e-3)
+        w0 = jnp.log(frac / (1 - frac))
+        zs = jnp.concatenate([zs, jnp.full((starts, 1), w0, zs.dtype)], axis=1)
+    start_plan, _, start_feasible, start_T = evaluate_p(zs[0])
+    start_obj = jnp.where(start_feasible, start_plan.total_dv + time_weight * start_T, jnp.inf)
+
+    run = jax.vmap(lambda p: _run(loss, p, start_obj, steps, lr, project))
+    best_p, best_f, conv, pen, fh, ph, finite, it = run(zs)
+    k = jnp.argmin(best_f)
+    times, beta, T = unpack(best_p[k])
+    plan = evaluate_with_samples(scn, times, beta, True, steps_per_arc, fov_samples)[0]
+    improved = jnp.isfinite(best_f[k]) & (best_f[k] < start_obj)
+    params = times[1:-1] if not free_T else jnp.concatenate([times[1:-1], T[None]])
+    del rho_safe, rd0, rdT
+    return _result(
+        plan, start_plan, params, improved, conv[k], it[k], pen[k], fh[k], ph[k], jnp.all(finite), best_f[k]
+    )
+
+
+@functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8, 9, 10, 11, 12))
+def _optimize_jit(scn, beta0, times0, key, N, starts, steps, lr, spread, t_bounds, time_weight, spa, fs):
+    return _optimize_core(scn, beta0, times0, key, N, starts, steps, lr, spread, t_bounds, time_weight, spa, fs)
+
+
+def optimize_times(
+    scn: Scenario,
+    times0,
+    *,
+    starts: int = 8,
+    steps: int = 600,
+    learning_rate: float = 0.01,
+    spread: float = 0.5,
+    seed: int = 0,
+    duration_bounds=None,
+    time_weight: float = 0.0,
+    steps_per_arc: int = 64,
+    fov_samples: int = 32,
+    throw: bool = True,
+) -> RefineResult:
+    """Optimise the interior firing times directly (the paper's case 3) with optax.
+
+    The variables are the gaps' slack fractions on a simplex (:func:`times_from_slack`),
+    kept there by projection after each Adam step, so order and the minimum gap hold by
+    construction; fuel + mu * penalty (field of view, impulse size) is
+    minimised from ``starts`` starts at once (vmap): ``times0`` (the best log-mapping plan,
+    say), equal spacing, and random perturbations of ``times0`` drawn from ``seed``. The best
+    exactly-feasible iterate of all starts is returned, never worse than ``times0``.
+
+    Args:
+        scn: scenario. times0: (N,) starting times [s] ending at scn.duration.
+        starts, steps: static counts. learning_rate: Adam step in slack fractions (1 = all of T's slack).
+        spread: log-normal spread of the random starts' perturbations.
+        duration_bounds: optional (T_min, T_max) [s] (static floats): let T move within them,
+            minimising fuel + time_weight * T [m/s, with time_weight in m/s per s].
+
+    >>> import jax; jax.config.update("jax_enable_x64", True)
+    >>> from glideslope_jax import paper_approach, logmap_times
+    >>> scn = paper_approach()
+    >>> r = optimize_times(scn, logmap_times(scn.duration, 6, 8.6, 1.3), steps=200)
+    >>> float(r.plan.total_dv) < 18.4 and bool(r.plan.feasible)
+    True
+    """
+    times0 = jnp.asarray(times0, jnp.result_type(float))
+    N = int(times0.shape[0])
+    if throw:
+        if N < 3:
+            raise ValueError(f"times0: need N >= 3 firing times to have interior ones, got {N}")
+        if not np.all(np.diff(np.asarray(times0)) > 0) or float(times0[0]) != 0:
+            raise ValueError("times0: must start at 0 and be strictly increasing")
+        if float(scn.min_gap) * (N - 1) >= float(scn.duration):
+            raise ValueError(
+                f"min_gap: {float(scn.min_gap)} s times {N - 1} gaps does not fit in T = {float(scn.duration)} s"
+            )
+    if duration_bounds is not None:
+        duration_bounds = (float(duration_bounds[0]), float(duration_bounds[1]))
+        if throw and not duration_bounds[0] < duration_bounds[1]:
+            raise ValueError("duration_bounds: need T_min < T_max")
+    beta = scenario_beta(scn)
+    res = _optimize_jit(
+        scn, beta, times0, jax.random.PRNGKey(seed), N, starts, steps, learning_rate, spread,
+        duration_bounds, float(time_weight), steps_per_arc, fov_samples,
+    )  # fmt: skip
+    if throw:
+        raise_for(res.result)
+    return res

@@ -1,0 +1,52 @@
+"""Shared fixtures. float64 is switched on here, at import, before any test builds an array."""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import glideslope_jax as g  # noqa: E402
+
+# Paper approach line (MODEL.md section 7): 10 km -> 150 m on V-bar, 10 m/s -> 0.1 m/s.
+RD0, RDT, RHO_T = 10.0, 0.1, 9850.0
+
+
+def cw_matrix(n):
+    """CW system matrix A of MODEL.md section 1, written out independently of the library.
+
+    State [x y z vx vy vz]: x'' = 2 n z', y'' = -n^2 y, z'' = -2 n x' + 3 n^2 z.
+    """
+    a = np.zeros((6, 6))
+    a[0, 3] = a[1, 4] = a[2, 5] = 1.0
+    a[3, 5] = 2.0 * n
+    a[4, 1] = -(n**2)
+    a[5, 3] = -2.0 * n
+    a[5, 2] = 3.0 * n**2
+    return a
+
+
+def column_times(scn, column):
+    """Firing times of a Table 1 column: equal spacing of the scenario's T, else as printed."""
+    if column == "equal":
+        return np.asarray(g.equal_times(scn.duration, 6))
+    return np.asarray(g.TABLE1[column]["times"], dtype=float)
+
+
+@pytest.fixture(scope="module")
+def scn():
+    """The paper's approach scenario with the constraints of cases 2 and 3, T = 4581.91 s."""
+    return g.paper_approach()
+
+
+@pytest.fixture(scope="module")
+def n_orbit():
+    """Mean motion at 400 km [rad/s]."""
+    return float(g.mean_motion(400e3))
+
+
+@pytest.fixture(scope="module")
+def table_plans(scn):
+    """Plans of the three Table 1 columns, evaluated once per module."""
+    return {c: g.evaluate(scn, column_times(scn, c)) for c in ("equal", "logmap", "optimized")}
