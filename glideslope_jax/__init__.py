@@ -5,6 +5,10 @@ Spacecraft" (2009). Enable float64 yourself (``jax.config.update("jax_enable_x64
 the library never switches it on for you.
 """
 
+from ._batch import BatchResult as BatchResult
+from ._batch import evaluate_batch as evaluate_batch
+from ._batch import plan_batch as plan_batch
+from ._batch import stack_scenarios as stack_scenarios
 from ._cases import PAPER_T as PAPER_T
 from ._cases import TABLE1 as TABLE1
 from ._cases import paper_approach as paper_approach
@@ -15,6 +19,11 @@ from ._cw import cw_propagate as cw_propagate
 from ._cw import cw_stm as cw_stm
 from ._cw import cw_target as cw_target
 from ._cw import mean_motion as mean_motion
+from ._pipeline import FAST as FAST
+from ._pipeline import STAGES as STAGES
+from ._pipeline import PlanResult as PlanResult
+from ._pipeline import SolverConfig as SolverConfig
+from ._pipeline import plan as plan
 from ._plan import Plan as Plan
 from ._plan import evaluate as evaluate
 from ._plan import los_angle as los_angle
@@ -25,13 +34,22 @@ from ._profile import rho_at_times as rho_at_times
 from ._profile import rhodot as rhodot
 from ._profile import solve_beta as solve_beta
 from ._profile import transfer_time as transfer_time
+from ._refine import RefineResult as RefineResult
+from ._refine import constraint_penalty as constraint_penalty
+from ._refine import optimize_times as optimize_times
+from ._refine import refine_logmap as refine_logmap
+from ._refine import smooth_max as smooth_max
 from ._results import RESULTS as RESULTS
 from ._results import GlideslopeError as GlideslopeError
 from ._scenario import Scenario as Scenario
+from ._search import GridResult as GridResult
+from ._search import grid_search as grid_search
 from ._scenario import line as line
 from ._timing import equal_times as equal_times
 from ._timing import logmap_n_bound as logmap_n_bound
 from ._timing import logmap_times as logmap_times
 from ._timing import logmap_valid as logmap_valid
+from ._trade import TradeResult as TradeResult
+from ._trade import trade_study as trade_study
 
 __version__ = "0.1.0"

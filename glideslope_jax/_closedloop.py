@@ -94,6 +94,9 @@ class GuidanceErrors(NamedTuple):
         return self.burn_point_sigma * (180.0 / math.pi)
 
 
+NO_ERRORS = GuidanceErrors()
+"""All sigmas zero: the nominal plan flown on the truth model."""
+
 DEFAULT_ERRORS = GuidanceErrors.create(
     nav_pos_sigma=1.0, nav_vel_sigma=0.01, burn_scale_sigma=0.01, burn_point_sigma_deg=1.0
 )
@@ -230,7 +233,9 @@ def _simulate(scn, plan, errors, draws, radius, closed, truth, steps, samples):
             dv_cmd, singular = target(r_m, v_m)
         else:
             dv_cmd, singular = dv_nominal, jnp.zeros((), bool)
-        dv = execute_burn(dv_cmd, errors.burn_scale_sigma * d.scale, errors.burn_point_sigma * d.point_angle, d.point_dir)
+        dv = execute_burn(
+            dv_cmd, errors.burn_scale_sigma * d.scale, errors.burn_point_sigma * d.point_angle, d.point_dir
+        )
         return dv_cmd, dv, singular
 
     def arc(carry, xs):
@@ -274,7 +279,7 @@ def _as_key(key):
 def simulate_closed_loop(
     scn: Scenario,
     plan,
-    errors: GuidanceErrors = GuidanceErrors(),
+    errors: GuidanceErrors = NO_ERRORS,
     key=0,
     *,
     truth="nonlinear",
@@ -291,7 +296,7 @@ def simulate_closed_loop(
         scn: the scenario (its mean motion, r0, v0, vT, axis are used).
         plan: the nominal :class:`Plan` (its times, positions, dv), or (N,) firing times
             [s], evaluated by :func:`glideslope_jax.evaluate`.
-        errors: :class:`GuidanceErrors` (default all zero).
+        errors: :class:`GuidanceErrors` (default :data:`NO_ERRORS`, all zero).
         key: PRNG key or int seed.
         truth: static, "nonlinear" (exact two-body relative motion, RK4) or "cw".
         steps_per_arc: static RK4 steps per arc; a multiple of fov_samples.
@@ -315,7 +320,7 @@ def simulate_closed_loop(
 def simulate_open_loop(
     scn: Scenario,
     plan,
-    errors: GuidanceErrors = GuidanceErrors(),
+    errors: GuidanceErrors = NO_ERRORS,
     key=0,
     *,
     truth="nonlinear",
@@ -613,10 +618,19 @@ def plot_monte_carlo(result: MonteCarloResult, out_dir, *, max_trajectories=50, 
     k = min(max_trajectories, result.trajectories_closed.shape[0])
     for i in range(k):
         tr = result.trajectories_open[i].reshape(-1, 3)
-        ax.plot(tr[:, 0], tr[:, 2], color="tab:red", lw=0.6, alpha=0.35, label="open loop (dispersed)" if i == 0 else None)
+        ax.plot(
+            tr[:, 0], tr[:, 2], color="tab:red", lw=0.6, alpha=0.35, label="open loop (dispersed)" if i == 0 else None
+        )
     for i in range(k):
         tr = result.trajectories_closed[i].reshape(-1, 3)
-        ax.plot(tr[:, 0], tr[:, 2], color="tab:blue", lw=0.6, alpha=0.45, label="closed loop (dispersed)" if i == 0 else None)
+        ax.plot(
+            tr[:, 0],
+            tr[:, 2],
+            color="tab:blue",
+            lw=0.6,
+            alpha=0.45,
+            label="closed loop (dispersed)" if i == 0 else None,
+        )
     r0, rT = np.asarray(scn.r0), np.asarray(scn.rT)
     ax.plot([r0[0], rT[0]], [r0[2], rT[2]], "k--", lw=1.2, label="ideal glideslope line")
     nom = _nominal_path(scn, plan, 64)
@@ -686,5 +700,7 @@ def _nominal_path(scn, plan, samples):
     """(M * samples, 3) positions along the nominal CW trajectory (numpy)."""
     dts = np.diff(np.asarray(plan.times))
     frac = np.linspace(0.0, 1.0, samples)
-    pos = cw_position(scn.mean_motion, jnp.asarray(dts[:, None] * frac), plan.positions[:-1, None, :], plan.v_plus[:-1, None, :])
+    pos = cw_position(
+        scn.mean_motion, jnp.asarray(dts[:, None] * frac), plan.positions[:-1, None, :], plan.v_plus[:-1, None, :]
+    )
     return np.asarray(pos).reshape(-1, 3)

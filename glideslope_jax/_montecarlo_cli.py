@@ -57,7 +57,9 @@ def add_parser(subparsers):
     p.add_argument("--nav-vel-sigma", type=float, help="navigation velocity error, 1-sigma per axis [m/s]")
     p.add_argument("--burn-scale-sigma", type=float, help="burn magnitude scale error, 1-sigma [fraction]")
     p.add_argument("--burn-point-sigma-deg", type=float, help="burn pointing error, 1-sigma [deg]")
-    p.add_argument("--truth", choices=("cw", "nonlinear"), default="nonlinear", help="truth dynamics (default nonlinear)")
+    p.add_argument(
+        "--truth", choices=("cw", "nonlinear"), default="nonlinear", help="truth dynamics (default nonlinear)"
+    )
     p.add_argument("--steps-per-arc", type=int, default=None, help="RK4 steps per arc, nonlinear truth (default 256)")
     p.add_argument("--fov-samples", type=int, default=None, help="position samples per arc for the FOV (default 32)")
     p.add_argument("--chunk-size", type=int, default=None, help="largest runs per vmapped call (default 5000)")
@@ -144,7 +146,9 @@ def scenario_from_dict(data):
             raise InputError(f"firing.logmap.n: must be > 0, got {n}")
         t = logmap_times(T, N, a, n)
     else:
-        raise InputError(f'firing: must be "equal", {{"logmap": {{"a": .., "n": ..}}}} or {{"times": [...]}}, got {firing!r}')
+        raise InputError(
+            f'firing: must be "equal", {{"logmap": {{"a": .., "n": ..}}}} or {{"times": [...]}}, got {firing!r}'
+        )
     return scn, t
 
 
@@ -254,7 +258,11 @@ def format_summary(res) -> str:
         ("|position error| 99.73 % [m]", f"{cl.pos_norm_p997:.4g}", f"{ol.pos_norm_p997:.4g}"),
         ("terminal velocity 3-sigma [m/s]", v3(cl.vel_3sigma, "{:.3g}"), v3(ol.vel_3sigma, "{:.3g}")),
         ("|velocity error| 99.73 % [m/s]", f"{cl.vel_norm_p997:.4g}", f"{ol.vel_norm_p997:.4g}"),
-        ("fuel mean +- std [m/s]", f"{cl.fuel_mean:.4f} +- {cl.fuel_std:.4f}", f"{ol.fuel_mean:.4f} +- {ol.fuel_std:.4f}"),
+        (
+            "fuel mean +- std [m/s]",
+            f"{cl.fuel_mean:.4f} +- {cl.fuel_std:.4f}",
+            f"{ol.fuel_mean:.4f} +- {ol.fuel_std:.4f}",
+        ),
         ("fuel over nominal, mean [m/s]", f"{cl.fuel_excess_mean:+.4f}", f"{ol.fuel_excess_mean:+.4f}"),
         ("fuel 99.73 % [m/s]", f"{cl.fuel_p997:.4f}", f"{ol.fuel_p997:.4f}"),
         ("largest FOV angle mean [deg]", f"{cl.max_fov_deg_mean:.3f}", f"{ol.max_fov_deg_mean:.3f}"),

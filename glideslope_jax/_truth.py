@@ -36,7 +36,10 @@ def orbit_radius(n, mu=MU_EARTH):
     Args:
         n: () mean motion [rad/s]. mu: () gravitational parameter [m^3/s^2].
 
-    >>> round(float(orbit_radius(0.0011325787)))
+    >>> import jax
+    >>> jax.config.update("jax_enable_x64", True)
+    >>> from glideslope_jax import mean_motion
+    >>> round(float(orbit_radius(mean_motion(400e3))))
     6778137
     """
     return (mu / jnp.asarray(n) ** 2) ** (1.0 / 3.0)
@@ -56,7 +59,9 @@ def inverse_cube_ratio_minus_one(q):
     Args:
         q: (...) > -1.
 
-    >>> round(float(inverse_cube_ratio_minus_one(1e-12)) / -1.5e-12, 9)
+    >>> import jax
+    >>> jax.config.update("jax_enable_x64", True)
+    >>> round(float(inverse_cube_ratio_minus_one(1e-12)) / -1.5e-12, 9)  # -3/2 q to first order
     1.0
     """
     s = jnp.sqrt(1.0 + q)

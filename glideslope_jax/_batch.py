@@ -1,0 +1,213 @@
+"""Batch planning of many scenarios: vmapped chunks, sharded over every JAX device.
+
+Every input row gets exactly one output row, in order. A row's failure (NaN input, an
+unreachable duration, a singular arc, no feasible plan) is its status, never an exception,
+and it cannot change another row: rows only meet inside elementwise vmapped arithmetic.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from ._pipeline import FAST, STAGES, SolverConfig, _plan_core
+from ._plan import Plan, _evaluate, scenario_beta
+from ._results import RESULTS
+from ._scenario import Scenario
+
+
+class BatchResult(NamedTuple):
+    """One row per input scenario, in input order (NumPy arrays, leading axis B).
+
+    Attributes:
+        status: (B,) int32 result codes (RESULTS: ok, unreachable_duration,
+            infeasible_constraints, invalid_input, singular_arc, not_converged).
+        best: Plan with a leading (B,) axis: the best plan of each row.
+        stage: (B,) int32, which stage gave it (STAGES: equal, grid, refined, optimized).
+        stage_dv: (B, 4) total dv of each stage's plan [m/s] (NaN where not feasible).
+        grid_an: (B, 2) the grid's best (a, n). refined_an: (B, 2) after refinement.
+        iterations: (B,) optimiser steps of the last stage. final_penalty: (B,).
+        converged: (B,) bool.
+    """
+
+    status: np.ndarray
+    best: Plan
+    stage: np.ndarray
+    stage_dv: np.ndarray
+    grid_an: np.ndarray
+    refined_an: np.ndarray
+    iterations: np.ndarray
+    final_penalty: np.ndarray
+    converged: np.ndarray
+
+    def summary(self) -> str:
+        """Counts per status and fuel quantiles of the ok rows, in words."""
+        return summarize(self.status, self.best.total_dv)
+
+
+def summarize(status, total_dv) -> str:
+    status = np.asarray(status)
+    lines = [f"{status.size} scenarios"]
+    for r in RESULTS:
+        k = int(np.sum(status == r))
+        if k:
+            lines.append(f"  {r.name:<24s}{k:8d}")
+    ok = np.asarray(total_dv)[status == RESULTS.ok]
+    if ok.size:
+        q = np.quantile(ok, [0.0, 0.05, 0.5, 0.95, 1.0])
+        lines.append("  total dv of ok rows [m/s]: min {:.4g}, 5% {:.4g}, median {:.4g}, 95% {:.4g}, max {:.4g}".format(*q))
+    return "\n".join(lines)
+
+
+def stack_scenarios(scenarios) -> Scenario:
+    """Stack a list of Scenario objects into one with a leading batch axis."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *scenarios)
+
+
+def _mesh(devices):
+    devices = jax.devices() if devices is None else list(devices)
+    return Mesh(np.array(devices), ("batch",))
+
+
+def _row_plan(scn, key, N, cfg, optimize):
+    r = _plan_core(scn, key, N, cfg, optimize)
+    nan = jnp.nan
+    stage_dv = jnp.stack([
+        jnp.where(p.result == RESULTS.ok, p.total_dv, nan)
+        for p in (r.equal, r.grid.plan, r.refined.plan, r.optimized.plan)
+    ])  # fmt: skip
+    last = r.optimized if optimize else r.refined
+    return (
+        r.result, r.best, r.stage, stage_dv, jnp.stack([r.grid.best_a, r.grid.best_n]), r.refined.params[:2],
+        last.iterations, last.final_penalty, last.converged,
+    )  # fmt: skip
+
+
+@functools.lru_cache(maxsize=None)
+def _chunk_fn(N, cfg, optimize, mesh):
+    shard = NamedSharding(mesh, PartitionSpec("batch"))
+    fn = jax.vmap(lambda s, k: _row_plan(s, k, N, cfg, optimize), in_axes=(0, None))
+    return jax.jit(fn, in_shardings=(shard, None), out_shardings=shard), shard
+
+
+def _chunks(B, chunk, ndev):
+    chunk = max(ndev, (chunk // ndev) * ndev)
+    return chunk, [(i, min(i + chunk, B)) for i in range(0, B, chunk)]
+
+
+def _pad(tree, lo, hi, size):
+    # Short last chunk: pad with copies of its first row (discarded afterwards), so every
+    # chunk has the one compiled shape.
+    idx = np.arange(lo, hi)
+    idx = np.concatenate([idx, np.full(size - idx.size, lo)])
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], tree)
+
+
+def _progress(total, desc, progress):
+    if progress is None:
+        progress = sys.stderr.isatty()
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:  # tqdm is a dependency, but a bare loop is still correct
+        return None
+    return tqdm(total=total, desc=desc, unit="scenario", disable=not progress, file=sys.stderr)
+
+
+def plan_batch(
+    scenarios: Scenario,
+    N: int = 6,
+    *,
+    method: str = "optimize",
+    config: SolverConfig = FAST,
+    seed: int = 0,
+    chunk: int = 64,
+    devices=None,
+    progress=None,
+) -> BatchResult:
+    """Plan a batch of scenarios end to end (beta, grid, (a, n) refinement, time optimisation).
+
+    The rows may differ in geometry, duration, constraints and mean motion (all traced); N and
+    the configuration are static, so one compilation serves the whole batch. Rows run in
+    jitted, vmapped chunks of ``chunk`` (memory stays bounded whatever the batch size), each
+    chunk laid out over ``devices`` (default: all JAX devices) with a NamedSharding, so a
+    multi-GPU machine is used whole. Every row uses the same random key, so a row's answer
+    equals :func:`glideslope_jax.plan` of that scenario with the same seed and config.
+
+    Args:
+        scenarios: Scenario with a leading batch axis B (see :func:`stack_scenarios`).
+        N: static number of impulses. method: "search" or "optimize".
+        config: static SolverConfig (default :data:`FAST`). seed: optimiser seed.
+        chunk: rows per compiled chunk (rounded to a multiple of the device count).
+        progress: show a tqdm bar (default: when stderr is a terminal).
+
+    >>> import jax; jax.config.update("jax_enable_x64", True)
+    >>> from glideslope_jax import paper_approach
+    >>> b = plan_batch(stack_scenarios([paper_approach(), paper_approach(6000.0)]), 6, chunk=2)
+    >>> b.status.tolist()
+    [0, 0]
+    """
+    if method not in ("search", "optimize"):
+        raise ValueError(f"method: must be 'search' or 'optimize', got {method!r}")
+    mesh = _mesh(devices)
+    ndev = mesh.devices.size
+    B = int(np.shape(scenarios.r0)[0])
+    chunk, spans = _chunks(B, chunk, ndev)
+    fn, shard = _chunk_fn(int(N), config, method == "optimize", mesh)
+    key = jax.random.PRNGKey(seed)
+    outs = []
+    bar = _progress(B, f"planning N={N}", progress)
+    for lo, hi in spans:
+        part = jax.device_put(_pad(scenarios, lo, hi, chunk), shard)
+        res = jax.tree_util.tree_map(lambda x: np.asarray(x)[: hi - lo], fn(part, key))
+        outs.append(res)
+        if bar is not None:
+            bar.update(hi - lo)
+    if bar is not None:
+        bar.close()
+    cat = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *outs)
+    return BatchResult(*cat)
+
+
+@functools.lru_cache(maxsize=None)
+def _eval_fn(mesh, steps_per_arc, fov_samples):
+    shard = NamedSharding(mesh, PartitionSpec("batch"))
+
+    def one(scn, times):
+        beta = scenario_beta(scn, times[-1])
+        return _evaluate(scn, times, jnp.where(jnp.isfinite(beta), beta, 0.0), True, steps_per_arc, fov_samples)
+
+    return jax.jit(jax.vmap(one), in_shardings=(shard, shard), out_shardings=shard), shard
+
+
+def evaluate_batch(
+    scenarios: Scenario, times, *, chunk=256, devices=None, steps_per_arc=64, fov_samples=32, progress=None
+) -> Plan:
+    """Evaluate given firing times for a batch of scenarios; (B, N) times [s] -> Plan with (B,) axis.
+
+    Never raises: each row's ``result`` says what, if anything, was wrong with it.
+    """
+    mesh = _mesh(devices)
+    ndev = mesh.devices.size
+    times = np.asarray(times, dtype=np.asarray(scenarios.r0).dtype)
+    B = times.shape[0]
+    chunk, spans = _chunks(B, chunk, ndev)
+    fn, shard = _eval_fn(mesh, steps_per_arc, fov_samples)
+    outs = []
+    bar = _progress(B, f"evaluating N={times.shape[1]}", progress)
+    for lo, hi in spans:
+        s, t = jax.device_put(_pad((scenarios, times), lo, hi, chunk), shard)
+        outs.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[: hi - lo], fn(s, t)))
+        if bar is not None:
+            bar.update(hi - lo)
+    if bar is not None:
+        bar.close()
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *outs)
+
+
+__all__ = ["BatchResult", "plan_batch", "evaluate_batch", "stack_scenarios", "summarize", "STAGES"]

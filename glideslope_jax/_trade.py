@@ -1,0 +1,136 @@
+"""Trade studies: fuel against transfer time and against the number of impulses, batched."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ._batch import plan_batch, stack_scenarios
+from ._pipeline import FAST, SolverConfig
+from ._results import RESULTS
+from ._scenario import Scenario, line
+
+
+class TradeResult(NamedTuple):
+    """Fuel of the best plan over a sweep (NumPy arrays).
+
+    Attributes:
+        durations: (K,) transfer times tried [s]. fuel_vs_T: (K,) best total dv [m/s] with N
+            impulses (NaN where no feasible plan). status_T: (K,) result codes.
+        impulses: (M,) values of N tried. fuel_vs_N: (M,) best total dv [m/s] at the
+            scenario's own duration. status_N: (M,).
+        pareto: (K,) bool, duration is on the fuel-time Pareto front (no shorter duration
+            needs less fuel).
+        N: the N of the duration sweep.
+    """
+
+    durations: np.ndarray
+    fuel_vs_T: np.ndarray
+    status_T: np.ndarray
+    impulses: np.ndarray
+    fuel_vs_N: np.ndarray
+    status_N: np.ndarray
+    pareto: np.ndarray
+    N: int
+
+    def to_dict(self):
+        f = lambda a: [None if not np.isfinite(x) else float(x) for x in a]  # noqa: E731
+        return {
+            "N": self.N, "durations_s": f(self.durations), "fuel_vs_T_mps": f(self.fuel_vs_T),
+            "status_T": [RESULTS(int(s)).name for s in self.status_T], "pareto": [bool(p) for p in self.pareto],
+            "impulses": [int(n) for n in self.impulses], "fuel_vs_N_mps": f(self.fuel_vs_N),
+            "status_N": [RESULTS(int(s)).name for s in self.status_N],
+        }  # fmt: skip
+
+    def table(self) -> str:
+        lines = [f"fuel against transfer time (N = {self.N})", "     T [s]   total dv [m/s]  Pareto"]
+        for T, f, p in zip(self.durations, self.fuel_vs_T, self.pareto):
+            lines.append(f"  {T:9.1f}   {f:14.5f}  {'*' if p else ''}")
+        lines.append("fuel against the number of impulses")
+        lines.append("     N   total dv [m/s]")
+        for n, f in zip(self.impulses, self.fuel_vs_N):
+            lines.append(f"  {n:4d}   {f:14.5f}")
+        return "\n".join(lines)
+
+
+def duration_range(scn: Scenario, span=(0.5, 2.0)):
+    """Reachable durations around the scenario's own [s]: span x T, clipped to MODEL.md 3."""
+    _, rho_T, rd0, rdT = (np.asarray(x) for x in line(scn))
+    T = float(scn.duration)
+    lo, hi = span[0] * T, span[1] * T
+    lim = float(rho_T / rd0)
+    if rdT < rd0:
+        lo = max(lo, 1.02 * lim)
+    else:
+        hi = min(hi, 0.98 * lim)
+    return lo, hi
+
+
+def pareto_front(durations, fuel):
+    """(K,) bool: no shorter-or-equal duration reaches less-or-equal fuel (NaN never on it)."""
+    order = np.argsort(durations)
+    mask = np.zeros(len(durations), bool)
+    best = np.inf
+    for i in order:
+        if np.isfinite(fuel[i]) and fuel[i] < best:
+            mask[i] = True
+            best = fuel[i]
+    return mask
+
+
+def trade_study(
+    scn: Scenario, N: int = 6, *, n_durations: int = 16, impulses=(4, 5, 6, 7, 8), config: SolverConfig = FAST,
+    method: str = "optimize", progress=None,
+) -> TradeResult:  # fmt: skip
+    """Plan the scenario over a sweep of durations (one batch) and of N (one batch per N).
+
+    >>> import jax; jax.config.update("jax_enable_x64", True)
+    >>> from glideslope_jax import paper_approach
+    >>> r = trade_study(paper_approach(), 6, n_durations=4, impulses=(6,), method="search")
+    >>> r.fuel_vs_T.shape
+    (4,)
+    """
+    lo, hi = duration_range(scn)
+    Ts = np.linspace(lo, hi, n_durations)
+    batch = stack_scenarios([scn._replace(duration=scn.duration * 0 + T) for T in Ts])
+    b = plan_batch(batch, N, method=method, config=config, chunk=n_durations, progress=progress)
+    fuel_T = np.where(b.status == RESULTS.ok, b.best.total_dv, np.nan)
+    fuel_N, stat_N = [], []
+    for n in impulses:
+        r = plan_batch(stack_scenarios([scn]), int(n), method=method, config=config, chunk=1, progress=False)
+        stat_N.append(int(r.status[0]))
+        fuel_N.append(float(r.best.total_dv[0]) if r.status[0] == RESULTS.ok else np.nan)
+    return TradeResult(Ts, fuel_T, b.status, np.asarray(impulses), np.asarray(fuel_N), np.asarray(stat_N),
+                       pareto_front(Ts, fuel_T), int(N))  # fmt: skip
+
+
+def plot_trade(res: TradeResult, out_dir) -> list:
+    """Write trade_T.png (fuel against T with the Pareto front) and trade_N.png."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ax.plot(res.durations, res.fuel_vs_T, "o-", color="0.6", label=f"best plan, N = {res.N}")
+    ax.plot(res.durations[res.pareto], res.fuel_vs_T[res.pareto], "s", color="C3", label="Pareto front")
+    ax.set_xlabel("transfer time T [s]")
+    ax.set_ylabel("total Δv [m/s]")
+    ax.set_title("Fuel against transfer time")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(f"{out_dir}/trade_T.png", dpi=120)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ax.plot(res.impulses, res.fuel_vs_N, "o-", color="C0", label="best plan at the scenario's T")
+    ax.set_xlabel("number of impulses N")
+    ax.set_ylabel("total Δv [m/s]")
+    ax.set_title("Fuel against the number of impulses")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(f"{out_dir}/trade_N.png", dpi=120)
+    plt.close(fig)
+    return ["trade_T.png", "trade_N.png"]
