@@ -13,6 +13,14 @@ from ._cases import PAPER_T as PAPER_T
 from ._cases import TABLE1 as TABLE1
 from ._cases import paper_approach as paper_approach
 from ._cases import paper_departure as paper_departure
+from ._closedloop import DEFAULT_ERRORS as DEFAULT_ERRORS
+from ._closedloop import NO_ERRORS as NO_ERRORS
+from ._closedloop import GuidanceErrors as GuidanceErrors
+from ._closedloop import MonteCarloResult as MonteCarloResult
+from ._closedloop import monte_carlo as monte_carlo
+from ._closedloop import plot_monte_carlo as plot_monte_carlo
+from ._closedloop import simulate_closed_loop as simulate_closed_loop
+from ._closedloop import simulate_open_loop as simulate_open_loop
 from ._cw import cw_blocks as cw_blocks
 from ._cw import cw_position as cw_position
 from ._cw import cw_propagate as cw_propagate
@@ -42,14 +50,15 @@ from ._refine import smooth_max as smooth_max
 from ._results import RESULTS as RESULTS
 from ._results import GlideslopeError as GlideslopeError
 from ._scenario import Scenario as Scenario
+from ._scenario import line as line
 from ._search import GridResult as GridResult
 from ._search import grid_search as grid_search
-from ._scenario import line as line
 from ._timing import equal_times as equal_times
 from ._timing import logmap_n_bound as logmap_n_bound
 from ._timing import logmap_times as logmap_times
 from ._timing import logmap_valid as logmap_valid
 from ._trade import TradeResult as TradeResult
 from ._trade import trade_study as trade_study
+from ._truth import propagate_truth as propagate_truth
 
 __version__ = "0.1.0"

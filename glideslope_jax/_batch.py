@@ -61,7 +61,9 @@ def summarize(status, total_dv) -> str:
     ok = np.asarray(total_dv)[status == RESULTS.ok]
     if ok.size:
         q = np.quantile(ok, [0.0, 0.05, 0.5, 0.95, 1.0])
-        lines.append("  total dv of ok rows [m/s]: min {:.4g}, 5% {:.4g}, median {:.4g}, 95% {:.4g}, max {:.4g}".format(*q))
+        lines.append(
+            "  total dv of ok rows [m/s]: min {:.4g}, 5% {:.4g}, median {:.4g}, 95% {:.4g}, max {:.4g}".format(*q)
+        )
     return "\n".join(lines)
 
 
@@ -89,7 +91,7 @@ def _row_plan(scn, key, N, cfg, optimize):
     )  # fmt: skip
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _chunk_fn(N, cfg, optimize, mesh):
     shard = NamedSharding(mesh, PartitionSpec("batch"))
     fn = jax.vmap(lambda s, k: _row_plan(s, k, N, cfg, optimize), in_axes=(0, None))
@@ -164,7 +166,7 @@ def plan_batch(
     bar = _progress(B, f"planning N={N}", progress)
     for lo, hi in spans:
         part = jax.device_put(_pad(scenarios, lo, hi, chunk), shard)
-        res = jax.tree_util.tree_map(lambda x: np.asarray(x)[: hi - lo], fn(part, key))
+        res = jax.tree_util.tree_map(lambda x, k=hi - lo: np.asarray(x)[:k], fn(part, key))
         outs.append(res)
         if bar is not None:
             bar.update(hi - lo)
@@ -174,7 +176,7 @@ def plan_batch(
     return BatchResult(*cat)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _eval_fn(mesh, steps_per_arc, fov_samples):
     shard = NamedSharding(mesh, PartitionSpec("batch"))
 
@@ -202,7 +204,7 @@ def evaluate_batch(
     bar = _progress(B, f"evaluating N={times.shape[1]}", progress)
     for lo, hi in spans:
         s, t = jax.device_put(_pad((scenarios, times), lo, hi, chunk), shard)
-        outs.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[: hi - lo], fn(s, t)))
+        outs.append(jax.tree_util.tree_map(lambda x, k=hi - lo: np.asarray(x)[:k], fn(s, t)))
         if bar is not None:
             bar.update(hi - lo)
     if bar is not None:

@@ -130,9 +130,11 @@ def draw_errors(key, N, dtype=None) -> ErrorDraws:
     re-targeting (common random numbers).
     """
     dtype = jnp.result_type(float) if dtype is None else dtype
-    k = jax.random.split(key, 7)
-    g = lambda i, shape: jax.random.normal(k[i], shape, dtype)  # noqa: E731
-    return ErrorDraws(g(0, (N, 3)), g(1, (N, 3)), g(2, (N,)), g(3, (N,)), g(4, (N, 3)), g(5, (3,)), g(6, (3,)))
+    # One draw, sliced: each PRNG call inlines a whole threefry graph, and seven of them
+    # tripled the compile time of the Monte Carlo.
+    z = jax.random.normal(key, (11 * N + 6,), dtype)
+    per = z[: 11 * N].reshape(N, 11)
+    return ErrorDraws(per[:, 0:3], per[:, 3:6], per[:, 6], per[:, 7], per[:, 8:11], z[-6:-3], z[-3:])
 
 
 class Run(NamedTuple):

@@ -24,7 +24,7 @@ def mean_motion(altitude=400e3):
         altitude: () or (...) orbit altitude above the equatorial radius [m].
 
     >>> round(float(mean_motion(400e3)), 10)
-    0.0011325787
+    0.0011313667
     """
     return jnp.sqrt(MU_EARTH / (R_EARTH + jnp.asarray(altitude)) ** 3)
 
@@ -133,7 +133,7 @@ def cw_target(n, dt, r_start, r_end):
     # n dt = pi k, so only an arc with out-of-plane motion is singular there.
     singular_out = (jnp.abs(x) > thresh * jnp.abs(s)) & (dy != 0)
     safe_s = jnp.where(jnp.abs(s) > 0, s, 1.0)
-    vy = jnp.where(dy == 0, 0.0, n * dy / safe_s)
+    vy = n * dy / safe_s
     v_plus = jnp.stack([vx, vy, vz], axis=-1)
     # Arrival velocity: rows 4-6 of Phi.
     ax = 6 * n * omc * r_start[..., 2] + (4 * c - 3) * vx + 2 * s * vz

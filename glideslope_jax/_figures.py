@@ -5,8 +5,9 @@ profile); this module only plots. matplotlib is imported lazily and used through
 object-oriented API (no pyplot state, no backend switch), so writing figures never disturbs a
 notebook's or a user's own plotting.
 
-Frame of the trajectory plots: x along-track (V-bar) to the right, z radial (R-bar) upward,
-with +z pointing toward the Earth, exactly the library's LVLH frame (MODEL.md section 1).
+Frame of the trajectory plots: the library's LVLH frame (MODEL.md section 1), x along-track
+(V-bar) to the right and z radial (R-bar), +z toward the Earth. The z axis is drawn pointing
+down (the Earth below the plot), so a chaser that rises above V-bar (z < 0) is drawn above it.
 """
 
 from __future__ import annotations
@@ -97,7 +98,9 @@ def _departure_plan():
 def _xz_axes(ax, title):
     ax.set_title(title)
     ax.set_xlabel("x, along-track (V-bar) [m]")
-    ax.set_ylabel("z, radial (R-bar, + toward Earth) [m]")
+    ax.set_ylabel("z, radial (R-bar) [m]   (+z toward Earth, drawn downward)")
+    if not ax.yaxis_inverted():
+        ax.invert_yaxis()
     ax.grid(True, alpha=0.3)
 
 
@@ -120,7 +123,7 @@ def fig_trajectories():
         ax.plot(pos[:, 0], pos[:, 2], "o", color=c, ms=5, mfc="white", mew=1.5)
     ax.plot([], [], "o", color="gray", mfc="white", mew=1.5, label="impulse points")
     _xz_axes(ax, "Fig. 3: approach trajectories, 10 km to 150 m, N = 6 (x-z plane)")
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(loc="upper left", fontsize=8)
     return fig
 
 
@@ -140,8 +143,9 @@ def fig_rhodot():
         beta = scenario_beta(scn)
         rd = rhodot(sigma, beta, rd0, rdT)
         b = float(jnp.exp(beta / rho_T))
+        note = ", linear profile" if abs(float(beta)) < 1e-6 else ""
         ax.plot(np.asarray(sigma * rho_T), np.asarray(rd), color=c, lw=1.8,
-                label=f"T = {T:g} s (beta = {float(beta):.3f}, b = {b:.7f} 1/m)")  # fmt: skip
+                label=f"T = {T:g} s (beta = rho_T ln b = {float(beta):.3f}, b = {b:.7f}{note})")  # fmt: skip
     ax.set_title("Fig. 4: range-rate profile of the approach (10 km to 150 m)")
     ax.set_xlabel("rho, distance travelled along the ideal line [m]")
     ax.set_ylabel("range rate rhodot [m/s]")
@@ -179,7 +183,7 @@ def fig_departure_rhodot():
     fig = _figure()
     ax = fig.add_subplot()
     ax.plot(np.asarray(sigma * rho_T), np.asarray(rhodot(sigma, p.beta, rd0, rdT)), color=_COLORS[0], lw=1.8,
-            label=f"T = 6000 s (beta = {float(p.beta):.3f}, b = {float(p.b):.7f} 1/m)")  # fmt: skip
+            label=f"T = 6000 s (beta = rho_T ln b = {float(p.beta):.3f}, b = {float(p.b):.7f})")  # fmt: skip
     rho_m = np.asarray(jnp.linalg.norm(p.positions - scn.r0, axis=-1))
     ax.plot(rho_m, np.asarray(rhodot(rho_m / rho_T, p.beta, rd0, rdT)), "o", color=_COLORS[1], ms=6,
             label=f"impulse points (log map a = {DEPARTURE_LOGMAP[0]:g}, n = {DEPARTURE_LOGMAP[1]:g})")  # fmt: skip
@@ -208,10 +212,10 @@ def fig_fov(res, scn=None):
     scn = paper_approach() if scn is None else scn
     fig = _figure((8.5, 5.0))
     ax = fig.add_subplot()
-    for (name, _, p), c in zip(_methods(res), _COLORS):
+    for (name, _, p), c, ls in zip(_methods(res), _COLORS, ("-", "-", "--")):
         t, r = trajectory(scn, p, 400)
         ang = np.degrees(np.asarray(los_angle(jnp.asarray(r), scn.axis)))
-        ax.plot(t, ang, color=c, lw=1.5, label=f"{name}: max {float(p.max_fov_deg):.4f} deg")
+        ax.plot(t, ang, color=c, ls=ls, lw=1.6, label=f"{name}: max {float(p.max_fov_deg):.4f} deg")
         ax.plot(np.asarray(p.times), np.zeros(len(p.times)), "|", color=c, ms=12, mew=2)
     lim = float(np.degrees(0.5 * scn.fov))
     ax.axhline(lim, color="k", ls="--", lw=1.2, label=f"limit theta_FOV / 2 = {lim:g} deg")
@@ -219,9 +223,9 @@ def fig_fov(res, scn=None):
     ax.set_title("Line-of-sight angle to the approach axis, paper approach (Table 1 methods)")
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("field-of-view angle theta [deg]")
-    ax.set_ylim(bottom=-0.5, top=lim * 1.25)
+    ax.set_ylim(bottom=-0.5, top=lim * 1.1)
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", fontsize=9)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, fontsize=9)
     return fig
 
 
@@ -256,45 +260,68 @@ def fig_impulses(res):
     return fig
 
 
+def _cell_edges(c):
+    c = np.asarray(c, dtype=float)
+    if c.size == 1:
+        return np.array([c[0] - 0.5, c[0] + 0.5])
+    mid = 0.5 * (c[1:] + c[:-1])
+    return np.concatenate([[c[0] - (mid[0] - c[0])], mid, [c[-1] + (c[-1] - mid[-1])]])
+
+
+def _mask_outline(mask, xe, ye):
+    """Segments of the boundary of a boolean cell mask (X, Y) on cell edges xe (X+1), ye (Y+1)."""
+    pad = np.pad(mask, 1, constant_values=False)
+    segs = []
+    # Vertical edges: between cells (i-1, j) and (i, j), at x = xe[i].
+    for i, j in zip(*np.nonzero(pad[1:, 1:-1] != pad[:-1, 1:-1])):
+        segs.append([(xe[i], ye[j]), (xe[i], ye[j + 1])])
+    for i, j in zip(*np.nonzero(pad[1:-1, 1:] != pad[1:-1, :-1])):
+        segs.append([(xe[i], ye[j]), (xe[i + 1], ye[j])])
+    return segs
+
+
 def fig_grid(res):
     """Fuel over the (a, n) grid, the feasible region outlined and hatched, the best point marked."""
-    import matplotlib.colors as mcolors
+    from matplotlib.collections import LineCollection
     from matplotlib.patches import Patch
 
     from ._timing import logmap_n_bound
 
     g = res.grid
-    a, n = np.asarray(g.a), np.asarray(g.n)
+    a, n = np.asarray(g.a, dtype=float), np.asarray(g.n, dtype=float)
     fuel = np.asarray(g.fuel, dtype=float)
     feas = np.asarray(g.feasible, dtype=bool)
     finite = np.isfinite(fuel)
+    ae, ne = _cell_edges(a), _cell_edges(n)
     fig = _figure((8.5, 6.0))
     ax = fig.add_subplot()
     lo = float(np.min(fuel[finite])) if finite.any() else 0.0
     hi = float(np.percentile(fuel[finite], 95)) if finite.any() else 1.0
-    norm = mcolors.LogNorm(vmin=lo, vmax=max(hi, lo * 1.01))
-    m = ax.pcolormesh(a, n, np.ma.masked_invalid(fuel).T, shading="nearest", cmap="viridis_r", norm=norm)
-    fig.colorbar(m, ax=ax, label="total dv [m/s] (log colour scale, clipped at the 95th percentile)")
-    if feas.any() and not feas.all():
-        ax.contourf(a, n, feas.T.astype(float), levels=[0.5, 1.5], colors="none", hatches=["xx"])
-        ax.contour(a, n, feas.T.astype(float), levels=[0.5], colors="white", linewidths=2.0)
-    handles = [Patch(facecolor="none", edgecolor="white", hatch="xx", lw=2.0, label="feasible (all constraints, eq. 10)")]
+    m = ax.pcolormesh(ae, ne, np.ma.masked_invalid(fuel).T, cmap="viridis", vmin=lo, vmax=max(hi, lo + 1e-9))
+    fig.colorbar(m, ax=ax, extend="max", label="total dv [m/s] (colours clipped at the 95th percentile)")
+    handles = []
+    if feas.any():
+        hatch = np.ma.masked_where(~feas.T, np.ones_like(fuel.T))
+        ax.pcolor(ae, ne, hatch, hatch="//", facecolor="none", edgecolor="k", linewidth=0.0, alpha=None)
+        ax.add_collection(LineCollection(_mask_outline(feas, ae, ne), colors="red", linewidths=2.0))
+        handles.append(Patch(facecolor="none", edgecolor="red", hatch="//", lw=2.0,
+                             label=f"feasible: FOV, gap, impulse and eq. 10 ({int(feas.sum())} of {feas.size})"))  # fmt: skip
     nb = np.asarray(logmap_n_bound(jnp.asarray(a), len(np.asarray(res.equal.times)))[0])
-    (h,) = ax.plot(a, nb, "w:", lw=1.5, label="eq. 10 bound on n (approach)")
+    (h,) = ax.plot(a, nb, color="k", ls=":", lw=2.0, label="eq. 10 bound on n (approach: n below it)")
     handles.append(h)
     if bool(g.found):
-        (h,) = ax.plot([float(g.best_a)], [float(g.best_n)], "*", color="red", ms=16, mec="k",
+        (h,) = ax.plot([float(g.best_a)], [float(g.best_n)], "*", color="red", ms=17, mec="k",
                        label=f"our grid best a = {float(g.best_a):.1f}, n = {float(g.best_n):.1f}"
                        f" ({float(g.best_fuel):.4f} m/s)")  # fmt: skip
         handles.append(h)
-    (h,) = ax.plot([8.6], [1.3], "o", ms=14, mfc="none", mec="magenta", mew=2.0, label="paper a = 8.6, n = 1.3")
+    (h,) = ax.plot([8.6], [1.3], "o", ms=15, mfc="none", mec="magenta", mew=2.0, label="paper a = 8.6, n = 1.3")
     handles.append(h)
-    ax.set_xlim(a[0] - 0.5 * (a[1] - a[0]), a[-1] + 0.5 * (a[-1] - a[-2]))
-    ax.set_ylim(n[0] - 0.5 * (n[1] - n[0]), n[-1] + 0.5 * (n[-1] - n[-2]))
+    ax.set_xlim(ae[0], ae[-1])
+    ax.set_ylim(ne[0], ne[-1])
     ax.set_title(f"Fuel over the log-mapping grid ({a.size} x {n.size} candidates), paper approach")
     ax.set_xlabel("log-mapping base a [-]")
     ax.set_ylabel("log-mapping exponent n [-]")
-    leg = ax.legend(handles=handles, loc="upper right", fontsize=8, facecolor="0.6", framealpha=0.9)
+    leg = ax.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.95)
     leg.set_zorder(10)
     return fig
 

@@ -33,7 +33,7 @@ def parse_firing(firing):
         return firing, None
     if not isinstance(firing, dict) or len(firing) != 1:
         raise ValueError('firing: must be "equal", "search", "optimize", {"logmap": {...}} or {"times": [...]}')
-    (kind, val), = firing.items()
+    ((kind, val),) = firing.items()
     if kind == "logmap":
         if not isinstance(val, dict) or set(val) != {"a", "n"}:
             raise ValueError('firing.logmap: needs exactly the keys "a" and "n"')
@@ -86,7 +86,7 @@ def scenario_from_dict(d, validate=True):
     for k in ("r0", "v0", "rT", "vT"):
         if k not in d:
             raise ValueError(f"{k}: missing")
-    vec = {k: (_vec(k, d[k]) if validate else _vec_loose(d[k])) for k in ("r0", "v0", "rT", "vT")}
+    vec = {k: (_vec(k, d[k]) if validate else _vec_loose(k, d[k])) for k in ("r0", "v0", "rT", "vT")}
     cons = d.get("constraints") or {}
     if not isinstance(cons, dict):
         raise ValueError("constraints: must be an object")
@@ -125,9 +125,10 @@ def _loose(v):
         return math.nan
 
 
-def _vec_loose(v):
+def _vec_loose(name, v):
+    # Structure is always checked; only the values may be bad (they become the row's status).
     if not isinstance(v, list) or len(v) != 3:
-        return [math.nan] * 3
+        raise ValueError(f"{name}: must be a list of 3 numbers, got {v!r}")
     return [_loose(x) for x in v]
 
 

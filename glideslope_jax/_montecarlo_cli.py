@@ -245,7 +245,8 @@ def format_summary(res) -> str:
     e, cl, ol, p = res.errors, res.closed_loop, res.open_loop, res.nominal
     v3 = lambda a, f: "[" + ", ".join(f.format(x) for x in a) + "]"  # noqa: E731
     lines = [
-        f"Monte Carlo: {res.runs} runs, {res.truth} truth, {res.wall_time_s:.2f} s wall (compilation included)",
+        f"Monte Carlo: {res.runs} runs, {res.truth} truth, "
+        f"{res.wall_time_s:.2f} s wall (with compilation on a first call)",
         f"errors (1-sigma): navigation {float(e.nav_pos_sigma):g} m, {float(e.nav_vel_sigma):g} m/s per axis; "
         f"burn scale {100 * float(e.burn_scale_sigma):g} %, pointing {float(e.burn_point_sigma_deg):g} deg",
         f"nominal plan: fuel {float(p.total_dv):.4f} m/s, largest FOV angle {float(p.max_fov_deg):.3f} deg "

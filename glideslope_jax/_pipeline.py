@@ -14,8 +14,8 @@ import numpy as np
 from ._plan import Plan, _evaluate, raise_for, scenario_beta
 from ._refine import RefineResult, _optimize_core, _refine_logmap_core
 from ._results import RESULTS
-from ._search import PAPER_A, PAPER_N, GridResult, _grid_core
 from ._scenario import Scenario, input_flags
+from ._search import PAPER_A, PAPER_N, GridResult, _grid_core
 from ._timing import equal_times
 
 
@@ -120,9 +120,7 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool) ->
     k = jnp.argmin(fuels)
     best = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs)[k], *cands)
     code = jnp.where(jnp.isfinite(fuels[k]), RESULTS.ok, equal.result)
-    code = jnp.where(
-        (code == RESULTS.ok) | (code == RESULTS.infeasible_constraints), code, equal.result
-    )
+    code = jnp.where((code == RESULTS.ok) | (code == RESULTS.infeasible_constraints), code, equal.result)
     code = jnp.where(invalid, RESULTS.invalid_input, jnp.where(unreachable, RESULTS.unreachable_duration, code))
     return PlanResult(equal, grid, refined, optimized, best, k.astype(jnp.int32), code.astype(jnp.int32))
 
@@ -137,7 +135,7 @@ def plan(
     N: int = 6,
     *,
     method: str = "optimize",
-    config: SolverConfig = SolverConfig(),
+    config: SolverConfig | None = None,
     seed: int = 0,
     throw: bool = True,
 ) -> PlanResult:
@@ -159,6 +157,7 @@ def plan(
         raise ValueError(f"method: must be 'search' or 'optimize', got {method!r}")
     if not isinstance(N, (int, np.integer)) or N < 2:
         raise ValueError(f"impulses: N = {N!r} must be an integer >= 2")
+    config = SolverConfig() if config is None else config
     res = _plan_jit(scn, jax.random.PRNGKey(seed), int(N), config, method == "optimize")
     if throw:
         raise_for(res.result)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import math
 from typing import NamedTuple
 
@@ -12,9 +11,9 @@ import numpy as np
 from jax import lax
 
 from ._cw import cw_position, cw_target
-from ._profile import beta_residual, sigma_along, solve_beta
+from ._profile import beta_residual, reachable, sigma_along, solve_beta
 from ._results import RESULTS, GlideslopeError, code_from_flags
-from ._scenario import Scenario, input_flags, line
+from ._scenario import Scenario, check_reachable, input_flags, line
 
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
@@ -152,6 +151,8 @@ def evaluate_with_samples(scn: Scenario, times, beta, check_root, steps_per_arc,
     # Rows that are already invalid still run through the same arithmetic (batches), with
     # harmless stand-in numbers so nothing downstream divides by zero.
     rho_safe = jnp.where(rho_T > 0, rho_T, 1.0)
+    # The plan's own T is its last firing time, which need not be scn.duration.
+    unreachable = (unreachable | ~reachable(times[-1], rd0, rdT, rho_safe)) & ~invalid
     sig, _ = sigma_along(times, beta, rd0, rdT, rho_safe, steps_per_arc)
     pos = scn.r0 + (sig * rho_T)[:, None] * u
     pos = pos.at[-1].set(scn.rT)
@@ -222,6 +223,9 @@ def evaluate(scn: Scenario, times, beta=None, *, steps_per_arc=64, fov_samples=3
     """
     if throw and not _traced(times, beta, scn):
         _check_times(times)
+        rho_T, rd0, rdT = (float(x) for x in line(scn)[1:])
+        if rho_T > 0 and rd0 > 0 and rdT > 0:
+            check_reachable(float(np.asarray(times)[-1]), rd0, rdT, rho_T)
     check_root = beta is None
     if beta is None:
         beta = scenario_beta(scn, jnp.asarray(times)[-1])

@@ -50,9 +50,7 @@ def min_rhodot(beta, rhodot_0, rhodot_T):
     """
     peak = jnp.where(beta < -1.0, jnp.exp(-1.0 - beta) / jnp.maximum(-beta, 1.0), 1.0)
     f_max = jnp.maximum(peak, 1.0)
-    return jnp.where(
-        rhodot_T < rhodot_0, rhodot_0 - (rhodot_0 - rhodot_T) * f_max, jnp.minimum(rhodot_0, rhodot_T)
-    )
+    return jnp.where(rhodot_T < rhodot_0, rhodot_0 - (rhodot_0 - rhodot_T) * f_max, jnp.minimum(rhodot_0, rhodot_T))
 
 
 def transfer_time(beta, rhodot_0, rhodot_T, rho_T):
@@ -188,7 +186,9 @@ def solve_beta(T, rhodot_0, rhodot_T, rho_T, *, max_iter=100):
     >>> abs(float(solve_beta(T, 10.0, 0.1, 9850.0))) < 1e-6
     True
     """
-    T, rhodot_0, rhodot_T, rho_T = jnp.broadcast_arrays(*(jnp.asarray(v, jnp.result_type(float)) for v in (T, rhodot_0, rhodot_T, rho_T)))
+    T, rhodot_0, rhodot_T, rho_T = jnp.broadcast_arrays(
+        *(jnp.asarray(v, jnp.result_type(float)) for v in (T, rhodot_0, rhodot_T, rho_T))
+    )
     return _solve_beta_jit(T, rhodot_0, rhodot_T, rho_T, max_iter)
 
 

@@ -190,7 +190,9 @@ def _refine_logmap_core(scn, beta, a0, n0, N, enforce_bounds, steps, lr, steps_p
 
 def _result(plan, start_plan, params, improved, conv, it, pen, fh, ph, finite, best_f):
     code = jnp.where(
-        jnp.isfinite(best_f) | (plan.result != RESULTS.infeasible_constraints), plan.result, RESULTS.infeasible_constraints
+        jnp.isfinite(best_f) | (plan.result != RESULTS.infeasible_constraints),
+        plan.result,
+        RESULTS.infeasible_constraints,
     )
     return RefineResult(plan, start_plan, params, improved, conv, it, pen, fh, ph, finite, code.astype(jnp.int32))
 
@@ -328,9 +330,7 @@ def _optimize_core(
     improved = jnp.isfinite(best_f[k]) & (best_f[k] < start_obj)
     params = times[1:-1] if not free_T else jnp.concatenate([times[1:-1], T[None]])
     del rho_safe, rd0, rdT
-    return _result(
-        plan, start_plan, params, improved, conv[k], it[k], pen[k], fh[k], ph[k], jnp.all(finite), best_f[k]
-    )
+    return _result(plan, start_plan, params, improved, conv[k], it[k], pen[k], fh[k], ph[k], jnp.all(finite), best_f[k])
 
 
 @functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8, 9, 10, 11, 12))

@@ -2,7 +2,23 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+import numpy as np
+
+
+def _check_n_impulses(N):
+    if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 2:
+        raise ValueError(f"N: the number of impulses must be an integer >= 2, got {N!r}")
+
+
+def _check_positive(name, x):
+    # Only concrete values can be checked; traced ones (inside grad, vmap) pass through.
+    if isinstance(x, jax.core.Tracer):
+        return
+    v = np.asarray(x, dtype=float)
+    if not np.all(np.isfinite(v)) or not np.all(v > 0):
+        raise ValueError(f"{name}: must be finite and > 0, got {v.tolist() if v.ndim else float(v)}")
 
 
 def equal_times(T, N):
@@ -17,6 +33,7 @@ def equal_times(T, N):
     >>> equal_times(10.0, 3).tolist()
     [0.0, 5.0, 10.0]
     """
+    _check_n_impulses(N)
     s = jnp.linspace(0.0, 1.0, N, dtype=jnp.result_type(T, float))
     return (s * T).at[-1].set(T)
 
@@ -49,6 +66,9 @@ def logmap_times(T, N, a, n):
     >>> [round(t, 2) for t in logmap_times(4581.91, 6, 8.6, 1.3).tolist()]
     [0.0, 1408.8, 2548.34, 3389.33, 4045.95, 4581.91]
     """
+    _check_n_impulses(N)
+    _check_positive("a", a)
+    _check_positive("n", n)
     a = jnp.asarray(a, jnp.result_type(a, float))[..., None]
     n = jnp.asarray(n, jnp.result_type(n, float))[..., None]
     s = jnp.linspace(0.0, 1.0, N, dtype=jnp.result_type(T, a, n))
@@ -68,6 +88,7 @@ def logmap_n_bound(a, N):
     Returns:
         (n_max_approach, n_min_departure), each (...).
     """
+    _check_positive("a", a)
     a = jnp.asarray(a, jnp.result_type(a, float))[..., None]
     s = jnp.linspace(0.0, 1.0, N, dtype=a.dtype)[1:-1]
     vals = jnp.log((a**s - 1.0) / (a - 1.0)) / jnp.log(s)

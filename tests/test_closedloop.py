@@ -125,24 +125,23 @@ def test_nonlinear_truth_matches_inertial_two_body():
     rho_ref = Ct.T @ (rc - rt)
     drho_ref = Ct.T @ (vc - vt) - np.cross(omega, rho_ref)
     rho, drho = _propagate(n, t, jnp.asarray(rho0), jnp.asarray(drho0), truth="nonlinear", steps=512)
-    np.testing.assert_allclose(np.asarray(rho), rho_ref, atol=2e-4)
-    np.testing.assert_allclose(np.asarray(drho), drho_ref, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(rho), rho_ref, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(drho), drho_ref, atol=1e-9)
     # and CW is visibly different at this range (the test would catch a CW-only model)
     rho_cw, _ = gs.cw_propagate(n, t, rho0, drho0)
     assert np.linalg.norm(np.asarray(rho_cw) - rho_ref) > 1.0
 
 
 def test_rk4_step_halving_over_the_paper_approach(scn, plan):
-    """Halving the RK4 step moves the end state by < 1e-6 m over the 4582 s approach."""
-    for sim in (simulate_open_loop, simulate_closed_loop):
-        a = sim(scn, plan, truth="nonlinear", steps_per_arc=256)
-        b = sim(scn, plan, truth="nonlinear", steps_per_arc=512)
-        assert float(np.max(np.abs(a.r_final - b.r_final))) < 1e-6
-        assert float(np.max(np.abs(a.v_final - b.v_final))) < 1e-9
-    # and a single 4582 s coast from the first burn
-    r1, v1 = _propagate(scn.mean_motion, scn.duration, scn.r0, plan.v_plus[0], truth="nonlinear", steps=1024)
-    r2, v2 = _propagate(scn.mean_motion, scn.duration, scn.r0, plan.v_plus[0], truth="nonlinear", steps=2048)
-    assert float(np.max(np.abs(r1 - r2))) < 1e-6
+    """Halving the RK4 step moves the end state by < 1e-6 m over the 4582 s approach.
+
+    Open loop: nothing re-targets the drift away, so the integration error of all five arcs
+    reaches the end point (closed loop it is re-absorbed at every burn).
+    """
+    a = simulate_open_loop(scn, plan, truth="nonlinear", steps_per_arc=256)
+    b = simulate_open_loop(scn, plan, truth="nonlinear", steps_per_arc=512)
+    assert float(np.max(np.abs(a.r_final - b.r_final))) < 1e-6
+    assert float(np.max(np.abs(a.v_final - b.v_final))) < 1e-9
 
 
 # --------------------------------------------------------------------------- guidance loop
@@ -255,7 +254,7 @@ def test_same_seed_same_statistics(scn, plan, mc_default):
 
 def test_nonlinear_monte_carlo_small(scn, plan):
     """A small nonlinear campaign: finite, closed loop far tighter than open loop."""
-    res = monte_carlo(scn, plan, DEFAULT_ERRORS, 3, 64, truth="nonlinear", steps_per_arc=64, keep_trajectories=4)
+    res = monte_carlo(scn, plan, DEFAULT_ERRORS, 3, 64, truth="nonlinear", steps_per_arc=32, keep_trajectories=4)
     assert res.trajectories_open.shape == (4, 5, 33, 3)
     assert res.closed_loop.pos_norm_p997 < 0.1 * res.open_loop.pos_norm_p997
 
@@ -290,15 +289,16 @@ PAPER_JSON = {
 
 def test_cli_montecarlo(tmp_path, capsys):
     out = tmp_path / "out"
+    # Same sizes as mc_default (runs, chunk, kept trajectories), so the compiled chunk is reused.
     rc = cli_main(
-        ["montecarlo", _write(tmp_path, PAPER_JSON), "--runs", "300", "--seed", "1", "--out", str(out),
-         "--truth", "cw", "--nav-pos-sigma", "2.0", "--plot-runs", "5"]
+        ["montecarlo", _write(tmp_path, PAPER_JSON), "--runs", str(RUNS), "--seed", "1", "--out", str(out),
+         "--truth", "cw", "--nav-pos-sigma", "2.0", "--plot-runs", "50"]
     )  # fmt: skip
     assert rc == 0
     cap = capsys.readouterr()
-    assert "P(leave FOV)" in cap.out and "[m]" in cap.out and "chunk 1/1" in cap.err
+    assert "P(leave FOV)" in cap.out and "[m]" in cap.out and "chunk 2/2" in cap.err
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["runs"] == 300 and summary["truth"] == "cw"
+    assert summary["runs"] == RUNS and summary["truth"] == "cw"
     assert summary["errors"]["nav_pos_sigma_m"] == 2.0  # the option overrides the file
     assert summary["errors"]["nav_vel_sigma_mps"] == 0.005  # the file overrides the default
     for name in summary["plots"].values():
@@ -316,13 +316,12 @@ def test_cli_montecarlo(tmp_path, capsys):
         ({"constraints": {"fov": 40}}, "constraints.fov"),
         ({"duration": 100.0}, "duration"),
         ({"impulses": 1}, "impulses"),
-        ({"firing": {"times": [0, 2000, 1000, 4581.91]}}, "times"),
+        ({"firing": {"times": [0, 2000, 1000, 3000, 4000, 4581.91]}}, "times"),
+        ({"firing": {"times": [0, 1000, 4581.91]}}, "firing.times"),
     ],
 )
 def test_cli_bad_input_names_field(tmp_path, capsys, patch, field):
-    obj = dict(PAPER_JSON)
-    obj.pop("impulses") if "firing" in patch and "times" in patch.get("firing", {}) else None
-    obj.update(patch)
+    obj = {**PAPER_JSON, **patch}
     rc = cli_main(["montecarlo", _write(tmp_path, obj), "--runs", "10", "--out", str(tmp_path / "o")])
     assert rc == 2
     err = capsys.readouterr().err

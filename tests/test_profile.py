@@ -38,9 +38,7 @@ def test_linear_transfer_time():
     ref = RHO_T * math.log(RDT / RD0) / (RDT - RD0)
     assert float(g.linear_transfer_time(RD0, RDT, RHO_T)) == pytest.approx(ref, rel=1e-14)
     # Departure and near-equal rates (the log1p(x)/x -> 1 limit: constant speed).
-    assert float(g.linear_transfer_time(0.1, 10.0, RHO_T)) == pytest.approx(
-        RHO_T * math.log(100.0) / 9.9, rel=1e-14
-    )
+    assert float(g.linear_transfer_time(0.1, 10.0, RHO_T)) == pytest.approx(RHO_T * math.log(100.0) / 9.9, rel=1e-14)
     assert float(g.linear_transfer_time(2.0, 2.0 * (1 + 1e-10), 1000.0)) == pytest.approx(500.0, rel=1e-9)
 
 

@@ -21,7 +21,7 @@ def test_logmap_reproduces_table1_column():
     t = np.asarray(g.logmap_times(4581.91, 6, 8.6, 1.3))
     printed = g.TABLE1["logmap"]["times"]  # 0, 1408.8, 2548.34, 3389.33, 4045.95, 4581.91
     decimals = [2, 1, 2, 2, 2, 2]
-    for ti, pi, d in zip(t, printed, decimals):
+    for ti, pi, d in zip(t, printed, decimals, strict=True):
         assert abs(ti - pi) <= 0.5 * 10.0**-d, (ti, pi)
 
 
@@ -37,9 +37,12 @@ def test_logmap_broadcasts_over_a_grid():
     n = jnp.array([[0.8, 1.0, 1.3]])
     t = np.asarray(g.logmap_times(4581.91, 6, a, n))
     assert t.shape == (2, 3, 6)
+    s = np.linspace(0.0, 1.0, 6)
     for i in range(2):
         for j in range(3):
-            np.testing.assert_array_equal(t[i, j], np.asarray(g.logmap_times(4581.91, 6, float(a[i, 0]), float(n[0, j]))))
+            ai, nj = float(a[i, 0]), float(n[0, j])
+            ref = 4581.91 * np.log(1.0 + (ai - 1.0) * s**nj) / np.log(ai)
+            np.testing.assert_allclose(t[i, j], ref, rtol=1e-14, atol=1e-10)
 
 
 def _bound_by_hand(a, N):
@@ -66,7 +69,9 @@ def test_n_bound_matches_direct_ordering_check(N):
     a_grid = np.array([0.3, 0.7, 1.1, 1.5, 2.0, 4.0, 8.6, 10.0])
     n_grid = np.linspace(0.3, 3.0, 55)
     A, Nn = np.meshgrid(a_grid, n_grid, indexing="ij")
-    t = np.asarray(g.logmap_times(T, N, jnp.asarray(A), jnp.asarray(Nn)))[..., 1:-1]
+    s = np.linspace(0.0, 1.0, N)[1:-1]
+    # Mapped times by eq. 8 in numpy (test_logmap_formula ties the library to it).
+    t = T * np.log1p((A[..., None] - 1.0) * s ** Nn[..., None]) / np.log(A[..., None])
     lo, hi = (np.asarray(x) for x in g.logmap_n_bound(jnp.asarray(a_grid), N))
     margin = np.minimum(np.abs(Nn - lo[:, None]), np.abs(Nn - hi[:, None]))
     keep = margin > 1e-6  # grid points on a bound decide nothing

@@ -1,0 +1,159 @@
+"""Batch planning: one row out per row in, bad rows marked, good rows untouched, sharding."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import glideslope_jax as gs
+from glideslope_jax._batch_cli import plan_rows, sample_scenarios
+from glideslope_jax._cli import _plan_one
+
+jax.config.update("jax_enable_x64", True)
+
+TINY = gs.SolverConfig(
+    a_values=(2.0, 5.0, 8.6), n_values=(0.8, 1.3), refine_steps=5, optimize_steps=5, starts=2,
+    steps_per_arc=16, fov_samples=8,
+)  # fmt: skip
+
+PERIOD = 2 * np.pi / float(gs.mean_motion(400e3))
+
+
+def _good(i):
+    return gs.paper_approach(3000.0 + 5.0 * i)
+
+
+def _bad_rows():
+    good = gs.paper_approach()
+    nan = good._replace(r0=good.r0.at[1].set(jnp.nan))
+    short = good._replace(duration=jnp.asarray(500.0))  # below rho_T / rhodot_0 = 985 s
+    same = good._replace(rT=good.r0)
+    return {"invalid_input": [nan, same], "unreachable_duration": [short]}
+
+
+@pytest.fixture(scope="module")
+def evaluated():
+    """1,000 rows of the paper's approach at various T with equal spacing, and bad rows."""
+    scns = [_good(i) for i in range(1000)]
+    times = np.stack([np.asarray(gs.equal_times(s.duration, 6)) for s in scns])
+    bad = _bad_rows()
+    pos = {10: ("invalid_input", bad["invalid_input"][0]), 500: ("unreachable_duration", bad["unreachable_duration"][0]),
+           700: ("invalid_input", bad["invalid_input"][1])}  # fmt: skip
+    for i, (_, s) in pos.items():
+        scns[i] = s
+        times[i] = np.asarray(gs.equal_times(s.duration, 6))
+    # A singular arc: one gap of exactly one orbital period.
+    sing = gs.paper_approach(PERIOD + 1000.0)
+    scns[900] = sing
+    times[900] = np.array([0.0, 250.0, 500.0, 750.0, 1000.0, PERIOD + 1000.0])
+    pos[900] = ("singular_arc", sing)
+    plans = gs.evaluate_batch(gs.stack_scenarios(scns), times, chunk=256)
+    return scns, times, plans, pos
+
+
+def test_evaluate_batch_rows_match_single(evaluated):
+    scns, times, plans, pos = evaluated
+    assert plans.total_dv.shape == (1000,)
+    for i, (name, _) in pos.items():
+        assert gs.RESULTS(int(plans.result[i])).name == name, i
+    good = [i for i in range(1000) if i not in pos]
+    assert np.all(plans.result[good] == gs.RESULTS.ok)
+    for i in good[::97]:
+        p = gs.evaluate(scns[i], times[i])
+        np.testing.assert_allclose(plans.dv[i], np.asarray(p.dv), rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(plans.max_fov_deg[i], float(p.max_fov_deg), rtol=1e-10)
+
+
+def test_batch_cli_rows_equal_glideslope_plan():
+    """Rows with explicit firing through the batch path equal `glideslope plan` of each."""
+    rows = [
+        {"id": "eq", "r0": [10000, 0, 0], "v0": [-10, 0, 0], "rT": [150, 0, 0], "vT": [-0.1, 0, 0], "firing": "equal",
+         "constraints": {"fov_deg": 40, "min_gap": 100, "max_dv": 15}},
+        {"id": "lm", "r0": [10000, 0, 0], "v0": [-10, 0, 0], "rT": [150, 0, 0], "vT": [-0.1, 0, 0],
+         "duration": 6000, "firing": {"logmap": {"a": 2, "n": 1}}},
+        {"id": "bad", "r0": [10000, 0, 0], "v0": [-10, 0, 0], "rT": [150, 0, 0], "vT": [-0.1, 0, 0],
+         "duration": 500, "firing": "equal"},
+        {"id": "broken", "r0": [10000, 0], "v0": [-10, 0, 0], "rT": [150, 0, 0], "vT": [-0.1, 0, 0]},
+    ]  # fmt: skip
+    out = plan_rows(rows, progress=False)
+    assert [r["id"] for r in out] == ["eq", "lm", "bad", "broken"]
+    assert [r["status"] for r in out] == ["ok", "ok", "unreachable_duration", "invalid_input"]
+    assert "r0" in out[3]["error"]
+    for row, res in zip(rows[:2], out[:2]):
+        single = _plan_one(row)
+        np.testing.assert_allclose(res["dv"], single["dv"], rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(res["total_dv"], single["total_dv"], rtol=1e-10)
+
+
+@pytest.fixture(scope="module")
+def planned():
+    """A planned batch with bad rows in it, and the same batch with them replaced."""
+    good = [_good(i) for i in range(16)]
+    bad = _bad_rows()
+    mixed = list(good)
+    mixed[3] = bad["invalid_input"][0]
+    mixed[9] = bad["unreachable_duration"][0]
+    mixed[12] = bad["invalid_input"][1]
+    b_mixed = gs.plan_batch(gs.stack_scenarios(mixed), 6, config=TINY, chunk=8, progress=False)
+    b_clean = gs.plan_batch(gs.stack_scenarios(good), 6, config=TINY, chunk=8, progress=False)
+    return good, b_mixed, b_clean
+
+
+def test_bad_rows_get_status_and_leave_others_alone(planned):
+    _, b_mixed, b_clean = planned
+    names = [gs.RESULTS(int(s)).name for s in b_mixed.status]
+    assert names[3] == "invalid_input" and names[12] == "invalid_input"
+    assert names[9] == "unreachable_duration"
+    others = [i for i in range(16) if i not in (3, 9, 12)]
+    assert all(names[i] == "ok" for i in others)
+    for f in ("total_dv", "times", "dv"):
+        a, b = getattr(b_mixed.best, f)[others], getattr(b_clean.best, f)[others]
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
+
+
+def test_batch_stage_fuel_never_worse_than_grid(planned):
+    _, b, _ = planned
+    ok = b.status == gs.RESULTS.ok
+    best = b.best.total_dv[ok]
+    grid = b.stage_dv[ok, 1]
+    assert np.all(best <= np.where(np.isfinite(grid), grid, np.inf) + 1e-12)
+    assert np.all(b.best.feasible[ok])
+
+
+def test_sample_is_reproducible_and_reachable():
+    a, b = sample_scenarios(50, seed=3), sample_scenarios(50, seed=3)
+    assert a == b
+    assert len({r["impulses"] for r in sample_scenarios(300, seed=1)}) == 7
+    for r in a:
+        gs.Scenario.create(r["r0"], r["v0"], r["rT"], r["vT"], r["duration"])  # raises if unreachable
+
+
+def test_four_devices_equal_one_device():
+    """Evaluation sharded over 4 host devices equals the 1-device result."""
+    code = textwrap.dedent(
+        """
+        import json, sys, numpy as np, jax
+        jax.config.update("jax_enable_x64", True)
+        import glideslope_jax as gs
+        assert len(jax.devices()) == 4, jax.devices()
+        scns = [gs.paper_approach(3000.0 + 5.0 * i) for i in range(64)]
+        times = np.stack([np.asarray(gs.equal_times(s.duration, 6)) for s in scns])
+        p = gs.evaluate_batch(gs.stack_scenarios(scns), times, chunk=32)
+        print(json.dumps({"dv": p.total_dv.tolist(), "fov": p.max_fov_deg.tolist()}))
+        """
+    )
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    four = json.loads(out.stdout.strip().splitlines()[-1])
+    good = [_good(i) for i in range(64)]
+    t_good = np.stack([np.asarray(gs.equal_times(s.duration, 6)) for s in good])
+    one = gs.evaluate_batch(gs.stack_scenarios(good), t_good, chunk=32)
+    np.testing.assert_allclose(four["dv"], one.total_dv, rtol=1e-10)
+    np.testing.assert_allclose(four["fov"], one.max_fov_deg, rtol=1e-10)

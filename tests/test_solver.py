@@ -1,0 +1,419 @@
+"""The solver: the (a, n) grid (Table 1 case 2), the optax time optimisation (case 3) against an
+independent scipy SLSQP on the same model, departure and other cases, gradients, refinement
+guarantees, reproducibility and a free transfer time.
+
+Every plan is computed once per module (the pipeline compiles once per (N, config), and the
+scenario is a traced argument, so every N = 6 case shares one compilation).
+"""
+
+import functools
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from scipy.optimize import minimize  # noqa: E402
+
+import glideslope_jax as g  # noqa: E402
+from glideslope_jax._pipeline import STAGES, plan  # noqa: E402
+from glideslope_jax._plan import _evaluate  # noqa: E402
+from glideslope_jax._refine import optimize_times  # noqa: E402
+from glideslope_jax._results import RESULTS, GlideslopeError  # noqa: E402
+from glideslope_jax._search import PAPER_A, PAPER_N, grid_search  # noqa: E402
+
+T_PAPER = 4581.91
+FOV_DENSE_SAMPLES = 20000
+# Scenarios compared against SLSQP: (builder, N).
+CASES = {
+    "case3": (lambda: g.paper_approach(), 6),
+    "approach_T6000": (lambda: g.paper_approach(6000.0), 6),
+    "departure_T6000": (lambda: g.paper_departure(6000.0), 6),
+    "approach_N8": (lambda: g.paper_approach(), 8),
+}
+SLSQP_RANDOM_STARTS = 18
+SLSQP_SCALE = 1000.0  # SLSQP's variables are the interior times in units of 1000 s
+# SLSQP's constraints are met with these tiny margins, so that its converged points pass the
+# exact check of _evaluate (a point sitting on 20 deg to 1e-12 may come out 1e-12 above it).
+# Their cost in fuel is ~1e-8 m/s, far below the 1e-4 relative tolerance of the comparison.
+SLSQP_FOV_MARGIN_DEG = 1e-7
+SLSQP_GAP_MARGIN_S = 1e-7
+SLSQP_DV_MARGIN = 1e-9
+
+
+# --------------------------------------------------------------------------------------------
+# Module-level solves (each once)
+# --------------------------------------------------------------------------------------------
+
+
+@functools.cache
+def solved(case):
+    """(scenario, N, PlanResult) of plan(scn, N) with the default configuration and seed 0."""
+    build, N = CASES[case]
+    scn = build()
+    return scn, N, plan(scn, N)
+
+
+@pytest.fixture(scope="module")
+def scn():
+    return g.paper_approach()
+
+
+@pytest.fixture(scope="module")
+def grid(scn):
+    return grid_search(scn, 6)
+
+
+# --------------------------------------------------------------------------------------------
+# Independent test-only optimiser: scipy SLSQP on the same model, with jax derivatives
+# --------------------------------------------------------------------------------------------
+
+
+def _times_from_x(x, scn):
+    return jnp.concatenate([jnp.zeros(1, x.dtype), x * SLSQP_SCALE, scn.duration[None]])
+
+
+def _slsqp_objective(x, scn, beta):
+    return _evaluate(scn, _times_from_x(x, scn), beta, False, 64, 32).total_dv
+
+
+def _slsqp_constraints(x, scn, beta):
+    """Inequalities c(x) >= 0: per-arc FOV maximum, every impulse, every gap."""
+    times = _times_from_x(x, scn)
+    p = _evaluate(scn, times, beta, False, 64, 32)
+    lim = jnp.degrees(0.5 * scn.fov)
+    return jnp.concatenate(
+        [
+            lim - SLSQP_FOV_MARGIN_DEG - p.fov_arc_deg,
+            scn.max_dv - SLSQP_DV_MARGIN - p.dv_norm,
+            (jnp.diff(times) - scn.min_gap - SLSQP_GAP_MARGIN_S) / SLSQP_SCALE,
+        ]
+    )
+
+
+_obj_jit = jax.jit(_slsqp_objective)
+_obj_grad_jit = jax.jit(jax.grad(_slsqp_objective))
+_cons_jit = jax.jit(_slsqp_constraints)
+_cons_jac_jit = jax.jit(jax.jacfwd(_slsqp_constraints))
+_eval_jit = jax.jit(_evaluate, static_argnums=(3, 4, 5))
+
+
+def slsqp_starts(scn, N, grid_times, seed=0):
+    """The grid's best plan, equal spacing, and random starts: uniform on the simplex of gap
+    slacks (sorted uniform points), so every gap is above the minimum."""
+    T, tau = float(scn.duration), float(scn.min_gap)
+    starts = [np.asarray(grid_times)[1:-1], np.asarray(g.equal_times(T, N))[1:-1]]
+    rng = np.random.default_rng(seed)
+    for _ in range(SLSQP_RANDOM_STARTS):
+        w = rng.dirichlet(np.ones(N - 1))
+        gaps = tau + (T - (N - 1) * tau) * w
+        starts.append(np.cumsum(gaps)[:-1])
+    return starts
+
+
+def slsqp_best(scn, N, starts):
+    """Best total dv over the starts whose SLSQP result is exactly feasible per _evaluate."""
+    beta = g.scenario_beta(scn)
+    cons = {
+        "type": "ineq",
+        "fun": lambda x: np.asarray(_cons_jit(jnp.asarray(x), scn, beta)),
+        "jac": lambda x: np.asarray(_cons_jac_jit(jnp.asarray(x), scn, beta)),
+    }
+    best, best_times, n_feasible = np.inf, None, 0
+    for s in starts:
+        res = minimize(
+            lambda x: float(_obj_jit(jnp.asarray(x), scn, beta)),
+            np.asarray(s) / SLSQP_SCALE,
+            jac=lambda x: np.asarray(_obj_grad_jit(jnp.asarray(x), scn, beta)),
+            method="SLSQP",
+            constraints=[cons],
+            options={"maxiter": 300, "ftol": 1e-12},
+        )
+        p = _eval_jit(scn, _times_from_x(jnp.asarray(res.x), scn), beta, False, 64, 32)
+        if bool(p.feasible) and int(p.result) == RESULTS.ok:
+            n_feasible += 1
+            if float(p.total_dv) < best:
+                best, best_times = float(p.total_dv), np.asarray(p.times)
+    return best, best_times, n_feasible
+
+
+@functools.cache
+def slsqp_solved(case):
+    scn, N, r = solved(case)
+    return slsqp_best(scn, N, slsqp_starts(scn, N, r.grid.plan.times))
+
+
+# --------------------------------------------------------------------------------------------
+# Helpers
+# --------------------------------------------------------------------------------------------
+
+
+def dense_fov_deg(scn, p, samples=FOV_DENSE_SAMPLES):
+    """Largest line-of-sight angle to the axis on each arc, by dense sampling [deg].
+
+    Propagates each arc from the plan's impulse point and post-impulse velocity with the
+    closed-form CW position, and computes the angle here with numpy.
+    """
+    n = scn.mean_motion
+    times = np.asarray(p.times)
+    e = np.asarray(scn.axis)
+    out = []
+    for m in range(times.size - 1):
+        tau = np.linspace(0.0, times[m + 1] - times[m], samples)
+        r = np.asarray(g.cw_position(n, jnp.asarray(tau), p.positions[m], p.v_plus[m]))
+        # The arc must land on the next impulse point.
+        np.testing.assert_allclose(r[-1], np.asarray(p.positions[m + 1]), rtol=0, atol=1e-6)
+        ang = np.arctan2(np.linalg.norm(np.cross(r, e), axis=-1), r @ e)
+        out.append(np.degrees(ang.max()))
+    return np.asarray(out)
+
+
+def assert_constraints_exact(scn, p):
+    lim = float(np.degrees(0.5 * float(scn.fov)))
+    times = np.asarray(p.times)
+    assert int(p.result) == RESULTS.ok
+    assert bool(p.feasible) and bool(p.fov_ok) and bool(p.gap_ok) and bool(p.dv_ok)
+    assert float(p.max_fov_deg) <= lim
+    assert np.all(np.asarray(p.fov_arc_deg) <= lim)
+    assert times[0] == 0.0 and times[-1] == float(scn.duration)
+    assert np.all(np.diff(times) >= float(scn.min_gap))
+    assert np.all(np.asarray(p.dv_norm) <= float(scn.max_dv))
+    assert float(p.total_dv) == pytest.approx(float(np.sum(np.asarray(p.dv_norm))), rel=1e-13)
+    dense = dense_fov_deg(scn, p)
+    assert np.all(dense <= lim), dense
+    # The library's continuous maximum is never below the dense samples.
+    assert np.all(dense <= np.asarray(p.fov_arc_deg) + 1e-9), (dense, np.asarray(p.fov_arc_deg))
+
+
+# --------------------------------------------------------------------------------------------
+# 1. The paper's (a, n) grid: Table 1 case 2
+# --------------------------------------------------------------------------------------------
+
+
+def test_grid_paper_case2(grid):
+    assert float(grid.best_a) == pytest.approx(8.6, abs=1e-12)
+    assert float(grid.best_n) == pytest.approx(1.3, abs=1e-12)
+    assert abs(float(grid.best_fuel) - 18.4020) <= 1e-4
+    assert float(grid.best_fuel) == pytest.approx(18.40206, abs=1e-5)
+    assert bool(grid.found)
+    assert grid.fuel.shape == (PAPER_A.size, PAPER_N.size) == (90, 30)
+    np.testing.assert_allclose(np.asarray(grid.a), np.arange(11, 101) / 10.0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(grid.n), np.arange(1, 31) / 10.0, rtol=0, atol=1e-12)
+    # The returned plan is the best candidate's, evaluated exactly.
+    assert float(grid.plan.total_dv) == pytest.approx(float(grid.best_fuel), rel=1e-12)
+    assert_constraints_exact(g.paper_approach(), grid.plan)
+
+
+@pytest.mark.parametrize(("a", "n"), [(8.6, 1.3), (1.1, 0.1), (10.0, 3.0), (4.0, 2.4), (2.0, 1.0), (5.5, 0.7)])
+def test_grid_fuel_matches_direct_evaluation(scn, grid, a, n):
+    i = int(np.argmin(np.abs(np.asarray(grid.a) - a)))
+    j = int(np.argmin(np.abs(np.asarray(grid.n) - n)))
+    assert float(grid.a[i]) == pytest.approx(a) and float(grid.n[j]) == pytest.approx(n)
+    beta = g.scenario_beta(scn)
+    times = g.logmap_times(scn.duration, 6, grid.a[i], grid.n[j])
+    p = g.evaluate(scn, times, beta, throw=False)
+    if int(p.result) in (RESULTS.ok, RESULTS.infeasible_constraints):
+        assert float(grid.fuel[i, j]) == pytest.approx(float(p.total_dv), rel=1e-10)
+    else:
+        assert float(grid.fuel[i, j]) == np.inf
+    bound = bool(g.logmap_valid(grid.a[i], grid.n[j], 6, True))
+    assert bool(grid.within_bound[i, j]) == bound
+    assert bool(grid.feasible[i, j]) == (bool(p.feasible) and int(p.result) == RESULTS.ok and bound)
+
+
+def test_grid_never_selects_infeasible(grid):
+    fuel, feas = np.asarray(grid.fuel), np.asarray(grid.feasible)
+    assert feas.any() and not feas.all()
+    assert float(grid.best_fuel) == np.min(fuel[feas])
+    i, j = np.unravel_index(np.argmin(np.where(feas, fuel, np.inf)), fuel.shape)
+    assert feas[i, j]
+    assert float(grid.best_a) == float(grid.a[i]) and float(grid.best_n) == float(grid.n[j])
+    # The check is not vacuous: infeasible candidates with less fuel exist and were passed over.
+    assert np.any(fuel[~feas] < float(grid.best_fuel))
+
+
+# --------------------------------------------------------------------------------------------
+# 2. Case 3: direct optimisation of the firing times
+# --------------------------------------------------------------------------------------------
+
+
+def test_case3_fuel_and_exact_constraints():
+    scn, N, r = solved("case3")
+    best = r.best
+    assert STAGES[int(r.stage)] == "optimized"
+    assert int(r.result) == RESULTS.ok
+    assert float(best.total_dv) <= 17.62, float(best.total_dv)
+    assert float(best.total_dv) < g.TABLE1["optimized"]["total"]  # better than the paper's GA
+    assert_constraints_exact(scn, best)
+    assert float(best.max_fov_deg) <= 20.0
+    assert np.all(np.diff(np.asarray(best.times)) >= 100.0)
+    assert np.all(np.asarray(best.dv_norm) <= 15.0)
+    # The plan re-evaluates to itself through the public entry point (beta solved afresh).
+    again = g.evaluate(scn, best.times)
+    assert float(again.total_dv) == pytest.approx(float(best.total_dv), rel=1e-10)
+    assert bool(again.feasible)
+
+
+# --------------------------------------------------------------------------------------------
+# 3. Never worse than the grid, and within 0.01 % of SLSQP
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_optimized_never_worse_than_grid(case):
+    scn, N, r = solved(case)
+    assert int(r.result) == RESULTS.ok
+    assert bool(r.grid.found)
+    grid_fuel = float(r.grid.best_fuel)
+    assert float(r.optimized.plan.total_dv) <= grid_fuel
+    assert float(r.best.total_dv) <= grid_fuel
+    fuels = [float(r.equal.total_dv) if bool(r.equal.feasible) else np.inf, grid_fuel]
+    fuels += [float(r.refined.plan.total_dv), float(r.optimized.plan.total_dv)]
+    assert float(r.best.total_dv) == min(fuels)
+    assert_constraints_exact(scn, r.best)
+    assert_constraints_exact(scn, r.optimized.plan)
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_optimized_within_slsqp(case):
+    scn, N, r = solved(case)
+    ref, ref_times, n_feasible = slsqp_solved(case)
+    ours = float(r.best.total_dv)
+    assert n_feasible >= 5, n_feasible
+    assert np.isfinite(ref)
+    # SLSQP's best is itself a genuine plan of the model.
+    assert_constraints_exact(scn, _eval_jit(scn, jnp.asarray(ref_times), g.scenario_beta(scn), False, 64, 32))
+    assert ours <= ref * (1 + 1e-4), f"{case}: ours {ours:.7f} m/s vs SLSQP {ref:.7f} m/s ({ours / ref - 1:.2e})"
+
+
+# --------------------------------------------------------------------------------------------
+# 4. Gradients and histories are finite
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_gradients_and_histories_finite(case):
+    _, _, r = solved(case)
+    for stage, steps in ((r.refined, 300), (r.optimized, 600)):
+        assert bool(stage.grads_finite)
+        assert stage.history_fuel.shape == stage.history_penalty.shape == (steps,)
+        assert np.all(np.isfinite(np.asarray(stage.history_fuel)))
+        assert np.all(np.isfinite(np.asarray(stage.history_penalty)))
+        assert np.all(np.asarray(stage.history_penalty) >= 0)
+        assert int(stage.iterations) == steps
+        assert np.isfinite(float(stage.final_penalty))
+        assert np.all(np.isfinite(np.asarray(stage.params)))
+
+
+# --------------------------------------------------------------------------------------------
+# 5. Refinement never worse than its start; an infeasible start comes back
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_refinement_never_worse_than_start(case):
+    _, _, r = solved(case)
+    # The (a, n) refinement starts from the grid's best plan.
+    # (to rounding: the refinement maps (a, n) through exp(log(.))).
+    np.testing.assert_allclose(np.asarray(r.refined.start_plan.times), np.asarray(r.grid.plan.times), rtol=0, atol=1e-8)
+    assert float(r.refined.start_plan.total_dv) == pytest.approx(float(r.grid.best_fuel), rel=1e-10)
+    for stage in (r.refined, r.optimized):
+        assert bool(stage.start_plan.feasible)
+        assert bool(stage.plan.feasible)
+        assert float(stage.plan.total_dv) <= float(stage.start_plan.total_dv)
+        assert int(stage.result) == RESULTS.ok
+        assert isinstance(stage.stop_reason, str) and stage.stop_reason
+    assert bool(r.optimized.improved)
+    # The time optimisation starts from the refined plan (the better of the log-map stages).
+    np.testing.assert_allclose(
+        np.asarray(r.optimized.start_plan.times), np.asarray(r.refined.plan.times), rtol=0, atol=1e-8
+    )
+
+
+@pytest.fixture(scope="module")
+def impossible():
+    """The paper's approach with a 1 deg field of view: no plan meets it."""
+    scn = g.Scenario.create(
+        [10000.0, 0, 0], [-10.0, 0, 0], [150.0, 0, 0], [-0.1, 0, 0], T_PAPER, fov_deg=1.0, min_gap=100.0, max_dv=15.0
+    )
+    return scn, plan(scn, 6, throw=False)
+
+
+def test_infeasible_start_comes_back(impossible):
+    scn, r = impossible
+    assert not bool(r.grid.found)
+    assert float(r.grid.best_fuel) == np.inf
+    assert not bool(np.asarray(r.grid.feasible).any())
+    for stage in (r.refined, r.optimized):
+        assert int(stage.result) == RESULTS.infeasible_constraints
+        assert not bool(stage.improved)
+        assert not bool(stage.plan.feasible)
+        np.testing.assert_allclose(np.asarray(stage.plan.times), np.asarray(stage.start_plan.times), rtol=0, atol=1e-8)
+        assert float(stage.plan.total_dv) == pytest.approx(float(stage.start_plan.total_dv), rel=1e-10)
+        assert "start was returned" in stage.stop_reason
+        assert bool(stage.grads_finite)
+    # The (a, n) refinement started from the grid's (infeasible) best; the time optimisation
+    # from the equal plan, as neither log-map plan is feasible.
+    np.testing.assert_allclose(np.asarray(r.refined.start_plan.times), np.asarray(r.grid.plan.times), rtol=0, atol=1e-8)
+    np.testing.assert_allclose(np.asarray(r.optimized.start_plan.times), np.asarray(r.equal.times), rtol=0, atol=1e-8)
+    assert int(r.result) == RESULTS.infeasible_constraints
+    assert not bool(r.best.feasible)
+
+
+def test_infeasible_raises_with_throw(impossible):
+    scn, _ = impossible
+    with pytest.raises(GlideslopeError, match="infeasible_constraints"):
+        plan(scn, 6)
+
+
+# --------------------------------------------------------------------------------------------
+# 6. Reproducibility
+# --------------------------------------------------------------------------------------------
+
+
+def test_same_seed_identical():
+    scn, N, r = solved("case3")
+    again = plan(scn, N, seed=0)
+    leaves_a, tree_a = jax.tree_util.tree_flatten(r)
+    leaves_b, tree_b = jax.tree_util.tree_flatten(again)
+    assert tree_a == tree_b
+    for x, y in zip(leaves_a, leaves_b, strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert r.optimized.stop_reason == again.optimized.stop_reason
+    assert isinstance(r.optimized.stop_reason, str)
+    assert isinstance(r.refined.stop_reason, str)
+
+
+def test_other_seed_still_valid():
+    scn, N, r = solved("case3")
+    other = plan(scn, N, seed=1)
+    assert int(other.result) == RESULTS.ok
+    assert float(other.best.total_dv) <= float(other.grid.best_fuel)
+    assert_constraints_exact(scn, other.best)
+
+
+# --------------------------------------------------------------------------------------------
+# 7. Free transfer time
+# --------------------------------------------------------------------------------------------
+
+
+def test_free_duration_not_worse_than_fixed():
+    scn, N, r = solved("case3")
+    fixed = r.optimized.plan
+    free = optimize_times(scn, fixed.times, starts=4, steps=300, duration_bounds=(4000.0, 6000.0), time_weight=0.0)
+    assert int(free.result) == RESULTS.ok
+    assert bool(free.grads_finite)
+    assert np.all(np.isfinite(np.asarray(free.history_fuel)))
+    assert np.all(np.isfinite(np.asarray(free.history_penalty)))
+    T = float(free.params[-1])
+    assert 4000.0 <= T <= 6000.0
+    assert float(free.plan.times[-1]) == pytest.approx(T, rel=1e-12)
+    assert float(free.plan.total_dv) <= float(fixed.total_dv) * (1 + 1e-12)
+    # The plan is exactly feasible for the scenario with its own duration.
+    scn_T = scn._replace(duration=jnp.asarray(float(free.plan.times[-1])))
+    assert_constraints_exact(scn_T, free.plan)
+    again = g.evaluate(scn_T, free.plan.times)
+    assert float(again.total_dv) == pytest.approx(float(free.plan.total_dv), rel=1e-9)
+    assert isinstance(free.stop_reason, str)
