@@ -93,10 +93,13 @@ def _slsqp_constraints(x, scn, beta):
     )
 
 
-_obj_jit = jax.jit(_slsqp_objective)
-_obj_grad_jit = jax.jit(jax.grad(_slsqp_objective))
-_cons_jit = jax.jit(_slsqp_constraints)
-_cons_jac_jit = jax.jit(jax.jacfwd(_slsqp_constraints))
+@jax.jit
+def _slsqp_derivatives(x, scn, beta):
+    """Objective, its gradient, the constraints and their Jacobian, in one compilation per N."""
+    f, df = jax.value_and_grad(_slsqp_objective)(x, scn, beta)
+    return f, df, _slsqp_constraints(x, scn, beta), jax.jacfwd(_slsqp_constraints)(x, scn, beta)
+
+
 _eval_jit = jax.jit(_evaluate, static_argnums=(3, 4, 5))
 
 
@@ -116,17 +119,22 @@ def slsqp_starts(scn, N, grid_times, seed=0):
 def slsqp_best(scn, N, starts):
     """Best total dv over the starts whose SLSQP result is exactly feasible per _evaluate."""
     beta = g.scenario_beta(scn)
-    cons = {
-        "type": "ineq",
-        "fun": lambda x: np.asarray(_cons_jit(jnp.asarray(x), scn, beta)),
-        "jac": lambda x: np.asarray(_cons_jac_jit(jnp.asarray(x), scn, beta)),
-    }
+    memo = {}
+
+    def at(x, k):
+        key = np.asarray(x, dtype=float).tobytes()
+        if key not in memo:
+            memo.clear()
+            memo[key] = [np.asarray(v) for v in _slsqp_derivatives(jnp.asarray(x), scn, beta)]
+        return memo[key][k]
+
+    cons = {"type": "ineq", "fun": lambda x: at(x, 2), "jac": lambda x: at(x, 3)}
     best, best_times, n_feasible = np.inf, None, 0
     for s in starts:
         res = minimize(
-            lambda x: float(_obj_jit(jnp.asarray(x), scn, beta)),
+            lambda x: float(at(x, 0)),
             np.asarray(s) / SLSQP_SCALE,
-            jac=lambda x: np.asarray(_obj_grad_jit(jnp.asarray(x), scn, beta)),
+            jac=lambda x: at(x, 1),
             method="SLSQP",
             constraints=[cons],
             options={"maxiter": 300, "ftol": 1e-12},
