@@ -1,0 +1,187 @@
+"""Grid evaluation throughput: log-mapping candidates per second, JAX (jit + vmap) against NumPy.
+
+The same candidates (the paper's (a, n) grid, and a 4x finer one) are evaluated three ways:
+
+* ``jax grid``: ``glideslope_jax._search._grid_jit``, the library's grid search (vmapped
+  evaluation in chunks, plus the feasibility mask, the argmin and the best plan);
+* ``jax vmap``: ``jax.jit(jax.vmap(_evaluate))`` over the candidates' firing times;
+* ``numpy``: ``benchmarks/numpy_model.py``'s vectorised ``evaluate`` on the same times.
+
+All three use the same RK4 steps per arc and field-of-view samples per arc. The JAX
+evaluation also refines each arc's field-of-view maximum by 30 golden-section steps (the
+NumPy model keeps the best sample), so JAX does strictly more work per candidate. Compile
+time is kept apart (the first call); run times are the best of several repeats with
+``block_until_ready``. Run: ``python benchmarks/bench_grid.py`` (about a minute).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy_model as nm  # noqa: E402
+
+import glideslope_jax as gs  # noqa: E402
+from glideslope_jax._plan import _evaluate  # noqa: E402
+from glideslope_jax._search import PAPER_A, PAPER_N, _grid_jit  # noqa: E402
+
+RESULTS_DIR = Path(__file__).resolve().parent / "results"
+N_IMPULSES = 6
+
+
+def machine_info() -> dict:
+    """CPU model, cores, devices, versions and load: what a timing needs to be read."""
+    cpu = platform.processor() or "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import scipy
+
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "cores_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "load_avg_1_5_15": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "jax_devices": [str(d) for d in jax.devices()],
+        "jax": jax.__version__,
+        "jaxlib": getattr(__import__("jaxlib"), "__version__", "?"),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+    }
+
+
+def best_of(fn, repeats):
+    """Best wall time [s] of ``repeats`` calls (results blocked on), and the last result."""
+    best, out = np.inf, None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = jax.block_until_ready(fn())
+        best = min(best, time.perf_counter() - t)
+    return best, out
+
+
+def timed_first(fn):
+    t, c = time.perf_counter(), time.process_time()
+    out = jax.block_until_ready(fn())
+    return time.perf_counter() - t, time.process_time() - c, out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--steps-per-arc", type=int, default=64)
+    p.add_argument("--fov-samples", type=int, default=32)
+    p.add_argument("--refine", type=int, nargs="+", default=[1, 2], help="grid refinements: 1 = the paper's grid")
+    p.add_argument("--out", default=str(RESULTS_DIR / "bench_grid.json"))
+    args = p.parse_args(argv)
+    spa, fs = args.steps_per_arc, args.fov_samples
+
+    scn = gs.paper_approach()
+    beta = gs.scenario_beta(scn)
+    T = float(scn.duration)
+    sc = nm.paper_approach()
+    beta_np = nm.scenario_beta(sc)
+
+    @jax.jit
+    def vmapped(scn, beta, times):
+        # What a grid needs of each candidate (and what the NumPy model returns): impulse sizes,
+        # fuel, the field-of-view maximum and the constraint verdict.
+        p = jax.vmap(lambda t: _evaluate(scn, t, beta, False, spa, fs))(times)
+        return {"dv_norm": p.dv_norm, "total_dv": p.total_dv, "max_fov_deg": p.max_fov_deg, "feasible": p.feasible}
+
+    rows = []
+    for k in args.refine:
+        a = np.round(np.linspace(PAPER_A[0], PAPER_A[-1], k * (PAPER_A.size - 1) + 1), 10)
+        n = np.round(np.linspace(PAPER_N[0], PAPER_N[-1], k * (PAPER_N.size - 1) + 1), 10)
+        aa, nn = np.meshgrid(a, n, indexing="ij")
+        C = aa.size
+        times_np = nm.logmap_times(aa.ravel(), nn.ravel(), T, N_IMPULSES)
+        times_j = jnp.asarray(times_np)
+        a_j, n_j = jnp.asarray(a), jnp.asarray(n)
+        print(f"\n{a.size} x {n.size} = {C} candidates, {spa} RK4 steps and {fs} FOV samples per arc", flush=True)
+
+        grid_fn = functools.partial(_grid_jit, scn, beta, a_j, n_j, N_IMPULSES, True, 4096, spa, fs)
+        vmap_fn = functools.partial(vmapped, scn, beta, times_j)
+        np_fn = functools.partial(
+            nm.evaluate, sc["r0"], sc["v0"], sc["rT"], sc["vT"], sc["n"], times_np, beta_np,
+            steps_per_arc=spa, fov_samples=fs,
+        )  # fmt: skip
+
+        c_grid, cpu_grid, g = timed_first(grid_fn)
+        t_grid, g = best_of(grid_fn, args.repeats)
+        c_vmap, cpu_vmap, _ = timed_first(vmap_fn)
+        t_vmap, pv = best_of(vmap_fn, args.repeats)
+        t_np, r_np = best_of(np_fn, args.repeats)
+
+        fuel_j = np.asarray(pv["total_dv"])
+        dfuel = float(np.max(np.abs(fuel_j - r_np["total_dv"])))
+        dfov = np.asarray(pv["max_fov_deg"]) - r_np["max_fov_deg"]
+        grid_vs_vmap = float(np.nanmax(np.abs(np.asarray(g.fuel).ravel() - fuel_j)))
+        row = {
+            "grid": f"{a.size}x{n.size}",
+            "candidates": C,
+            "steps_per_arc": spa,
+            "fov_samples": fs,
+            "jax_grid_compile_s": c_grid,
+            "jax_grid_compile_cpu_s": cpu_grid,
+            "jax_grid_run_s": t_grid,
+            "jax_vmap_compile_s": c_vmap,
+            "jax_vmap_compile_cpu_s": cpu_vmap,
+            "jax_vmap_run_s": t_vmap,
+            "numpy_run_s": t_np,
+            "jax_grid_cands_per_s": C / t_grid,
+            "jax_vmap_cands_per_s": C / t_vmap,
+            "numpy_cands_per_s": C / t_np,
+            "speedup_grid_vs_numpy": t_np / t_grid,
+            "speedup_vmap_vs_numpy": t_np / t_vmap,
+            "max_abs_fuel_diff_jax_numpy_mps": dfuel,
+            "fov_refined_minus_sampled_deg": {"min": float(np.min(dfov)), "max": float(np.max(dfov))},
+            "max_abs_fuel_diff_grid_vs_vmap_mps": grid_vs_vmap,
+            "grid_best": {"a": float(g.best_a), "n": float(g.best_n), "fuel_mps": float(g.best_fuel)},
+        }
+        rows.append(row)
+        print(f"  compile (first call): jax grid {c_grid:.2f} s ({cpu_grid:.2f} s CPU), "
+              f"jax vmap {c_vmap:.2f} s ({cpu_vmap:.2f} s CPU)")  # fmt: skip
+        print(f"  {'method':<10} {'run [s]':>10} {'cand/s':>12} {'vs numpy':>9}")
+        for name, t in (("jax grid", t_grid), ("jax vmap", t_vmap), ("numpy", t_np)):
+            print(f"  {name:<10} {t:10.4f} {C / t:12.0f} {t_np / t:8.2f}x")
+        print(f"  max |fuel jax - fuel numpy| = {dfuel:.2e} m/s; refined - sampled FOV max in "
+              f"[{np.min(dfov):.2e}, {np.max(dfov):.2e}] deg; grid best a = {float(g.best_a):.3f}, "
+              f"n = {float(g.best_n):.3f}, {float(g.best_fuel):.6f} m/s")  # fmt: skip
+
+    out = {
+        "benchmark": "grid",
+        "description": "log-mapping grid evaluation throughput on the paper approach case, N = 6",
+        "dtype": "float64",
+        "repeats": args.repeats,
+        "machine": machine_info(),
+        "rows": rows,
+    }
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=2))
+    print(f"\nwrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

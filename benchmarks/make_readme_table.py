@@ -1,0 +1,137 @@
+"""Print Markdown tables of the benchmark results in benchmarks/results/*.json (for the README).
+
+Reads the files written by ``bench_grid.py``, ``bench_case3.py`` and ``bench_compile.py``
+(other JSON files there are listed on stderr and skipped). Run:
+``python benchmarks/make_readme_table.py [RESULTS_DIR]``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+RESULTS_DIR = Path(__file__).resolve().parent / "results"
+
+
+def _f(x, fmt="{:.3g}"):
+    return "-" if x is None else fmt.format(x)
+
+
+def _table(header, rows):
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def machine_line(m):
+    load = m.get("load_avg_1_5_15")
+    load_s = f", load average {load[0]:.1f} during the run" if load else ""
+    return (f"_{m.get('cpu', '?')}, {m.get('cores_usable', m.get('cores', '?'))} cores, "
+            f"{', '.join(m.get('jax_devices', []))}; jax {m.get('jax', '?')}, numpy {m.get('numpy', '?')}, "
+            f"scipy {m.get('scipy', '?')}{load_s}._")  # fmt: skip
+
+
+def grid_table(d):
+    rows = []
+    for r in d["rows"]:
+        rows.append([
+            f"{r['grid']} ({r['candidates']})",
+            f"{r['jax_grid_cands_per_s']:,.0f}",
+            f"{r['jax_vmap_cands_per_s']:,.0f}",
+            f"{r['numpy_cands_per_s']:,.0f}",
+            f"{r['speedup_grid_vs_numpy']:.2f}x",
+            f"{r['jax_grid_compile_s']:.1f}",
+            f"{r['max_abs_fuel_diff_jax_numpy_mps']:.1e}",
+        ])  # fmt: skip
+    r0 = d["rows"][0]
+    head = (f"**Grid evaluation throughput** ({d['dtype']}, {r0['steps_per_arc']} RK4 steps and "
+            f"{r0['fov_samples']} FOV samples per arc, best of {d['repeats']}; JAX also refines each arc's FOV "
+            "maximum, NumPy keeps the best sample)")  # fmt: skip
+    return "\n".join([head, "", _table(
+        ["grid (candidates)", "JAX grid_search [cand/s]", "JAX jit+vmap evaluate [cand/s]", "NumPy [cand/s]",
+         "JAX grid / NumPy", "JAX compile [s]", "max fuel diff [m/s]"], rows), "", machine_line(d["machine"])])  # fmt: skip
+
+
+def case3_table(d):
+    rows = []
+    for r in d["rows"]:
+        ex = r.get("exact") or {}
+        rows.append([
+            r["method"],
+            _f(r.get("time_to_target_s"), "{:.2f}"),
+            _f(r.get("time_to_tight_target_s"), "{:.2f}"),
+            _f(ex.get("fuel_mps"), "{:.4f}"),
+            _f(ex.get("max_fov_deg"), "{:.4f}"),
+            "yes" if ex.get("feasible") else "no",
+            _f(r.get("optimize_compile_s"), "{:.1f}") if "optimize_compile_s" in r else "-",
+        ])  # fmt: skip
+    head = (
+        f"**Table 1 case 3** (time to a feasible plan of {d['target_mps']} m/s or better; the paper's GA gave "
+        f"{d['paper_mps']} m/s; feasibility by the exact continuous FOV check; times exclude compilation)"
+    )
+    return "\n".join([head, "", _table(
+        ["method", f"to {d['target_mps']} m/s [s]", f"to {d.get('tight_target_mps', '-')} m/s [s]",
+         "final fuel [m/s]", "exact max FOV [deg]", "feasible", "compile [s]"], rows), "",
+        machine_line(d["machine"])])  # fmt: skip
+
+
+def compile_table(d):
+    parts = []
+    if d.get("rows"):
+        rows = [[r["entry_point"], f"{r['trace_lower_s']:.2f}", f"{r['compile_s']:.2f}",
+                 f"{r['trace_lower_cpu_s'] + r['compile_cpu_s']:.2f}", f"{r['run_s']:.4f}"] for r in d["rows"]]  # fmt: skip
+        parts += ["**Compile time of the jitted entry points** (float64, default static settings)", "",
+                  _table(["entry point", "trace + lower [s]", "XLA compile [s]", "CPU total [s]", "run [s]"], rows),
+                  ""]  # fmt: skip
+    p = d.get("precision")
+    if p:
+        a, b, c = p["float64"], p["float32"], p["float32_vs_float64"]
+        rows = [
+            ["evaluate, first call [s]", f"{a['evaluate_first_call_s']:.2f}", f"{b['evaluate_first_call_s']:.2f}"],
+            ["evaluate, run [s]", f"{a['evaluate_run_s']:.4f}", f"{b['evaluate_run_s']:.4f}"],
+            ["grid 90 x 30, first call [s]", f"{a['grid_first_call_s']:.2f}", f"{b['grid_first_call_s']:.2f}"],
+            ["grid 90 x 30, run [s]", f"{a['grid_run_s']:.4f}", f"{b['grid_run_s']:.4f}"],
+            ["Table 1 totals, largest error [m/s]", "0",
+             f"{max(e['total_dv_abs_err_mps'] for e in c['table1'].values()):.1e}"],
+            ["Table 1 max FOV, largest error [deg]", "0",
+             f"{max(e['max_fov_abs_err_deg'] for e in c['table1'].values()):.1e}"],
+            ["grid fuel, largest error [m/s]", "0", f"{c['grid_fuel_max_abs_err_mps']:.1e}"],
+            ["grid feasible verdicts differing", "0", f"{c['grid_feasible_mismatches']}"],
+            ["grid best (a, n) [-]", f"({c['grid_best_64'][0]:.1f}, {c['grid_best_64'][1]:.1f})",
+             f"({c['grid_best_32'][0]:.1f}, {c['grid_best_32'][1]:.1f})"],
+        ]  # fmt: skip
+        parts += ["**float64 against float32** (each in a fresh process; errors against float64)", "",
+                  _table(["", "float64", "float32"], rows), ""]  # fmt: skip
+    parts.append(machine_line(d["machine"]))
+    return "\n".join(parts)
+
+
+MAKERS = {"grid": grid_table, "case3": case3_table, "compile": compile_table}
+ORDER = ("grid", "case3", "compile")
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    folder = Path(argv[0]) if argv else RESULTS_DIR
+    found = {}
+    for path in sorted(folder.glob("*.json")):
+        try:
+            d = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            print(f"skipped {path.name}: {e}", file=sys.stderr)
+            continue
+        kind = d.get("benchmark") if isinstance(d, dict) else None
+        if kind not in MAKERS:
+            print(f"skipped {path.name}: not a bench_grid/bench_case3/bench_compile result", file=sys.stderr)
+            continue
+        found[kind] = d
+    if not found:
+        print(f"no benchmark results in {folder}", file=sys.stderr)
+        return 1
+    print("\n\n".join(MAKERS[k](found[k]) for k in ORDER if k in found))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
