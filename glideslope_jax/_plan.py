@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import jax
@@ -10,12 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ._cw import cw_position, cw_target
+from ._cw import cw_position, cw_position_samples, cw_target
 from ._profile import beta_residual, reachable, sigma_along, solve_beta
 from ._results import RESULTS, GlideslopeError, code_from_flags
 from ._scenario import Scenario, check_reachable, input_flags, line
-
-_GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
 class Plan(NamedTuple):
@@ -94,49 +91,70 @@ def los_angle(r, axis):
     return jnp.arctan2(safe_norm(jnp.cross(r, axis)), jnp.sum(r * axis, axis=-1))
 
 
-def arc_fov_max(n, dts, r_start, v_plus, axis, samples, refine_iters=30):
+def _cos_to_axis(r, axis):
+    # cos of the line-of-sight angle: the angle is largest where this is smallest. A sqrt and
+    # a divide, where atan2 in float64 costs an order of magnitude more on a CPU.
+    nr = safe_norm(r)
+    return jnp.where(nr > 0, jnp.sum(r * axis, axis=-1) / jnp.where(nr > 0, nr, 1.0), 1.0)
+
+
+def _parabola_vertex(x0, x1, x2, f0, f1, f2):
+    """Abscissa of the vertex of the parabola through three points (x1 if they are collinear)."""
+    d10, d12 = x1 - x0, x1 - x2
+    num = d10**2 * (f1 - f2) - d12**2 * (f1 - f0)
+    den = d10 * (f1 - f2) - d12 * (f1 - f0)
+    ok = jnp.abs(den) > 0
+    return jnp.where(ok, x1 - 0.5 * num / jnp.where(ok, den, 1.0), x1)
+
+
+def arc_fov_max(n, dts, r_start, v_plus, axis, samples, refine_iters=2, r_end=None):
     """Largest line-of-sight angle on each coasting arc, continuous in time [rad].
 
-    Samples each arc at ``samples`` equal steps (both ends included), then refines around the
-    best sample by golden-section search on the CW trajectory. The refined location is held
-    fixed for differentiation (envelope theorem: d max / d theta = d angle / d theta there).
+    Samples each arc at ``samples`` equal steps (both ends included) and then refines around
+    the best sample by successive parabolic interpolation on the CW trajectory (each pass
+    shrinks the bracket four-fold), all on cos(angle) so that only the final value needs an
+    atan2. The refined time is held fixed for differentiation (envelope theorem: d max /
+    d theta is d angle / d theta there).
 
     Args:
         n: () mean motion. dts: (M,) arc durations [s]. r_start, v_plus: (M, 3) state at each
-        arc's start. axis: (3,). samples, refine_iters: static sizes.
+        arc's start. axis: (3,). samples, refine_iters: static sizes. r_end: (M, 3) the
+        arcs' end points if known (else propagated).
 
     Returns:
-        (M,) max angle [rad], and (M, samples) the sampled angles (for smooth maxima).
+        (M,) max angle [rad], and (M, samples) the sampled angles [rad] (computed only if a
+        caller uses them).
     """
-    frac = jnp.linspace(0.0, 1.0, samples, dtype=dts.dtype)
-    tau = dts[:, None] * frac
-    theta = los_angle(cw_position(n, tau, r_start[:, None, :], v_plus[:, None, :]), axis)
-    j = jnp.argmax(theta, axis=1)
-    h = lax.stop_gradient(dts) / (samples - 1)
-    lo = jnp.maximum(j - 1, 0) * h
-    hi = jnp.minimum(j + 1, samples - 1) * h
-    rs, vs = lax.stop_gradient(r_start), lax.stop_gradient(v_plus)
+    r = cw_position_samples(n, dts, samples, r_start, v_plus)
+    cos = _cos_to_axis(r, axis)
+    j = jnp.clip(jnp.argmin(cos, axis=1), 1, samples - 2)
+    dt = lax.stop_gradient(dts)
+    h = dt / (samples - 1)
+    rs, vs, ns = lax.stop_gradient(r_start), lax.stop_gradient(v_plus), lax.stop_gradient(n)
 
-    def ang(t):
-        return los_angle(cw_position(n, t, rs, vs), axis)
+    def c_at(t):
+        return _cos_to_axis(cw_position(ns, t, rs, vs), axis)
 
-    def body(_, st):
-        lo, hi, c, d, fc, fd = st
-        left = fc > fd  # the maximum lies in [lo, d]
-        lo, hi = jnp.where(left, lo, c), jnp.where(left, d, hi)
-        x = jnp.where(left, hi - _GOLDEN * (hi - lo), lo + _GOLDEN * (hi - lo))
-        fx = ang(x)
-        c, d, fc, fd = (
-            jnp.where(left, x, d), jnp.where(left, c, x), jnp.where(left, fx, fd), jnp.where(left, fc, fx)
-        )  # fmt: skip
-        return lo, hi, c, d, fc, fd
-
-    c = hi - _GOLDEN * (hi - lo)
-    d = lo + _GOLDEN * (hi - lo)
-    lo, hi, c, d, fc, fd = lax.fori_loop(0, refine_iters, body, (lo, hi, c, d, ang(c), ang(d)))
-    t_star = lax.stop_gradient(jnp.where(fc > fd, c, d))
-    refined = los_angle(cw_position(n, t_star, r_start, v_plus), axis)
-    return jnp.maximum(jnp.max(theta, axis=1), refined), theta
+    take = lambda k: jnp.take_along_axis(lax.stop_gradient(cos), k[:, None], axis=1)[:, 0]  # noqa: E731
+    x0, x1, x2 = (j - 1) * h, j * h, (j + 1) * h
+    c1 = take(j)
+    best = jnp.clip(_parabola_vertex(x0, x1, x2, take(j - 1), c1, take(j + 1)), x0, x2)
+    c_best = c_at(best)
+    # Keep the sample if the first vertex is no better (a kink, or an end maximum).
+    best, c_best = jnp.where(c_best <= c1, best, x1), jnp.minimum(c_best, c1)
+    width = h
+    for _ in range(refine_iters):
+        width = 0.25 * width
+        lo, hi = jnp.maximum(best - width, 0.0), jnp.minimum(best + width, dt)
+        new = jnp.clip(_parabola_vertex(lo, best, hi, c_at(lo), c_best, c_at(hi)), lo, hi)
+        c_new = c_at(new)
+        best, c_best = jnp.where(c_new <= c_best, new, best), jnp.minimum(c_new, c_best)
+    if r_end is None:
+        r_end = cw_position(n, dts, r_start, v_plus)
+    r_best = cw_position(n, lax.stop_gradient(best), r_start, v_plus)
+    # The arc's ends are candidates too: the largest angle is often where an arc starts.
+    ang = los_angle(jnp.stack([r_best, r_start, r_end], axis=1), axis)
+    return jnp.max(ang, axis=1), los_angle(r, axis)
 
 
 def evaluate_with_samples(scn: Scenario, times, beta, check_root, steps_per_arc, fov_samples):
@@ -162,7 +180,7 @@ def evaluate_with_samples(scn: Scenario, times, beta, check_root, steps_per_arc,
     v_plus = jnp.concatenate([vp_arc, scn.vT[None]])
     dv = v_plus - v_minus
     dv_norm = safe_norm(dv)
-    fov_arc, theta = arc_fov_max(n, dts, pos[:-1], vp_arc, scn.axis, fov_samples)
+    fov_arc, theta = arc_fov_max(n, dts, pos[:-1], vp_arc, scn.axis, fov_samples, r_end=pos[1:])
     max_fov = jnp.max(fov_arc)
     min_gap = jnp.min(dts)
     largest = jnp.max(dv_norm)

@@ -34,15 +34,16 @@ def smooth_max(x, sharpness, axis=None):
     return jnp.squeeze(m, axis) + jnp.log(jnp.sum(jnp.exp(sharpness * (x - m)), axis=axis)) / sharpness
 
 
-def constraint_penalty(scn: Scenario, plan: Plan, theta, sharpness=FOV_SHARPNESS[1]):
+def constraint_penalty(scn: Scenario, plan: Plan, sharpness=FOV_SHARPNESS[1]):
     """Smooth penalty of the three constraints (MODEL.md section 6), zero inside them.
 
-    Squared hinge of: the log-sum-exp maximum of the field-of-view angle over every arc sample
-    and refined arc maximum [deg], each impulse above max_dv [m/s], and each gap below
-    min_gap [per 100 s]. The log-sum-exp bounds the true maximum from above, so a zero
-    penalty leaves a small margin on the field of view rather than a violation.
+    Squared hinge of: the log-sum-exp maximum over the arcs of each arc's refined
+    field-of-view maximum [deg] (each is smooth in the plan by the envelope theorem; the
+    log-sum-exp smooths the switch between arcs), each impulse above max_dv [m/s], and each
+    gap below min_gap [per 100 s]. The log-sum-exp bounds the true maximum from above, so a
+    zero penalty leaves a small margin on the field of view rather than a violation.
     """
-    ang = jnp.concatenate([jnp.degrees(theta).ravel(), plan.fov_arc_deg])
+    ang = plan.fov_arc_deg
     lim = jnp.degrees(0.5 * scn.fov)
     p_fov = jax.nn.relu(smooth_max(ang, sharpness) - lim) ** 2
     p_dv = jnp.sum(jax.nn.relu(plan.dv_norm - scn.max_dv) ** 2)
@@ -163,8 +164,8 @@ def _refine_logmap_core(scn, beta, a0, n0, N, enforce_bounds, steps, lr, steps_p
 
     def evaluate_an(p, sharp=FOV_SHARPNESS[1]):
         a, n = _logmap_from_params(p)
-        plan, theta = evaluate_with_samples(scn, logmap_times(T, N, a, n), beta, False, steps_per_arc, fov_samples)
-        pen = constraint_penalty(scn, plan, theta, sharp)
+        plan, _ = evaluate_with_samples(scn, logmap_times(T, N, a, n), beta, False, steps_per_arc, fov_samples)
+        pen = constraint_penalty(scn, plan, sharp)
         feasible = plan.feasible & ((plan.result == RESULTS.ok) | (plan.result == RESULTS.infeasible_constraints))
         if enforce_bounds and N >= 3:
             lo, hi = logmap_n_bound(a, N)
@@ -296,8 +297,8 @@ def _optimize_core(
 
     def evaluate_p(p, sharp=FOV_SHARPNESS[1]):
         times, beta, T = unpack(p)
-        plan, theta = evaluate_with_samples(scn, times, beta, free_T, steps_per_arc, fov_samples)
-        pen = constraint_penalty(scn, plan, theta, sharp)
+        plan, _ = evaluate_with_samples(scn, times, beta, free_T, steps_per_arc, fov_samples)
+        pen = constraint_penalty(scn, plan, sharp)
         feasible = plan.feasible & (plan.result == RESULTS.ok)
         return plan, pen, feasible, T
 
