@@ -36,7 +36,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import glideslope_jax as gs  # noqa: E402
-from glideslope_jax._pipeline import SolverConfig, _plan_jit  # noqa: E402
+from glideslope_jax._pipeline import SolverConfig, _plan_pair_jit  # noqa: E402
 from glideslope_jax._plan import _evaluate_jit  # noqa: E402
 from glideslope_jax._profile import _solve_beta_jit  # noqa: E402
 from glideslope_jax._refine import _optimize_jit, _refine_logmap_jit  # noqa: E402
@@ -77,7 +77,7 @@ def entry_points():
         ("refine_logmap", _refine_logmap_jit, (scn, beta, a0, n0, 6, True, 300, 0.02, 64, 32), (scn, beta, a0, n0)),
         ("optimize_times", _optimize_jit, (scn, beta, times0, key, 6, 8, 600, 0.01, 0.5, None, 0.0, 64, 32),
          (scn, beta, times0, key)),
-        ("plan", _plan_jit, (scn, key, 6, SolverConfig(), True), (scn, key)),
+        ("plan", _plan_pair_jit, (scn, key, 6, SolverConfig(), True), (scn, key)),
     ]  # fmt: skip
 
 

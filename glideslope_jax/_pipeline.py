@@ -126,8 +126,13 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool) ->
 
 
 @functools.partial(jax.jit, static_argnums=(2, 3, 4))
-def _plan_jit(scn, key, N, cfg, optimize):
-    return _plan_core(scn, key, N, cfg, optimize)
+def _plan_pair_jit(scn, key, N, cfg, optimize):
+    # One scenario is planned as a vmapped pair of copies: vmapped code with a batch of two
+    # or more rows is bit-identical whatever the batch size, while unbatched code may round
+    # differently, so this makes plan() agree exactly with the same row in plan_batch.
+    pair = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), scn)
+    out = jax.vmap(lambda s: _plan_core(s, key, N, cfg, optimize))(pair)
+    return jax.tree_util.tree_map(lambda x: x[0], out)
 
 
 def plan(
@@ -158,7 +163,7 @@ def plan(
     if not isinstance(N, (int, np.integer)) or N < 2:
         raise ValueError(f"impulses: N = {N!r} must be an integer >= 2")
     config = SolverConfig() if config is None else config
-    res = _plan_jit(scn, jax.random.PRNGKey(seed), int(N), config, method == "optimize")
+    res = _plan_pair_jit(scn, jax.random.PRNGKey(seed), int(N), config, method == "optimize")
     if throw:
         raise_for(res.result)
     return res

@@ -10,6 +10,7 @@ import numpy as np
 from jax import lax
 
 from ._cw import cw_position, cw_position_samples, cw_target
+from ._numerics import dot3, fsum
 from ._profile import beta_residual, reachable, sigma_along, solve_beta
 from ._results import RESULTS, GlideslopeError, code_from_flags
 from ._scenario import Scenario, check_reachable, input_flags, line
@@ -72,7 +73,7 @@ class Plan(NamedTuple):
 
 def safe_norm(v, axis=-1):
     """Euclidean norm with a zero (not NaN) gradient at the origin."""
-    sq = jnp.sum(v * v, axis=axis)
+    sq = fsum(v * v, axis=axis)
     pos = sq > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
 
@@ -88,14 +89,14 @@ def los_angle(r, axis):
     Args:
         r: (..., 3) position [m]. axis: (3,) unit vector.
     """
-    return jnp.arctan2(safe_norm(jnp.cross(r, axis)), jnp.sum(r * axis, axis=-1))
+    return jnp.arctan2(safe_norm(jnp.cross(r, axis)), dot3(r, axis))
 
 
 def _cos_to_axis(r, axis):
     # cos of the line-of-sight angle: the angle is largest where this is smallest. A sqrt and
     # a divide, where atan2 in float64 costs an order of magnitude more on a CPU.
     nr = safe_norm(r)
-    return jnp.where(nr > 0, jnp.sum(r * axis, axis=-1) / jnp.where(nr > 0, nr, 1.0), 1.0)
+    return jnp.where(nr > 0, dot3(r, axis) / jnp.where(nr > 0, nr, 1.0), 1.0)
 
 
 def _parabola_vertex(x0, x1, x2, f0, f1, f2):
@@ -107,7 +108,7 @@ def _parabola_vertex(x0, x1, x2, f0, f1, f2):
     return jnp.where(ok, x1 - 0.5 * num / jnp.where(ok, den, 1.0), x1)
 
 
-def arc_fov_max(n, dts, r_start, v_plus, axis, samples, refine_iters=2, r_end=None):
+def arc_fov_max(n, dts, r_start, v_plus, axis, samples, refine_iters=4, r_end=None):
     """Largest line-of-sight angle on each coasting arc, continuous in time [rad].
 
     Samples each arc at ``samples`` equal steps (both ends included) and then refines around
@@ -122,8 +123,8 @@ def arc_fov_max(n, dts, r_start, v_plus, axis, samples, refine_iters=2, r_end=No
         arcs' end points if known (else propagated).
 
     Returns:
-        (M,) max angle [rad], and (M, samples) the sampled angles [rad] (computed only if a
-        caller uses them).
+        (M,) max angle [rad], and (M, samples) the sampled angles [rad], to first order about
+        each arc's refined maximum (exact there, below the maximum elsewhere).
     """
     r = cw_position_samples(n, dts, samples, r_start, v_plus)
     cos = _cos_to_axis(r, axis)
@@ -154,7 +155,13 @@ def arc_fov_max(n, dts, r_start, v_plus, axis, samples, refine_iters=2, r_end=No
     r_best = cw_position(n, lax.stop_gradient(best), r_start, v_plus)
     # The arc's ends are candidates too: the largest angle is often where an arc starts.
     ang = los_angle(jnp.stack([r_best, r_start, r_end], axis=1), axis)
-    return jnp.max(ang, axis=1), los_angle(r, axis)
+    # Sampled angles for smooth maxima, to first order in cos about the refined point:
+    # theta ~ theta* - (cos - cos*) / sin theta*. arccos is concave there, so this never
+    # puts a sample above the refined maximum, and it costs no atan2 per sample.
+    t_star, c_star = ang[:, 0], _cos_to_axis(r_best, axis)
+    sin_star = jnp.maximum(jnp.sin(t_star), 1e-12)
+    approx = t_star[:, None] - (cos - c_star[:, None]) / sin_star[:, None]
+    return jnp.max(ang, axis=1), approx
 
 
 def evaluate_with_samples(scn: Scenario, times, beta, check_root, steps_per_arc, fov_samples):
@@ -199,7 +206,7 @@ def evaluate_with_samples(scn: Scenario, times, beta, check_root, steps_per_arc,
     )
     b = jnp.exp(beta / rho_safe)
     plan = Plan(
-        times, pos, v_minus, v_plus, dv, dv_norm, jnp.sum(dv_norm), jnp.degrees(fov_arc),
+        times, pos, v_minus, v_plus, dv, dv_norm, fsum(dv_norm), jnp.degrees(fov_arc),
         jnp.degrees(max_fov), min_gap, largest, fov_ok, gap_ok, dv_ok, feasible, beta, b, code,
     )  # fmt: skip
     return plan, theta

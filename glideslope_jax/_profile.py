@@ -32,6 +32,23 @@ def _quadrature_nodes():
 _SIGMA_NODES, _SIGMA_WEIGHTS = _quadrature_nodes()
 
 
+def _fixed_order_sum(x):
+    """Sum over the quadrature nodes (last axis) in one fixed order, by elementwise adds.
+
+    A reduce's summation order may change with the batch shape XLA vectorises it under, and
+    the last bit of beta then differs between a scenario planned alone and in a batch; the
+    optimisers downstream amplify that bit. Elementwise adds in a fixed tree do not change.
+    """
+    x = x.reshape(x.shape[:-1] + (_PANELS, _ORDER))
+    acc = x[..., 0]
+    for k in range(1, _ORDER):
+        acc = acc + x[..., k]
+    while acc.shape[-1] > 1:
+        half = acc.shape[-1] // 2
+        acc = acc[..., :half] + acc[..., half:]
+    return acc[..., 0]
+
+
 def rhodot(sigma, beta, rhodot_0, rhodot_T):
     """Range rate on the ideal line, paper eq. 6 in dimensionless form [m/s].
 
@@ -60,7 +77,7 @@ def transfer_time(beta, rhodot_0, rhodot_T, rho_T):
     vmaps. Returns +inf where the profile is not positive on the whole line.
     """
     vals = rhodot(_SIGMA_NODES, beta[..., None], rhodot_0[..., None], rhodot_T[..., None])
-    t = rho_T * jnp.sum(_SIGMA_WEIGHTS / vals, axis=-1)
+    t = rho_T * _fixed_order_sum(_SIGMA_WEIGHTS / vals)
     return jnp.where(min_rhodot(beta, rhodot_0, rhodot_T) > 0, t, jnp.inf)
 
 
@@ -93,9 +110,9 @@ def _log_time_and_slope(beta, rhodot_0, rhodot_T, rho_T):
     # log T(beta) and d log T / d beta in one pass over the nodes.
     e = jnp.exp(beta * (_SIGMA_NODES - 1.0))
     vals = rhodot_0 + (rhodot_T - rhodot_0) * _SIGMA_NODES * e
-    t = jnp.sum(_SIGMA_WEIGHTS / vals)
+    t = _fixed_order_sum(_SIGMA_WEIGHTS / vals)
     dvals = (rhodot_T - rhodot_0) * _SIGMA_NODES * (_SIGMA_NODES - 1.0) * e
-    dt = -jnp.sum(_SIGMA_WEIGHTS * dvals / vals**2)
+    dt = -_fixed_order_sum(_SIGMA_WEIGHTS * dvals / vals**2)
     return jnp.log(rho_T * t), dt / t
 
 

@@ -18,6 +18,7 @@ import numpy as np
 import optax
 from jax import lax
 
+from ._numerics import fcumsum, fsum, project_simplex
 from ._plan import Plan, evaluate_with_samples, raise_for, scenario_beta
 from ._results import RESULTS
 from ._scenario import Scenario, line
@@ -28,26 +29,27 @@ FOV_SHARPNESS = (10.0, 1000.0)
 the end of a run (it grows geometrically with the penalty weight)."""
 
 
-def smooth_max(x, sharpness, axis=None):
+def smooth_max(x, sharpness, axis=-1):
     """Log-sum-exp maximum: max(x) <= smooth_max(x) <= max(x) + log(count)/sharpness."""
     m = lax.stop_gradient(jnp.max(x, axis=axis, keepdims=True))
-    return jnp.squeeze(m, axis) + jnp.log(jnp.sum(jnp.exp(sharpness * (x - m)), axis=axis)) / sharpness
+    return jnp.squeeze(m, axis) + jnp.log(fsum(jnp.exp(sharpness * (x - m)), axis=axis)) / sharpness
 
 
-def constraint_penalty(scn: Scenario, plan: Plan, sharpness=FOV_SHARPNESS[1]):
+def constraint_penalty(scn: Scenario, plan: Plan, theta, sharpness=FOV_SHARPNESS[1]):
     """Smooth penalty of the three constraints (MODEL.md section 6), zero inside them.
 
-    Squared hinge of: the log-sum-exp maximum over the arcs of each arc's refined
-    field-of-view maximum [deg] (each is smooth in the plan by the envelope theorem; the
-    log-sum-exp smooths the switch between arcs), each impulse above max_dv [m/s], and each
-    gap below min_gap [per 100 s]. The log-sum-exp bounds the true maximum from above, so a
-    zero penalty leaves a small margin on the field of view rather than a violation.
+    Squared hinge of: the log-sum-exp maximum of the field-of-view angle over every arc sample
+    ``theta`` (N-1, S) [rad] and every arc's refined maximum [deg], each impulse above max_dv
+    [m/s], and each gap below min_gap [per 100 s]. The samples keep the maximum smooth where
+    it moves between arcs, between an arc's ends and its interior, or between two humps of
+    one arc; the refined maxima make it bound the true maximum from above, so a zero penalty
+    leaves a small margin on the field of view rather than a violation.
     """
-    ang = plan.fov_arc_deg
+    ang = jnp.concatenate([jnp.degrees(theta).ravel(), plan.fov_arc_deg])
     lim = jnp.degrees(0.5 * scn.fov)
     p_fov = jax.nn.relu(smooth_max(ang, sharpness) - lim) ** 2
-    p_dv = jnp.sum(jax.nn.relu(plan.dv_norm - scn.max_dv) ** 2)
-    p_gap = jnp.sum(jax.nn.relu((scn.min_gap - jnp.diff(plan.times)) / 100.0) ** 2)
+    p_dv = fsum(jax.nn.relu(plan.dv_norm - scn.max_dv) ** 2)
+    p_gap = fsum(jax.nn.relu((scn.min_gap - jnp.diff(plan.times)) / 100.0) ** 2)
     return p_fov + p_dv + p_gap
 
 
@@ -113,7 +115,7 @@ def _run(loss_and_aux, params0, start_fuel, steps, lr, project=lambda p: p):
     Adam), so a bound such as the minimum gap can be met with equality.
     """
     sched = optax.cosine_decay_schedule(lr, steps, alpha=0.05)
-    opt = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(sched))
+    opt = optax.adam(sched)
     grad_fn = jax.value_and_grad(loss_and_aux, has_aux=True)
     # mu grows geometrically from 1 to 1e5 and the smooth maximum sharpens over the first 80%
     # of the run, then both hold: early steps see a smooth landscape, late ones the true one.
@@ -130,6 +132,9 @@ def _run(loss_and_aux, params0, start_fuel, steps, lr, project=lambda p: p):
         best_p = jnp.where(better, state.params, state.best_params)
         best_f = jnp.where(better, fuel, state.best_fuel)
         g = jnp.where(finite, g, 0.0)
+        # Clip to unit norm (as optax.clip_by_global_norm, with a fixed-order sum).
+        gn = jnp.sqrt(fsum(g * g))
+        g = g * jnp.minimum(1.0, 1.0 / jnp.maximum(gn, 1e-300))
         updates, opt_state = opt.update(g, state.opt_state, state.params)
         params = project(optax.apply_updates(state.params, updates))
         return RefineState(params, opt_state, best_p, best_f, state.step + 1), (fuel, pen, finite, best_f)
@@ -164,8 +169,8 @@ def _refine_logmap_core(scn, beta, a0, n0, N, enforce_bounds, steps, lr, steps_p
 
     def evaluate_an(p, sharp=FOV_SHARPNESS[1]):
         a, n = _logmap_from_params(p)
-        plan, _ = evaluate_with_samples(scn, logmap_times(T, N, a, n), beta, False, steps_per_arc, fov_samples)
-        pen = constraint_penalty(scn, plan, sharp)
+        plan, theta = evaluate_with_samples(scn, logmap_times(T, N, a, n), beta, False, steps_per_arc, fov_samples)
+        pen = constraint_penalty(scn, plan, theta, sharp)
         feasible = plan.feasible & ((plan.result == RESULTS.ok) | (plan.result == RESULTS.infeasible_constraints))
         if enforce_bounds and N >= 3:
             lo, hi = logmap_n_bound(a, N)
@@ -261,7 +266,7 @@ def times_from_slack(w, T, tau):
     """
     m = w.shape[-1]
     gaps = tau + (T - m * tau) * w
-    t = jnp.concatenate([jnp.zeros(1, gaps.dtype), jnp.cumsum(gaps)])
+    t = jnp.concatenate([jnp.zeros(1, gaps.dtype), fcumsum(gaps)])
     return t.at[-1].set(T)
 
 
@@ -270,7 +275,7 @@ def slack_from_times(times, tau):
     gaps = jnp.diff(times)
     T = times[-1]
     m = gaps.shape[-1]
-    return optax.projections.projection_simplex((gaps - tau) / (T - m * tau))
+    return project_simplex((gaps - tau) / (T - m * tau))
 
 
 def _optimize_core(
@@ -292,13 +297,13 @@ def _optimize_core(
 
     def project(p):
         if free_T:
-            return jnp.concatenate([optax.projections.projection_simplex(p[:-1]), p[-1:]])
-        return optax.projections.projection_simplex(p)
+            return jnp.concatenate([project_simplex(p[:-1]), p[-1:]])
+        return project_simplex(p)
 
     def evaluate_p(p, sharp=FOV_SHARPNESS[1]):
         times, beta, T = unpack(p)
-        plan, _ = evaluate_with_samples(scn, times, beta, free_T, steps_per_arc, fov_samples)
-        pen = constraint_penalty(scn, plan, sharp)
+        plan, theta = evaluate_with_samples(scn, times, beta, free_T, steps_per_arc, fov_samples)
+        pen = constraint_penalty(scn, plan, theta, sharp)
         feasible = plan.feasible & (plan.result == RESULTS.ok)
         return plan, pen, feasible, T
 
@@ -313,7 +318,7 @@ def _optimize_core(
     # (multiplicative, so that they stay on the simplex after normalising).
     noise = jnp.exp(spread * jax.random.normal(key, (max(starts - 2, 0), N - 1), z0.dtype))
     rand = (z0 + 1e-3) * noise
-    rand = rand / jnp.sum(rand, axis=1, keepdims=True)
+    rand = rand / fsum(rand)[:, None]
     zs = jnp.concatenate([z0[None], jnp.full((1, N - 1), 1.0 / (N - 1), z0.dtype), rand])[:starts]
     if free_T:
         lo, hi = t_bounds

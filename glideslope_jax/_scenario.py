@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._cw import mean_motion as _mean_motion
+from ._numerics import dot3
 from ._profile import linear_transfer_time, reachable
 
 
@@ -201,11 +202,11 @@ def line(scn: Scenario):
         boundary range rates [m/s].
     """
     d = scn.rT - scn.r0
-    sq = jnp.sum(d * d, axis=-1)
+    sq = dot3(d, d)
     rho_T = jnp.sqrt(jnp.where(sq > 0, sq, 1.0))
     u = d / rho_T[..., None]
     rho_T = jnp.where(sq > 0, rho_T, 0.0)
-    return u, rho_T, jnp.sum(scn.v0 * u, axis=-1), jnp.sum(scn.vT * u, axis=-1)
+    return u, rho_T, dot3(scn.v0, u), dot3(scn.vT, u)
 
 
 def input_flags(scn: Scenario):

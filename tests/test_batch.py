@@ -117,6 +117,19 @@ def test_bad_rows_get_status_and_leave_others_alone(planned):
         np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
 
 
+def test_planned_rows_equal_single_plan(planned):
+    """Optimised rows of a batch equal plan() of the same scenario, seed and config.
+
+    plan() runs a vmapped pair and the batch chunks of 8, so this also shows that the chunk
+    size does not change a row."""
+    good, b, _ = planned
+    for i in (0, 7, 15):
+        r = gs.plan(good[i], 6, config=TINY, throw=False)
+        np.testing.assert_allclose(b.best.total_dv[i], float(r.best.total_dv), rtol=1e-10)
+        np.testing.assert_allclose(b.best.times[i], np.asarray(r.best.times), rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(b.best.dv[i], np.asarray(r.best.dv), rtol=1e-10, atol=1e-12)
+
+
 def test_batch_stage_fuel_never_worse_than_grid(planned):
     _, b, _ = planned
     ok = b.status == gs.RESULTS.ok
@@ -134,8 +147,9 @@ def test_sample_is_reproducible_and_reachable():
         gs.Scenario.create(r["r0"], r["v0"], r["rT"], r["vT"], r["duration"])  # raises if unreachable
 
 
-def test_four_devices_equal_one_device():
-    """Evaluation sharded over 4 host devices equals the 1-device result."""
+def test_four_devices_equal_one_device(planned):
+    """Evaluation and planning sharded over 4 host devices equal the 1-device results."""
+    _, _, b_clean = planned
     code = textwrap.dedent(
         """
         import json, sys, numpy as np, jax
@@ -145,11 +159,14 @@ def test_four_devices_equal_one_device():
         scns = [gs.paper_approach(3000.0 + 5.0 * i) for i in range(64)]
         times = np.stack([np.asarray(gs.equal_times(s.duration, 6)) for s in scns])
         p = gs.evaluate_batch(gs.stack_scenarios(scns), times, chunk=32)
-        print(json.dumps({"dv": p.total_dv.tolist(), "fov": p.max_fov_deg.tolist()}))
+        cfg = gs.SolverConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(sys.argv[1]).items()})
+        b = gs.plan_batch(gs.stack_scenarios(scns[:8]), 6, config=cfg, chunk=8, progress=False)
+        print(json.dumps({"dv": p.total_dv.tolist(), "fov": p.max_fov_deg.tolist(), "plan": b.best.total_dv.tolist()}))
         """
     )
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    cfg = json.dumps(TINY._asdict())
+    out = subprocess.run([sys.executable, "-c", code, cfg], env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     four = json.loads(out.stdout.strip().splitlines()[-1])
     good = [_good(i) for i in range(64)]
@@ -157,3 +174,5 @@ def test_four_devices_equal_one_device():
     one = gs.evaluate_batch(gs.stack_scenarios(good), t_good, chunk=32)
     np.testing.assert_allclose(four["dv"], one.total_dv, rtol=1e-10)
     np.testing.assert_allclose(four["fov"], one.max_fov_deg, rtol=1e-10)
+    # The planned rows: the 1-device reference is the clean planned batch's first 8 rows.
+    np.testing.assert_allclose(four["plan"], b_clean.best.total_dv[:8], rtol=1e-10)
