@@ -10,9 +10,17 @@ from pathlib import Path
 
 
 def _x64():
+    """float64 for every command, and a persistent XLA cache so that the planners compile once
+    per machine rather than once per run (override with JAX_COMPILATION_CACHE_DIR)."""
+    import os
+
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        cache = os.path.join(os.path.expanduser("~"), ".cache", "glideslope_jax", "xla")
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
 class UsageError(Exception):

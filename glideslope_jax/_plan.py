@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ._cw import cw_position, cw_position_samples, cw_target
+from ._cw import cw_position, cw_target
 from ._numerics import dot3, fsum
 from ._profile import beta_residual, reachable, sigma_along, solve_beta
 from ._results import RESULTS, GlideslopeError, code_from_flags
@@ -126,7 +126,8 @@ def arc_fov_max(n, dts, r_start, v_plus, axis, samples, refine_iters=4, r_end=No
         (M,) max angle [rad], and (M, samples) the sampled angles [rad], to first order about
         each arc's refined maximum (exact there, below the maximum elsewhere).
     """
-    r = cw_position_samples(n, dts, samples, r_start, v_plus)
+    tau = dts[:, None] * jnp.linspace(0.0, 1.0, samples, dtype=dts.dtype)
+    r = cw_position(n, tau, r_start[:, None, :], v_plus[:, None, :])
     cos = _cos_to_axis(r, axis)
     j = jnp.clip(jnp.argmin(cos, axis=1), 1, samples - 2)
     dt = lax.stop_gradient(dts)

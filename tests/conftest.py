@@ -1,6 +1,15 @@
 """Shared fixtures. float64 is switched on here, at import, before any test builds an array."""
 
-import jax
+import os
+import tempfile
+
+# One persistent compilation cache for the whole run: the pytest workers, the notebook kernels
+# and the subprocesses (which inherit the environment) compile the same planners, and XLA's
+# cache key is the program itself, so a changed program never hits a stale entry.
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(tempfile.gettempdir(), "glideslope_jax_xla_cache"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
