@@ -34,9 +34,11 @@ jax.config.update("jax_enable_x64", _DTYPE == "float64")
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from jax.sharding import Mesh  # noqa: E402
 
 import glideslope_jax as gs  # noqa: E402
-from glideslope_jax._pipeline import SolverConfig, _plan_pair_jit  # noqa: E402
+from glideslope_jax._batch import chunk_planner  # noqa: E402
+from glideslope_jax._pipeline import SolverConfig  # noqa: E402
 from glideslope_jax._plan import _evaluate_jit  # noqa: E402
 from glideslope_jax._profile import _solve_beta_jit  # noqa: E402
 from glideslope_jax._refine import _optimize_jit, _refine_logmap_jit  # noqa: E402
@@ -71,13 +73,16 @@ def entry_points():
     a0, n0 = jnp.asarray(8.6), jnp.asarray(1.3)
     times0 = gs.logmap_times(scn.duration, 6, a0, n0)
     key = jax.random.PRNGKey(0)
+    # plan() runs the batch planner's program on a pair of copies of the scenario.
+    planner, _ = chunk_planner(6, SolverConfig(), True, Mesh(np.array(jax.devices()[:1]), ("batch",)))
+    pair = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), scn)
     yield from [
         ("evaluate", _evaluate_jit, (scn, times, beta, False, 64, 32), (scn, times, beta)),
         ("grid_search", _grid_jit, (scn, beta, a, n, 6, True, 4096, 64, 32), (scn, beta, a, n)),
         ("refine_logmap", _refine_logmap_jit, (scn, beta, a0, n0, 6, True, 300, 0.02, 64, 32), (scn, beta, a0, n0)),
         ("optimize_times", _optimize_jit, (scn, beta, times0, key, 6, 8, 600, 0.01, 0.5, None, 0.0, 64, 32),
          (scn, beta, times0, key)),
-        ("plan", _plan_pair_jit, (scn, key, 6, SolverConfig(), True), (scn, key)),
+        ("plan", planner, (pair, key), (pair, key)),
     ]  # fmt: skip
 
 

@@ -77,25 +77,33 @@ def _mesh(devices):
     return Mesh(np.array(devices), ("batch",))
 
 
-def _row_plan(scn, key, N, cfg, optimize):
-    r = _plan_core(scn, key, N, cfg, optimize)
-    nan = jnp.nan
-    stage_dv = jnp.stack([
-        jnp.where(p.result == RESULTS.ok, p.total_dv, nan)
-        for p in (r.equal, r.grid.plan, r.refined.plan, r.optimized.plan)
-    ])  # fmt: skip
+@functools.cache
+def chunk_planner(N, cfg, optimize, mesh):
+    """The compiled planner of one chunk: jit(vmap(_plan_core)) with rows sharded over ``mesh``.
+
+    :func:`glideslope_jax.plan` runs it on a chunk of two copies of one scenario, so a
+    scenario planned alone and inside a batch go through one compiled program (vmapped code
+    with two or more rows is bit-identical whatever the batch size).
+    """
+    shard = NamedSharding(mesh, PartitionSpec("batch"))
+    fn = jax.vmap(lambda s, k: _plan_core(s, k, N, cfg, optimize), in_axes=(0, None))
+    return jax.jit(fn, in_shardings=(shard, None), out_shardings=shard), shard
+
+
+def _batch_rows(r, optimize):
+    """BatchResult fields from a chunk's PlanResult (NumPy arrays)."""
+    stage_dv = np.stack(
+        [
+            np.where(p.result == RESULTS.ok, p.total_dv, np.nan)
+            for p in (r.equal, r.grid.plan, r.refined.plan, r.optimized.plan)
+        ],
+        axis=1,
+    )
     last = r.optimized if optimize else r.refined
     return (
-        r.result, r.best, r.stage, stage_dv, jnp.stack([r.grid.best_a, r.grid.best_n]), r.refined.params[:2],
+        r.result, r.best, r.stage, stage_dv, np.stack([r.grid.best_a, r.grid.best_n], axis=1), r.refined.params[:, :2],
         last.iterations, last.final_penalty, last.converged,
     )  # fmt: skip
-
-
-@functools.cache
-def _chunk_fn(N, cfg, optimize, mesh):
-    shard = NamedSharding(mesh, PartitionSpec("batch"))
-    fn = jax.vmap(lambda s, k: _row_plan(s, k, N, cfg, optimize), in_axes=(0, None))
-    return jax.jit(fn, in_shardings=(shard, None), out_shardings=shard), shard
 
 
 def _chunks(B, chunk, ndev):
@@ -160,14 +168,14 @@ def plan_batch(
     ndev = mesh.devices.size
     B = int(np.shape(scenarios.r0)[0])
     chunk, spans = _chunks(B, chunk, ndev)
-    fn, shard = _chunk_fn(int(N), config, method == "optimize", mesh)
+    fn, shard = chunk_planner(int(N), config, method == "optimize", mesh)
     key = jax.random.PRNGKey(seed)
     outs = []
     bar = _progress(B, f"planning N={N}", progress)
     for lo, hi in spans:
         part = jax.device_put(_pad(scenarios, lo, hi, chunk), shard)
         res = jax.tree_util.tree_map(lambda x, k=hi - lo: np.asarray(x)[:k], fn(part, key))
-        outs.append(res)
+        outs.append(_batch_rows(res, method == "optimize"))
         if bar is not None:
             bar.update(hi - lo)
     if bar is not None:

@@ -4,7 +4,6 @@ planned alone and inside a batch take exactly the same steps."""
 
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import jax
@@ -125,14 +124,17 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool) ->
     return PlanResult(equal, grid, refined, optimized, best, k.astype(jnp.int32), code.astype(jnp.int32))
 
 
-@functools.partial(jax.jit, static_argnums=(2, 3, 4))
-def _plan_pair_jit(scn, key, N, cfg, optimize):
-    # One scenario is planned as a vmapped pair of copies: vmapped code with a batch of two
-    # or more rows is bit-identical whatever the batch size, while unbatched code may round
-    # differently, so this makes plan() agree exactly with the same row in plan_batch.
-    pair = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), scn)
-    out = jax.vmap(lambda s: _plan_core(s, key, N, cfg, optimize))(pair)
-    return jax.tree_util.tree_map(lambda x: x[0], out)
+def _plan_pair(scn, key, N, cfg, optimize):
+    # One scenario is planned as a chunk of two copies through the batch planner's compiled
+    # program: vmapped code with two or more rows is bit-identical whatever the batch size,
+    # while unbatched code may round differently, so plan() equals the row of plan_batch.
+    from jax.sharding import Mesh
+
+    from ._batch import chunk_planner
+
+    fn, shard = chunk_planner(N, cfg, optimize, Mesh(np.array(jax.devices()[:1]), ("batch",)))
+    pair = jax.device_put(jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), scn), shard)
+    return jax.tree_util.tree_map(lambda x: x[0], fn(pair, key))
 
 
 def plan(
@@ -163,7 +165,7 @@ def plan(
     if not isinstance(N, (int, np.integer)) or N < 2:
         raise ValueError(f"impulses: N = {N!r} must be an integer >= 2")
     config = SolverConfig() if config is None else config
-    res = _plan_pair_jit(scn, jax.random.PRNGKey(seed), int(N), config, method == "optimize")
+    res = _plan_pair(scn, jax.random.PRNGKey(seed), int(N), config, method == "optimize")
     if throw:
         raise_for(res.result)
     return res

@@ -100,8 +100,8 @@ def planned():
     mixed[3] = bad["invalid_input"][0]
     mixed[9] = bad["unreachable_duration"][0]
     mixed[12] = bad["invalid_input"][1]
-    b_mixed = gs.plan_batch(gs.stack_scenarios(mixed), 6, config=TINY, chunk=8, progress=False)
-    b_clean = gs.plan_batch(gs.stack_scenarios(good), 6, config=TINY, chunk=8, progress=False)
+    b_mixed = gs.plan_batch(gs.stack_scenarios(mixed), 6, config=TINY, chunk=2, progress=False)
+    b_clean = gs.plan_batch(gs.stack_scenarios(good), 6, config=TINY, chunk=2, progress=False)
     return good, b_mixed, b_clean
 
 
@@ -120,8 +120,8 @@ def test_bad_rows_get_status_and_leave_others_alone(planned):
 def test_planned_rows_equal_single_plan(planned):
     """Optimised rows of a batch equal plan() of the same scenario, seed and config.
 
-    plan() runs a vmapped pair and the batch chunks of 8, so this also shows that the chunk
-    size does not change a row."""
+    plan() runs the batch planner's program on a pair of copies; the 4-device test below
+    shows that another chunk layout does not change a row either."""
     good, b, _ = planned
     for i in (0, 7, 15):
         r = gs.plan(good[i], 6, config=TINY, throw=False)
