@@ -90,66 +90,22 @@ def scenario_from_dict(data):
     """(Scenario, (N,) times) from a parsed scenario object; raises InputError naming the field."""
     import jax.numpy as jnp
 
-    from ._scenario import Scenario
+    from ._io import scenario_from_dict as parse
     from ._timing import equal_times, logmap_times
 
-    for k in data:
-        if k not in _TOP_KEYS:
-            print(f"warning: scenario: unknown key {k!r} ignored", file=sys.stderr)
-    for k in ("r0", "v0", "rT", "vT"):
-        if k not in data:
-            raise InputError(f"{k}: missing (a list of 3 numbers)")
-    cons = data.get("constraints", {}) or {}
-    if not isinstance(cons, dict):
-        raise InputError("constraints: must be an object with keys " + ", ".join(_CONSTRAINT_KEYS))
-    for k in cons:
-        if k not in _CONSTRAINT_KEYS:
-            raise InputError(f"constraints.{k}: unknown key (expected one of {', '.join(_CONSTRAINT_KEYS)})")
-    N = data.get("impulses")
-    if N is not None and (isinstance(N, bool) or not isinstance(N, int) or N < 2):
-        raise InputError(f"impulses: must be an integer >= 2, got {N!r}")
-    firing = data.get("firing", "equal")
-    times = None
-    duration = data.get("duration")
-    if isinstance(firing, dict) and "times" in firing:
-        times = _number_list("firing.times", firing["times"])
-        if len(times) < 2:
-            raise InputError("firing.times: need at least 2 firing times")
-        if N is not None and N != len(times):
-            raise InputError(f"firing.times: {len(times)} times but impulses = {N}")
-        if duration is None:
-            duration = times[-1]
-        elif not math.isclose(float(_number("duration", duration)), times[-1], rel_tol=1e-9):
-            raise InputError(f"firing.times: the last time {times[-1]} s must equal duration = {duration} s")
-    kwargs = {k: cons[k] for k in _CONSTRAINT_KEYS if cons.get(k) is not None}
     try:
-        scn = Scenario.create(
-            data["r0"], data["v0"], data["rT"], data["vT"], duration,
-            altitude=data.get("altitude"), mean_motion=data.get("mean_motion"), **kwargs,
-        )  # fmt: skip
+        scn, N, (kind, payload) = parse(data)
     except ValueError as e:
         raise InputError(str(e)) from None
-    N = 6 if N is None else N
-    T = scn.duration
-    if times is not None:
-        t = jnp.asarray(times, scn.r0.dtype)
-    elif firing == "equal":
-        t = equal_times(T, N)
-    elif isinstance(firing, dict) and "logmap" in firing:
-        lm = firing["logmap"]
-        if not isinstance(lm, dict) or "a" not in lm or "n" not in lm:
-            raise InputError('firing.logmap: must be an object {"a": .., "n": ..}')
-        a, n = _number("firing.logmap.a", lm["a"]), _number("firing.logmap.n", lm["n"])
-        if not a > 0:
-            raise InputError(f"firing.logmap.a: must be > 0, got {a}")
-        if not n > 0:
-            raise InputError(f"firing.logmap.n: must be > 0, got {n}")
-        t = logmap_times(T, N, a, n)
-    else:
-        raise InputError(
-            f'firing: must be "equal", {{"logmap": {{"a": .., "n": ..}}}} or {{"times": [...]}}, got {firing!r}'
-        )
-    return scn, t
+    if kind == "equal":
+        return scn, equal_times(scn.duration, N)
+    if kind == "logmap":
+        return scn, logmap_times(scn.duration, N, *payload)
+    if kind == "times":
+        return scn, jnp.asarray(payload, scn.r0.dtype)
+    from ._pipeline import plan
+
+    return scn, plan(scn, N, method=kind).best.times
 
 
 def errors_from(data, args):
