@@ -94,11 +94,12 @@ def trade_study(
     lo, hi = duration_range(scn)
     Ts = np.linspace(lo, hi, n_durations)
     batch = stack_scenarios([scn._replace(duration=scn.duration * 0 + T) for T in Ts])
-    b = plan_batch(batch, N, method=method, config=config, chunk=n_durations, progress=progress)
+    # Chunks of two rows: the program plan() itself uses, so a sweep compiles nothing new.
+    b = plan_batch(batch, N, method=method, config=config, chunk=2, progress=progress)
     fuel_T = np.where(b.status == RESULTS.ok, b.best.total_dv, np.nan)
     fuel_N, stat_N = [], []
     for n in impulses:
-        r = plan_batch(stack_scenarios([scn]), int(n), method=method, config=config, chunk=1, progress=False)
+        r = plan_batch(stack_scenarios([scn, scn]), int(n), method=method, config=config, chunk=2, progress=False)
         stat_N.append(int(r.status[0]))
         fuel_N.append(float(r.best.total_dv[0]) if r.status[0] == RESULTS.ok else np.nan)
     return TradeResult(Ts, fuel_T, b.status, np.asarray(impulses), np.asarray(fuel_N), np.asarray(stat_N),
