@@ -86,41 +86,6 @@ def cw_position(n, t, r0, v0):
     return jnp.stack([px, py, pz], axis=-1)
 
 
-def cw_position_samples(n, dt, samples, r0, v0):
-    """Positions at ``samples`` equal steps over [0, dt] (both ends), closed form.
-
-    The same as :func:`cw_position` at t = dt * j / (samples - 1), but sin and cos of the
-    equally spaced angles come from the rotation recurrence (one sin and cos per arc
-    instead of one per sample): on a CPU float64 sin/cos are scalar library calls, and they
-    dominated the grid search. The recurrence drifts by about j * eps, far below what a
-    sampled maximum needs.
-
-    Args:
-        n: () mean motion [rad/s]. dt: (...) arc durations [s]. samples: static count >= 2.
-        r0, v0: (..., 3) state at each arc's start [m], [m/s].
-
-    Returns:
-        (..., samples, 3) positions [m].
-    """
-    step = n * dt / (samples - 1)
-    ds, dc = jnp.sin(step), jnp.cos(step)
-    s, c = jnp.zeros_like(step), jnp.ones_like(step)
-    sins, coss = [s], [c]
-    for _ in range(samples - 1):
-        s, c = s * dc + c * ds, c * dc - s * ds
-        sins.append(s)
-        coss.append(c)
-    s = jnp.stack(sins, axis=-1)
-    c = jnp.stack(coss, axis=-1)
-    x = step[..., None] * jnp.arange(samples, dtype=step.dtype)
-    omc = 1.0 - c
-    r0, v0 = r0[..., None, :], v0[..., None, :]
-    px = r0[..., 0] + 6 * (x - s) * r0[..., 2] + (4 * s - 3 * x) / n * v0[..., 0] + 2 * omc / n * v0[..., 2]
-    py = c * r0[..., 1] + s / n * v0[..., 1]
-    pz = (4 - 3 * c) * r0[..., 2] - 2 * omc / n * v0[..., 0] + s / n * v0[..., 2]
-    return jnp.stack([px, py, pz], axis=-1)
-
-
 def cw_propagate(n, t, r0, v0):
     """Propagate a CW state: returns (r(t), v(t)), each (..., 3) [m], [m/s]."""
     phi = cw_stm(n, t)
