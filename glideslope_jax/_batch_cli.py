@@ -102,8 +102,6 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
     with explicit firing (equal, logmap, times) through :func:`evaluate_batch`. A row that
     cannot be parsed gets status invalid_input and its message.
     """
-    import jax.numpy as jnp
-
     from ._batch import evaluate_batch, plan_batch, stack_scenarios
     from ._io import plan_to_dict, scenario_from_dict
     from ._pipeline import FAST, STAGES
@@ -157,7 +155,6 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
             row["final_penalty"] = float(b.final_penalty[j])
             row["converged"] = bool(b.converged[j])
             out[i] = row
-    del jnp
     return out
 
 

@@ -284,8 +284,6 @@ def _optimize_core(
     T0 = scn.duration
     tau = scn.min_gap
     free_T = t_bounds is not None
-    _, rho_T, rd0, rdT = line(scn)
-    rho_safe = jnp.where(rho_T > 0, rho_T, 1.0)
 
     def unpack(p):
         if free_T:
@@ -335,7 +333,6 @@ def _optimize_core(
     plan = evaluate_with_samples(scn, times, beta, True, steps_per_arc, fov_samples)[0]
     improved = jnp.isfinite(best_f[k]) & (best_f[k] < start_obj)
     params = times[1:-1] if not free_T else jnp.concatenate([times[1:-1], T[None]])
-    del rho_safe, rd0, rdT
     return _result(plan, start_plan, params, improved, conv[k], it[k], pen[k], fh[k], ph[k], jnp.all(finite), best_f[k])
 
 
