@@ -81,9 +81,9 @@ def _mesh(devices):
 def chunk_planner(N, cfg, optimize, mesh):
     """The compiled planner of one chunk: jit(vmap(_plan_core)) with rows sharded over ``mesh``.
 
-    :func:`glideslope_jax.plan` runs it on a chunk of two copies of one scenario, so a
-    scenario planned alone and inside a batch go through one compiled program (vmapped code
-    with two or more rows is bit-identical whatever the batch size).
+    :func:`glideslope_jax.plan` runs it on a chunk of ROW_GROUP copies of one scenario, so a
+    scenario planned alone and inside a batch go through one compiled program (with a
+    multiple of ROW_GROUP rows per device, a row's result does not depend on the chunk).
     """
     shard = NamedSharding(mesh, PartitionSpec("batch"))
     fn = jax.vmap(lambda s, k: _plan_core(s, k, N, cfg, optimize), in_axes=(0, None))
@@ -106,8 +106,14 @@ def _batch_rows(r, optimize):
     )  # fmt: skip
 
 
+ROW_GROUP = 4
+"""Rows per device come in multiples of this (four float64 lanes of a 256-bit vector):
+then a row's arithmetic, gradients included, is bit-identical whatever the chunk size."""
+
+
 def _chunks(B, chunk, ndev):
-    chunk = max(ndev, (chunk // ndev) * ndev)
+    group = ROW_GROUP * ndev
+    chunk = max(group, (chunk // group) * group)
     return chunk, [(i, min(i + chunk, B)) for i in range(0, B, chunk)]
 
 
@@ -153,7 +159,7 @@ def plan_batch(
         scenarios: Scenario with a leading batch axis B (see :func:`stack_scenarios`).
         N: static number of impulses. method: "search" or "optimize".
         config: static SolverConfig (default :data:`FAST`). seed: optimiser seed.
-        chunk: rows per compiled chunk (rounded to a multiple of the device count).
+        chunk: rows per compiled chunk (rounded down to a multiple of 4 x the device count, at least that).
         progress: show a tqdm bar (default: when stderr is a terminal).
 
     >>> import jax; jax.config.update("jax_enable_x64", True)

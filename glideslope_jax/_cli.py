@@ -9,6 +9,28 @@ import sys
 from pathlib import Path
 
 
+def _host_devices():
+    """One XLA host device per CPU core (at most 8) unless XLA_FLAGS already says how many.
+
+    XLA runs one device's vmapped chunk on about one core, so a batch sharded over one host
+    device per core uses the whole machine (about twice the throughput on two cores). Only
+    the command-line tool does this, before JAX starts its CPU backend; a library user keeps
+    their own setting. GLIDESLOPE_HOST_DEVICES=1 turns it off.
+    """
+    import os
+
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" in flags:
+        return
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    count = int(os.environ.get("GLIDESLOPE_HOST_DEVICES", min(cores, 8)))
+    if count > 1:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={count}".strip()
+
+
 def _x64():
     """float64 for every command, and a persistent XLA cache so that the planners compile once
     per machine rather than once per run (override with JAX_COMPILATION_CACHE_DIR)."""
@@ -215,6 +237,7 @@ def _import(mod):
 
 
 def main(argv=None):
+    _host_devices()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -86,6 +86,37 @@ def cw_position(n, t, r0, v0):
     return jnp.stack([px, py, pz], axis=-1)
 
 
+def cw_state(n, t, r0, v0):
+    """Position and velocity after time t from (r0, v0), closed form and elementwise.
+
+    The same numbers as :func:`cw_propagate` without forming Phi, for many sample times.
+
+    Args:
+        n: () mean motion [rad/s]. t: (...) elapsed time [s].
+        r0: (..., 3) position [m]; v0: (..., 3) velocity [m/s], broadcast against t.
+
+    Returns:
+        r (..., 3) [m], v (..., 3) [m/s].
+    """
+    x = n * t
+    s, c = jnp.sin(x), jnp.cos(x)
+    omc = jnp.where(c > 0, s * s / (1 + jnp.abs(c)), 1 - c)
+    x0, y0, z0 = r0[..., 0], r0[..., 1], r0[..., 2]
+    u0, w0, q0 = v0[..., 0], v0[..., 1], v0[..., 2]
+    px = x0 + 6 * (x - s) * z0 + (4 * s - 3 * x) / n * u0 + 2 * omc / n * q0
+    py = c * y0 + s / n * w0
+    pz = (4 - 3 * c) * z0 - 2 * omc / n * u0 + s / n * q0
+    vx = 6 * n * omc * z0 + (4 * c - 3) * u0 + 2 * s * q0
+    vy = -n * s * y0 + c * w0
+    vz = 3 * n * s * z0 - 2 * s * u0 + c * q0
+    return jnp.stack([px, py, pz], axis=-1), jnp.stack([vx, vy, vz], axis=-1)
+
+
+def cw_acceleration(n, r, v):
+    """Acceleration of the CW equations at state (r, v) [m/s^2] (MODEL.md section 1)."""
+    return jnp.stack([2 * n * v[..., 2], -n * n * r[..., 1], -2 * n * v[..., 0] + 3 * n * n * r[..., 2]], axis=-1)
+
+
 def cw_propagate(n, t, r0, v0):
     """Propagate a CW state: returns (r(t), v(t)), each (..., 3) [m], [m/s]."""
     phi = cw_stm(n, t)

@@ -21,6 +21,17 @@ def fsum(x, axis=-1):
     return acc
 
 
+def fbroadcast(x, size, axis):
+    """Insert a new axis of ``size`` at ``axis`` by stacking copies of x.
+
+    Reverse mode turns an implicit broadcast into a reduce_sum, and XLA's reduce_sum over a
+    longer axis rounds differently with the batch shape. The transpose of a stack is a chain
+    of adds in one fixed order instead. Use it wherever a differentiated array is spread over
+    samples; forward mode is unaffected.
+    """
+    return jnp.stack([x] * size, axis=axis)
+
+
 def fcumsum(x):
     """Cumulative sum over the last (small, static) axis, left to right."""
     acc = x[..., 0]

@@ -124,17 +124,19 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool) ->
     return PlanResult(equal, grid, refined, optimized, best, k.astype(jnp.int32), code.astype(jnp.int32))
 
 
-def _plan_pair(scn, key, N, cfg, optimize):
-    # One scenario is planned as a chunk of two copies through the batch planner's compiled
-    # program: vmapped code with two or more rows is bit-identical whatever the batch size,
-    # while unbatched code may round differently, so plan() equals the row of plan_batch.
-    from jax.sharding import Mesh
+def _plan_copies(scn, key, N, cfg, optimize):
+    # One scenario is planned as one chunk of the batch planner's compiled program, over the
+    # same devices, so plan() and plan_batch give a row the same answer. XLA's CPU code treats
+    # rows that fill whole vector registers one way and leftover rows another (a few ulps
+    # apart in the gradients, which the optimisers amplify), so every device holds a multiple
+    # of ROW_GROUP rows; here, copies of the one scenario.
+    from ._batch import ROW_GROUP, _mesh, chunk_planner
 
-    from ._batch import chunk_planner
-
-    fn, shard = chunk_planner(N, cfg, optimize, Mesh(np.array(jax.devices()[:1]), ("batch",)))
-    pair = jax.device_put(jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), scn), shard)
-    return jax.tree_util.tree_map(lambda x: x[0], fn(pair, key))
+    mesh = _mesh(None)
+    fn, shard = chunk_planner(N, cfg, optimize, mesh)
+    rows = ROW_GROUP * mesh.devices.size
+    copies = jax.device_put(jax.tree_util.tree_map(lambda x: jnp.stack([x] * rows), scn), shard)
+    return jax.tree_util.tree_map(lambda x: x[0], fn(copies, key))
 
 
 def plan(
@@ -165,7 +167,7 @@ def plan(
     if not isinstance(N, (int, np.integer)) or N < 2:
         raise ValueError(f"impulses: N = {N!r} must be an integer >= 2")
     config = SolverConfig() if config is None else config
-    res = _plan_pair(scn, jax.random.PRNGKey(seed), int(N), config, method == "optimize")
+    res = _plan_copies(scn, jax.random.PRNGKey(seed), int(N), config, method == "optimize")
     if throw:
         raise_for(res.result)
     return res

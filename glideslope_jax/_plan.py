@@ -9,8 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ._cw import cw_position, cw_target
-from ._numerics import dot3, fsum
+from ._cw import cw_acceleration, cw_position, cw_state, cw_target
+from ._numerics import dot3, fbroadcast, fsum
 from ._profile import beta_residual, reachable, sigma_along, solve_beta
 from ._results import RESULTS, GlideslopeError, code_from_flags
 from ._scenario import Scenario, check_reachable, input_flags, line
@@ -108,49 +108,65 @@ def _parabola_vertex(x0, x1, x2, f0, f1, f2):
     return jnp.where(ok, x1 - 0.5 * num / jnp.where(ok, den, 1.0), x1)
 
 
-def arc_fov_max(n, dts, r_start, v_plus, axis, samples, refine_iters=4, r_end=None):
+def _cos_and_slopes(n, t, r0, v0, axis):
+    """cos of the line-of-sight angle along a CW arc, and its first two time derivatives.
+
+    With f = (r . e) / |r|: f' = (v . e)/|r| - (r . e)(r . v)/|r|^3 and
+    f'' = (a . e)/|r| - (2 (v . e)(r . v) + (r . e)(v . v + r . a))/|r|^3 + 3 (r . e)(r . v)^2/|r|^5,
+    with v and a from the closed-form state and the CW equations: one sine and cosine per call.
+    """
+    r, v = cw_state(n, t, r0, v0)
+    a = cw_acceleration(n, r, v)
+    nr2 = dot3(r, r)
+    inv = 1.0 / jnp.sqrt(jnp.where(nr2 > 0, nr2, 1.0))
+    inv3 = inv**3
+    re, ve, ae = dot3(r, axis), dot3(v, axis), dot3(a, axis)
+    rv = dot3(r, v)
+    f = jnp.where(nr2 > 0, re * inv, 1.0)
+    f1 = ve * inv - re * rv * inv3
+    f2 = ae * inv - (2 * ve * rv + re * (dot3(v, v) + dot3(r, a))) * inv3 + 3 * re * rv * rv * inv3 * inv * inv
+    return f, f1, f2
+
+
+def arc_fov_max(n, dts, r_start, v_plus, axis, samples, refine_iters=2, r_end=None):
     """Largest line-of-sight angle on each coasting arc, continuous in time [rad].
 
-    Samples each arc at ``samples`` equal steps (both ends included) and then refines around
-    the best sample by successive parabolic interpolation on the CW trajectory (each pass
-    shrinks the bracket four-fold), all on cos(angle) so that only the final value needs an
-    atan2. The refined time is held fixed for differentiation (envelope theorem: d max /
-    d theta is d angle / d theta there).
+    Samples each arc at ``samples`` equal steps (both ends included), takes the vertex of the
+    parabola through the best sample and its neighbours, and polishes it with Newton steps on
+    d cos(angle)/dt = 0, whose derivatives are closed form on the CW arc (one sine and cosine
+    a step; Newton converges quadratically from the vertex). Every candidate is kept only if
+    it beats the best so far, so the result is never below the best sample. The refined time
+    is held fixed for differentiation (envelope theorem: d max / d theta is d angle / d theta
+    there).
 
     Args:
         n: () mean motion. dts: (M,) arc durations [s]. r_start, v_plus: (M, 3) state at each
-        arc's start. axis: (3,). samples, refine_iters: static sizes. r_end: (M, 3) the
-        arcs' end points if known (else propagated).
+        arc's start. axis: (3,). samples, refine_iters: static sizes (Newton steps). r_end:
+        (M, 3) the arcs' end points if known (else propagated).
 
     Returns:
         (M,) max angle [rad], and (M, samples) the sampled angles [rad], to first order about
         each arc's refined maximum (exact there, below the maximum elsewhere).
     """
-    tau = dts[:, None] * jnp.linspace(0.0, 1.0, samples, dtype=dts.dtype)
-    r = cw_position(n, tau, r_start[:, None, :], v_plus[:, None, :])
+    # fbroadcast: the samples' cotangents are summed in a fixed order (see _numerics).
+    tau = fbroadcast(dts, samples, 1) * jnp.linspace(0.0, 1.0, samples, dtype=dts.dtype)
+    r = cw_position(n, tau, fbroadcast(r_start, samples, 1), fbroadcast(v_plus, samples, 1))
     cos = _cos_to_axis(r, axis)
     j = jnp.clip(jnp.argmin(cos, axis=1), 1, samples - 2)
     dt = lax.stop_gradient(dts)
     h = dt / (samples - 1)
     rs, vs, ns = lax.stop_gradient(r_start), lax.stop_gradient(v_plus), lax.stop_gradient(n)
-
-    def c_at(t):
-        return _cos_to_axis(cw_position(ns, t, rs, vs), axis)
-
     take = lambda k: jnp.take_along_axis(lax.stop_gradient(cos), k[:, None], axis=1)[:, 0]  # noqa: E731
     x0, x1, x2 = (j - 1) * h, j * h, (j + 1) * h
-    c1 = take(j)
-    best = jnp.clip(_parabola_vertex(x0, x1, x2, take(j - 1), c1, take(j + 1)), x0, x2)
-    c_best = c_at(best)
-    # Keep the sample if the first vertex is no better (a kink, or an end maximum).
-    best, c_best = jnp.where(c_best <= c1, best, x1), jnp.minimum(c_best, c1)
-    width = h
-    for _ in range(refine_iters):
-        width = 0.25 * width
-        lo, hi = jnp.maximum(best - width, 0.0), jnp.minimum(best + width, dt)
-        new = jnp.clip(_parabola_vertex(lo, best, hi, c_at(lo), c_best, c_at(hi)), lo, hi)
-        c_new = c_at(new)
-        best, c_best = jnp.where(c_new <= c_best, new, best), jnp.minimum(c_new, c_best)
+    best, c_best = x1, take(j)
+    t = jnp.clip(_parabola_vertex(x0, x1, x2, take(j - 1), c_best, take(j + 1)), x0, x2)
+    for _ in range(refine_iters + 1):
+        f, f1, f2 = _cos_and_slopes(ns, t, rs, vs, axis)
+        better = f < c_best
+        best, c_best = jnp.where(better, t, best), jnp.where(better, f, c_best)
+        # Newton on f' = 0 where f is convex (near a maximum of the angle); else stay put.
+        step = jnp.where(f2 > 0, f1 / jnp.where(f2 > 0, f2, 1.0), 0.0)
+        t = jnp.clip(t - step, 0.0, dt)
     if r_end is None:
         r_end = cw_position(n, dts, r_start, v_plus)
     r_best = cw_position(n, lax.stop_gradient(best), r_start, v_plus)
@@ -161,7 +177,8 @@ def arc_fov_max(n, dts, r_start, v_plus, axis, samples, refine_iters=4, r_end=No
     # puts a sample above the refined maximum, and it costs no atan2 per sample.
     t_star, c_star = ang[:, 0], _cos_to_axis(r_best, axis)
     sin_star = jnp.maximum(jnp.sin(t_star), 1e-12)
-    approx = t_star[:, None] - (cos - c_star[:, None]) / sin_star[:, None]
+    spread = lambda x: fbroadcast(x, samples, 1)  # noqa: E731
+    approx = spread(t_star) - (cos - spread(c_star)) / spread(sin_star)
     return jnp.max(ang, axis=1), approx
 
 
@@ -180,7 +197,7 @@ def evaluate_with_samples(scn: Scenario, times, beta, check_root, steps_per_arc,
     # The plan's own T is its last firing time, which need not be scn.duration.
     unreachable = (unreachable | ~reachable(times[-1], rd0, rdT, rho_safe)) & ~invalid
     sig, _ = sigma_along(times, beta, rd0, rdT, rho_safe, steps_per_arc)
-    pos = scn.r0 + (sig * rho_T)[:, None] * u
+    pos = scn.r0 + fbroadcast(sig * rho_T, 3, 1) * u
     pos = pos.at[-1].set(scn.rT)
     n = scn.mean_motion
     vp_arc, vm_arc, singular = cw_target(n, dts, pos[:-1], pos[1:])

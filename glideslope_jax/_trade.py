@@ -94,7 +94,8 @@ def trade_study(
     lo, hi = duration_range(scn)
     Ts = np.linspace(lo, hi, n_durations)
     batch = stack_scenarios([scn._replace(duration=scn.duration * 0 + T) for T in Ts])
-    # Chunks of two rows: the program plan() itself uses, so a sweep compiles nothing new.
+    # The smallest chunk (ROW_GROUP rows a device): the program plan() itself uses, so a
+    # sweep compiles nothing new.
     b = plan_batch(batch, N, method=method, config=config, chunk=2, progress=progress)
     fuel_T = np.where(b.status == RESULTS.ok, b.best.total_dv, np.nan)
     fuel_N, stat_N = [], []
