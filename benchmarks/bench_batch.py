@@ -1,8 +1,11 @@
 """Batch planning throughput: scenarios per second and peak memory against batch size.
 
 Usage: python benchmarks/bench_batch.py [--sizes 100,1000,10000] [--method optimize]
+                                        [--compare-default 64]
 Samples scenarios with the CLI's sampler, keeps those with N = 6 (one compiled shape), plans
-them with plan_batch (the FAST config), and reports compile time apart from run time.
+them with plan_batch (the FAST config) over one XLA host device per core, as the CLI does,
+and reports compile time apart from run time. ``--compare-default K`` also plans the first K
+rows with the default SolverConfig and reports FAST's fuel relative to it.
 Writes benchmarks/results/bench_batch.json.
 """
 
@@ -16,8 +19,12 @@ import resource
 import time
 from pathlib import Path
 
-import jax
-import numpy as np
+from glideslope_jax._cli import _host_devices
+
+_host_devices()  # before JAX starts its CPU backend: one device per core, as the CLI
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
@@ -41,9 +48,10 @@ def main():
     ap.add_argument("--sizes", default="100,1000,10000")
     ap.add_argument("--method", default="optimize", choices=("search", "optimize"))
     ap.add_argument("--chunk", type=int, default=64)
+    ap.add_argument("--compare-default", type=int, default=0, metavar="K")
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
-    rows = [r for r in sample_scenarios(4 * max(sizes), seed=0) if r["impulses"] == 6]
+    rows = [r for r in sample_scenarios(8 * max(sizes), seed=0) if r["impulses"] == 6]
     rows = (rows * (max(sizes) // len(rows) + 1))[: max(sizes)]
     scns = gs.stack_scenarios([scenario_from_dict(r, validate=False)[0] for r in rows])
     take = lambda k: jax.tree_util.tree_map(lambda x: x[:k], scns)  # noqa: E731
@@ -51,6 +59,7 @@ def main():
     gs.plan_batch(take(args.chunk), 6, method=args.method, chunk=args.chunk, progress=False)
     compile_s = time.perf_counter() - t0
     results = []
+    print(f"devices: {jax.devices()}")
     print(f"compile + first chunk: {compile_s:.1f} s")
     print(f"{'scenarios':>10} {'time [s]':>10} {'scen/s':>9} {'ms/scen':>9} {'peak RSS [MB]':>14}  statuses")
     for k in sizes:
@@ -61,9 +70,20 @@ def main():
         counts = {gs.RESULTS(int(s)).name: int(c) for s, c in zip(*np.unique(b.status, return_counts=True))}
         results.append({"scenarios": k, "seconds": dt, "per_second": k / dt, "peak_rss_mb": rss, "status": counts})
         print(f"{k:10d} {dt:10.2f} {k / dt:9.1f} {1000 * dt / k:9.2f} {rss:14.0f}  {counts}")
+    quality = None
+    if args.compare_default:
+        k = args.compare_default
+        ref = gs.plan_batch(take(k), 6, method=args.method, config=gs.SolverConfig(), chunk=64, progress=False)
+        fast = gs.plan_batch(take(k), 6, method=args.method, chunk=args.chunk, progress=False)
+        both = (ref.status == 0) & (fast.status == 0)
+        ratio = fast.best.total_dv[both] / ref.best.total_dv[both]
+        quality = {"rows": k, "ok_default": int(np.sum(ref.status == 0)), "ok_fast": int(np.sum(fast.status == 0)),
+                   "ratio_median": float(np.median(ratio)), "ratio_mean": float(np.mean(ratio)),
+                   "ratio_max": float(np.max(ratio)), "ratio_min": float(np.min(ratio))}  # fmt: skip
+        print(f"FAST against the default config on {k} rows: {quality}")
     out = {
         "benchmark": "bench_batch", "method": args.method, "config": "FAST", "chunk": args.chunk, "N": 6,
-        "compile_s": compile_s, "results": results, "machine": {"cpu": _cpu(), "cores": os.cpu_count(),
+        "compile_s": compile_s, "results": results, "fast_vs_default": quality, "machine": {"cpu": _cpu(), "cores": os.cpu_count(),
         "devices": [str(d) for d in jax.devices()]}, "jax": jax.__version__, "numpy": np.__version__,
         "dtype": "float64",
     }  # fmt: skip

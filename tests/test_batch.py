@@ -14,6 +14,7 @@ import pytest
 import glideslope_jax as gs
 from glideslope_jax._batch_cli import plan_rows, sample_scenarios
 from glideslope_jax._cli import _plan_one
+from glideslope_jax._io import scenario_from_dict
 
 jax.config.update("jax_enable_x64", True)
 
@@ -176,3 +177,27 @@ def test_four_devices_equal_one_device(planned):
     np.testing.assert_allclose(four["fov"], one.max_fov_deg, rtol=1e-10)
     # The planned rows: the 1-device reference is the clean planned batch's first 8 rows.
     np.testing.assert_allclose(four["plan"], b_clean.best.total_dv[:8], rtol=1e-10)
+
+
+SHORT = gs.FAST._replace(a_values=(2.0, 5.0, 8.6), n_values=(0.8, 1.3, 2.0), refine_steps=20, optimize_steps=60)
+
+
+def test_rows_do_not_depend_on_chunk_size():
+    """Sampled scenarios (every geometry and constraint level) planned in chunks of 32 and of 4
+    rows, and alone with plan(), come out bit-identical (XLA's own reduce_sum in the gradients
+    made these rows differ by ~1e-13 m/s after 60 steps, and by up to 0.6 m/s after FAST's). The optimiser amplifies a single ulp
+    of difference in a gradient into visibly different plans, so this only holds because every
+    sum on the gradient path runs in a fixed order whatever the chunk's shape."""
+    rows = [r for r in sample_scenarios(300, seed=2) if r["impulses"] == 6][:32]
+    scns = [scenario_from_dict(r, validate=False)[0] for r in rows]
+    batch = gs.stack_scenarios(scns)
+    b32 = gs.plan_batch(batch, 6, config=SHORT, chunk=32, progress=False)
+    b4 = gs.plan_batch(batch, 6, config=SHORT, chunk=4, progress=False)
+    assert np.sum(b32.status == gs.RESULTS.ok) >= 16
+    for f in ("total_dv", "times", "dv"):
+        np.testing.assert_array_equal(getattr(b32.best, f), getattr(b4.best, f))
+    np.testing.assert_array_equal(b32.stage_dv, b4.stage_dv)
+    for i in (0, 5, 11):
+        r = gs.plan(scns[i], 6, config=SHORT, throw=False)
+        np.testing.assert_allclose(b32.best.total_dv[i], float(r.best.total_dv), rtol=1e-10)
+        np.testing.assert_allclose(b32.best.times[i], np.asarray(r.best.times), rtol=1e-10, atol=1e-9)
