@@ -1,6 +1,7 @@
 """Print Markdown tables of the benchmark results in benchmarks/results/*.json (for the README).
 
-Reads the files written by ``bench_grid.py``, ``bench_case3.py`` and ``bench_compile.py``
+Reads the files written by ``bench_grid.py``, ``bench_case3.py``, ``bench_compile.py`` and
+``bench_batch.py``
 (other JSON files there are listed on stderr and skipped). Run:
 ``python benchmarks/make_readme_table.py [RESULTS_DIR]``.
 """
@@ -107,8 +108,27 @@ def compile_table(d):
     return "\n".join(parts)
 
 
-MAKERS = {"grid": grid_table, "case3": case3_table, "compile": compile_table}
-ORDER = ("grid", "case3", "compile")
+def batch_table(d):
+    rows = [[f"{r['scenarios']:,}", f"{r['seconds']:.1f}", f"{r['per_second']:.1f}", f"{1000 / r['per_second']:.2f}",
+             f"{r['peak_rss_mb']:.0f}", ", ".join(f"{k} {v}" for k, v in r["status"].items())]
+            for r in d["results"]]  # fmt: skip
+    m = d["machine"]
+    head = (f"**Batch planning** (`python benchmarks/bench_batch.py`: distinct sampled scenarios with N = "
+            f"{d['N']}, the `{d['config']}` configuration, every stage, {d['dtype']}, {len(m['devices'])} XLA host "
+            f"devices on {m['cores']} cores; compile {d['compile_s']:.0f} s apart)")  # fmt: skip
+    parts = [head, "", _table(["scenarios", "time [s]", "scenarios/s", "ms/scenario", "peak RSS [MB]", "statuses"],
+                              rows)]  # fmt: skip
+    q = d.get("fast_vs_default")
+    if q:
+        parts += ["", f"Fuel of `{d['config']}` against the default configuration on the first {q['rows']} rows: "
+                  f"median ratio {q['ratio_median']:.4f}, mean {q['ratio_mean']:.4f}, worst {q['ratio_max']:.3f} "
+                  f"({q['ok_fast']} feasible rows against {q['ok_default']})."]  # fmt: skip
+    parts += ["", f"_{m['cpu']}, {m['cores']} cores, {', '.join(m['devices'])}; jax {d['jax']}, numpy {d['numpy']}._"]
+    return "\n".join(parts)
+
+
+MAKERS = {"grid": grid_table, "case3": case3_table, "compile": compile_table, "bench_batch": batch_table}
+ORDER = ("grid", "case3", "compile", "bench_batch")
 
 
 def main(argv=None):
@@ -123,7 +143,9 @@ def main(argv=None):
             continue
         kind = d.get("benchmark") if isinstance(d, dict) else None
         if kind not in MAKERS:
-            print(f"skipped {path.name}: not a bench_grid/bench_case3/bench_compile result", file=sys.stderr)
+            print(
+                f"skipped {path.name}: not a bench_grid/bench_case3/bench_compile/bench_batch result", file=sys.stderr
+            )
             continue
         found[kind] = d
     if not found:
