@@ -75,15 +75,8 @@ def cw_position(n, t, r0, v0):
     Returns:
         (..., 3) position [m].
     """
-    x = n * t
-    s, c = jnp.sin(x), jnp.cos(x)
-    # 1 - cos without cancellation for short arcs, and without a third transcendental call:
-    # s^2 / (1 + c) equals 1 - c and is accurate wherever c > 0.
-    omc = jnp.where(c > 0, s * s / (1 + jnp.abs(c)), 1 - c)
-    px = r0[..., 0] + 6 * (x - s) * r0[..., 2] + (4 * s - 3 * x) / n * v0[..., 0] + 2 * omc / n * v0[..., 2]
-    py = c * r0[..., 1] + s / n * v0[..., 1]
-    pz = (4 - 3 * c) * r0[..., 2] - 2 * omc / n * v0[..., 0] + s / n * v0[..., 2]
-    return jnp.stack([px, py, pz], axis=-1)
+    # The velocity half of cw_state is dead code here and XLA drops it.
+    return cw_state(n, t, r0, v0)[0]
 
 
 def cw_state(n, t, r0, v0):
@@ -100,6 +93,8 @@ def cw_state(n, t, r0, v0):
     """
     x = n * t
     s, c = jnp.sin(x), jnp.cos(x)
+    # 1 - cos without cancellation for short arcs, and without a third transcendental call:
+    # s^2 / (1 + c) equals 1 - c and is accurate wherever c > 0.
     omc = jnp.where(c > 0, s * s / (1 + jnp.abs(c)), 1 - c)
     x0, y0, z0 = r0[..., 0], r0[..., 1], r0[..., 2]
     u0, w0, q0 = v0[..., 0], v0[..., 1], v0[..., 2]
