@@ -3,8 +3,8 @@
 Part 1 (float64, this process): every jitted entry point is lowered and compiled ahead of
 time (``jit(...).lower(...).compile()``), so tracing + lowering and XLA compilation are timed
 apart, then the compiled executable is run (best of several repeats). Entry points and their
-default static settings: ``solve_beta``, ``evaluate`` (64 RK4 steps, 32 FOV samples per
-arc), ``grid_search`` (the paper's 90 x 30 grid), ``refine_logmap`` (300 Adam steps),
+default static settings: ``solve_beta``, ``evaluate`` (the profile table and 32 FOV samples
+per arc), ``grid_search`` (the paper's 90 x 30 grid, candidates over every device), ``refine_logmap`` (300 Adam steps),
 ``optimize_times`` (8 starts x 600 steps) and ``plan`` (all stages, ``SolverConfig()``).
 
 Part 2: the same evaluation work in float64 and in float32, each in a fresh subprocess
@@ -43,7 +43,8 @@ from glideslope_jax._plan import _evaluate_jit  # noqa: E402
 from glideslope_jax._profile import _solve_beta_jit  # noqa: E402
 from glideslope_jax._refine import _optimize_jit, _refine_logmap_jit  # noqa: E402
 from glideslope_jax._scenario import line  # noqa: E402
-from glideslope_jax._search import PAPER_A, PAPER_N, _grid_jit  # noqa: E402
+from glideslope_jax._search import PAPER_A, PAPER_N, grid_program  # noqa: E402
+from glideslope_jax._sharding import device_mesh  # noqa: E402
 
 
 def _clock(fn):
@@ -73,15 +74,18 @@ def entry_points():
     a0, n0 = jnp.asarray(8.6), jnp.asarray(1.3)
     times0 = gs.logmap_times(scn.duration, 6, a0, n0)
     key = jax.random.PRNGKey(0)
+    f = jnp.asarray
+    grid = grid_program(6, True, 4096, 32, device_mesh())
     # plan() runs the batch planner's program on a pair of copies of the scenario.
     planner, _ = chunk_planner(6, SolverConfig(), True, Mesh(np.array(jax.devices()[:1]), ("batch",)))
     pair = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), scn)
     yield from [
-        ("evaluate", _evaluate_jit, (scn, times, beta, False, 64, 32), (scn, times, beta)),
-        ("grid_search", _grid_jit, (scn, beta, a, n, 6, True, 4096, 64, 32), (scn, beta, a, n)),
-        ("refine_logmap", _refine_logmap_jit, (scn, beta, a0, n0, 6, True, 300, 0.02, 64, 32), (scn, beta, a0, n0)),
-        ("optimize_times", _optimize_jit, (scn, beta, times0, key, 6, 8, 600, 0.01, 0.5, None, 0.0, 64, 32),
-         (scn, beta, times0, key)),
+        ("evaluate", _evaluate_jit, (scn, times, beta, False, 32), (scn, times, beta)),
+        ("grid_search", grid, (scn, beta, a, n), (scn, beta, a, n)),
+        ("refine_logmap", _refine_logmap_jit, (scn, beta, a0, n0, 6, True, 300, f(0.02), 32),
+         (scn, beta, a0, n0, f(0.02))),
+        ("optimize_times", _optimize_jit, (scn, beta, times0, key, 6, 8, 600, f(0.01), f(0.5), None, f(0.0), 32),
+         (scn, beta, times0, key, f(0.01), f(0.5), f(0.0))),
         ("plan", planner, (pair, key), (pair, key)),
     ]  # fmt: skip
 
@@ -111,7 +115,7 @@ def precision_worker(repeats):
     eval_run = _best(lambda: ev(cols["logmap"]), repeats)
     plans = {c: ev(t) for c, t in cols.items()}
     a, n = jnp.asarray(PAPER_A), jnp.asarray(PAPER_N)
-    grid = lambda: _grid_jit(scn, beta, a, n, 6, True, 4096, 64, 32)  # noqa: E731
+    grid = lambda: grid_program(6, True, 4096, 32, device_mesh())(scn, beta, a, n)  # noqa: E731
     g, grid_first, grid_first_cpu = _clock(lambda: jax.block_until_ready(grid()))
     grid_run = _best(grid, repeats)
     return {

@@ -1,16 +1,18 @@
-"""Grid evaluation throughput: log-mapping candidates per second, JAX (jit + vmap) against NumPy.
+"""Grid evaluation throughput: log-mapping candidates per second, JAX against vectorised NumPy.
 
-The same candidates (the paper's (a, n) grid, and a 4x finer one) are evaluated three ways:
+The same candidates (the paper's (a, n) grid, and a 4x finer one) are evaluated three ways,
+in one process, with the CPU split into one XLA host device per core as the CLI does:
 
-* ``jax grid``: ``glideslope_jax._search._grid_jit``, the library's grid search (vmapped
-  evaluation in chunks, plus the feasibility mask, the argmin and the best plan);
-* ``jax vmap``: ``jax.jit(jax.vmap(_evaluate))`` over the candidates' firing times;
-* ``numpy``: ``benchmarks/numpy_model.py``'s vectorised ``evaluate`` on the same times.
+* ``jax grid``: ``glideslope_jax.grid_search``, what a user calls: the beta root, one profile
+  table, every candidate (split over the devices) with its exact continuous field-of-view
+  maximum, the feasibility mask, the argmin and the best plan;
+* ``jax vmap``: ``jax.jit(jax.vmap(evaluate_on_table))`` over the candidates' firing times on
+  one shared profile table (impulses, fuel, field of view, verdict);
+* ``numpy``: ``benchmarks/numpy_model.py``'s vectorised ``evaluate`` on the same times, at its
+  own settings (64 RK4 steps and 32 field-of-view samples per arc, no refinement) and at the
+  RK4 step count it needs for 1e-9 relative fuel.
 
-All three use the same RK4 steps per arc and field-of-view samples per arc. The JAX
-evaluation also refines each arc's field-of-view maximum by 30 golden-section steps (the
-NumPy model keeps the best sample), so JAX does strictly more work per candidate. Compile
-time is kept apart (the first call); run times are the best of several repeats with
+Compile time is kept apart (the first call); run times are the best of several repeats with
 ``block_until_ready``. Run: ``python benchmarks/bench_grid.py`` (about a minute).
 """
 
@@ -25,7 +27,11 @@ import sys
 import time
 from pathlib import Path
 
-import jax
+from glideslope_jax._cli import _host_devices
+
+_host_devices()  # before JAX starts its CPU backend: one device per core, as the CLI
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
@@ -37,11 +43,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy_model as nm  # noqa: E402
 
 import glideslope_jax as gs  # noqa: E402
-from glideslope_jax._plan import _evaluate  # noqa: E402
-from glideslope_jax._search import PAPER_A, PAPER_N, _grid_jit  # noqa: E402
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 N_IMPULSES = 6
+PAPER_A = np.round(np.arange(11, 101) / 10.0, 10)
+PAPER_N = np.round(np.arange(1, 31) / 10.0, 10)
 
 
 def machine_info() -> dict:
@@ -89,13 +95,13 @@ def timed_first(fn):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--steps-per-arc", type=int, default=64)
-    p.add_argument("--fov-samples", type=int, default=32)
+    p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--numpy-steps", type=int, default=64, help="the NumPy baseline's RK4 steps per arc")
+    p.add_argument("--numpy-fov-samples", type=int, default=32)
     p.add_argument("--refine", type=int, nargs="+", default=[1, 2], help="grid refinements: 1 = the paper's grid")
     p.add_argument("--out", default=str(RESULTS_DIR / "bench_grid.json"))
     args = p.parse_args(argv)
-    spa, fs = args.steps_per_arc, args.fov_samples
+    spa, fs = args.numpy_steps, args.numpy_fov_samples
 
     scn = gs.paper_approach()
     beta = gs.scenario_beta(scn)
@@ -107,8 +113,13 @@ def main(argv=None):
     def vmapped(scn, beta, times):
         # What a grid needs of each candidate (and what the NumPy model returns): impulse sizes,
         # fuel, the field-of-view maximum and the constraint verdict.
-        p = jax.vmap(lambda t: _evaluate(scn, t, beta, False, spa, fs))(times)
+        table = gs.plan_table(scn, beta, scn.duration)
+        p = jax.vmap(lambda t: gs.evaluate_on_table(scn, t, table, False, gs.FOV_SAMPLES)[0])(times)
         return {"dv_norm": p.dv_norm, "total_dv": p.total_dv, "max_fov_deg": p.max_fov_deg, "feasible": p.feasible}
+
+    def np_eval(times_np, steps):
+        return nm.evaluate(sc["r0"], sc["v0"], sc["rT"], sc["vT"], sc["n"], times_np, beta_np,
+                           steps_per_arc=steps, fov_samples=fs)  # fmt: skip
 
     rows = []
     for k in args.refine:
@@ -119,30 +130,36 @@ def main(argv=None):
         times_np = nm.logmap_times(aa.ravel(), nn.ravel(), T, N_IMPULSES)
         times_j = jnp.asarray(times_np)
         a_j, n_j = jnp.asarray(a), jnp.asarray(n)
-        print(f"\n{a.size} x {n.size} = {C} candidates, {spa} RK4 steps and {fs} FOV samples per arc", flush=True)
+        print(f"\n{a.size} x {n.size} = {C} candidates on {len(jax.devices())} devices", flush=True)
 
-        grid_fn = functools.partial(_grid_jit, scn, beta, a_j, n_j, N_IMPULSES, True, 4096, spa, fs)
+        grid_fn = functools.partial(gs.grid_search, scn, N_IMPULSES, a_j, n_j)
         vmap_fn = functools.partial(vmapped, scn, beta, times_j)
-        np_fn = functools.partial(
-            nm.evaluate, sc["r0"], sc["v0"], sc["rT"], sc["vT"], sc["n"], times_np, beta_np,
-            steps_per_arc=spa, fov_samples=fs,
-        )  # fmt: skip
+        np_fn = functools.partial(np_eval, times_np, spa)
 
         c_grid, cpu_grid, g = timed_first(grid_fn)
-        t_grid, g = best_of(grid_fn, args.repeats)
         c_vmap, cpu_vmap, _ = timed_first(vmap_fn)
+        t_grid, g = best_of(grid_fn, args.repeats)
         t_vmap, pv = best_of(vmap_fn, args.repeats)
         t_np, r_np = best_of(np_fn, args.repeats)
-
         fuel_j = np.asarray(pv["total_dv"])
-        dfuel = float(np.max(np.abs(fuel_j - r_np["total_dv"])))
+        rel = lambda f, ref=fuel_j: float(np.max(np.abs(f - ref) / ref))  # noqa: E731
+        # The step count NumPy's RK4 needs for 1e-9 relative fuel (against the exact kernel).
+        steps_exact, rel_exact = spa, rel(r_np["total_dv"])
+        while rel_exact > 1e-9 and steps_exact < 4096:
+            steps_exact *= 2
+            rel_exact = rel(np_eval(times_np, steps_exact)["total_dv"])
+        t_np_exact, _ = best_of(functools.partial(np_eval, times_np, steps_exact), max(2, args.repeats // 2))
+
         dfov = np.asarray(pv["max_fov_deg"]) - r_np["max_fov_deg"]
         grid_vs_vmap = float(np.nanmax(np.abs(np.asarray(g.fuel).ravel() - fuel_j)))
         row = {
             "grid": f"{a.size}x{n.size}",
             "candidates": C,
-            "steps_per_arc": spa,
-            "fov_samples": fs,
+            "devices": len(jax.devices()),
+            "fov_samples": gs.FOV_SAMPLES,
+            "profile_nodes": gs.PROFILE_NODES,
+            "numpy_steps_per_arc": spa,
+            "numpy_fov_samples": fs,
             "jax_grid_compile_s": c_grid,
             "jax_grid_compile_cpu_s": cpu_grid,
             "jax_grid_run_s": t_grid,
@@ -155,7 +172,12 @@ def main(argv=None):
             "numpy_cands_per_s": C / t_np,
             "speedup_grid_vs_numpy": t_np / t_grid,
             "speedup_vmap_vs_numpy": t_np / t_vmap,
-            "max_abs_fuel_diff_jax_numpy_mps": dfuel,
+            "numpy_rel_fuel_err": rel(r_np["total_dv"]),
+            "numpy_exact_steps_per_arc": steps_exact,
+            "numpy_exact_rel_fuel_err": rel_exact,
+            "numpy_exact_run_s": t_np_exact,
+            "numpy_exact_cands_per_s": C / t_np_exact,
+            "speedup_grid_vs_numpy_exact": t_np_exact / t_grid,
             "fov_refined_minus_sampled_deg": {"min": float(np.min(dfov)), "max": float(np.max(dfov))},
             "max_abs_fuel_diff_grid_vs_vmap_mps": grid_vs_vmap,
             "grid_best": {"a": float(g.best_a), "n": float(g.best_n), "fuel_mps": float(g.best_fuel)},
@@ -163,12 +185,13 @@ def main(argv=None):
         rows.append(row)
         print(f"  compile (first call): jax grid {c_grid:.2f} s ({cpu_grid:.2f} s CPU), "
               f"jax vmap {c_vmap:.2f} s ({cpu_vmap:.2f} s CPU)")  # fmt: skip
-        print(f"  {'method':<10} {'run [s]':>10} {'cand/s':>12} {'vs numpy':>9}")
-        for name, t in (("jax grid", t_grid), ("jax vmap", t_vmap), ("numpy", t_np)):
-            print(f"  {name:<10} {t:10.4f} {C / t:12.0f} {t_np / t:8.2f}x")
-        print(f"  max |fuel jax - fuel numpy| = {dfuel:.2e} m/s; refined - sampled FOV max in "
-              f"[{np.min(dfov):.2e}, {np.max(dfov):.2e}] deg; grid best a = {float(g.best_a):.3f}, "
-              f"n = {float(g.best_n):.3f}, {float(g.best_fuel):.6f} m/s")  # fmt: skip
+        print(f"  {'method':<28} {'run [s]':>10} {'cand/s':>12} {'vs numpy':>9}")
+        for name, t in (("jax grid_search", t_grid), ("jax jit+vmap evaluate", t_vmap),
+                        (f"numpy, {spa} RK4 steps", t_np), (f"numpy, {steps_exact} RK4 steps", t_np_exact)):  # fmt: skip
+            print(f"  {name:<28} {t:10.4f} {C / t:12.0f} {t_np / t:8.2f}x")
+        print(f"  numpy relative fuel error: {row['numpy_rel_fuel_err']:.1e} at {spa} steps, {rel_exact:.1e} at "
+              f"{steps_exact}; refined - sampled FOV max in [{np.min(dfov):.2e}, {np.max(dfov):.2e}] deg; "
+              f"grid best a = {float(g.best_a):.3f}, n = {float(g.best_n):.3f}, {float(g.best_fuel):.6f} m/s")  # fmt: skip
 
     out = {
         "benchmark": "grid",

@@ -40,18 +40,21 @@ def grid_table(d):
             f"{r['grid']} ({r['candidates']})",
             f"{r['jax_grid_cands_per_s']:,.0f}",
             f"{r['jax_vmap_cands_per_s']:,.0f}",
-            f"{r['numpy_cands_per_s']:,.0f}",
-            f"{r['speedup_grid_vs_numpy']:.2f}x",
+            f"{r['numpy_cands_per_s']:,.0f} ({r['numpy_rel_fuel_err']:.0e})",
+            f"{r['numpy_exact_cands_per_s']:,.0f} ({r['numpy_exact_steps_per_arc']} steps)",
+            f"{r['speedup_grid_vs_numpy']:.1f}x / {r['speedup_grid_vs_numpy_exact']:.1f}x",
             f"{r['jax_grid_compile_s']:.1f}",
-            f"{r['max_abs_fuel_diff_jax_numpy_mps']:.1e}",
         ])  # fmt: skip
     r0 = d["rows"][0]
-    head = (f"**Grid evaluation throughput** ({d['dtype']}, {r0['steps_per_arc']} RK4 steps and "
-            f"{r0['fov_samples']} FOV samples per arc, best of {d['repeats']}; JAX also refines each arc's FOV "
-            "maximum, NumPy keeps the best sample)")  # fmt: skip
+    head = (f"**Grid evaluation throughput** ({d['dtype']}, best of {d['repeats']}, {r0['devices']} XLA host "
+            f"devices; JAX: one profile table of {r0['profile_nodes']} RK4 steps per scenario, "
+            f"{r0['fov_samples']} FOV samples and Newton refinement per arc; NumPy: "
+            f"{r0['numpy_steps_per_arc']} RK4 steps and {r0['numpy_fov_samples']} FOV samples per arc, best "
+            "sample kept; in brackets its relative fuel error against the exact kernel)")  # fmt: skip
     return "\n".join([head, "", _table(
         ["grid (candidates)", "JAX grid_search [cand/s]", "JAX jit+vmap evaluate [cand/s]", "NumPy [cand/s]",
-         "JAX grid / NumPy", "JAX compile [s]", "max fuel diff [m/s]"], rows), "", machine_line(d["machine"])])  # fmt: skip
+         "NumPy at 1e-9 fuel [cand/s]", "grid_search vs NumPy (both)", "JAX compile [s]"], rows), "",
+        machine_line(d["machine"])])  # fmt: skip
 
 
 def case3_table(d):

@@ -14,12 +14,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from jax.sharding import NamedSharding, PartitionSpec
 
 from ._pipeline import FAST, STAGES, SolverConfig, _plan_core
-from ._plan import Plan, _evaluate, scenario_beta
+from ._plan import FOV_SAMPLES, Plan, _evaluate, scenario_beta
 from ._results import RESULTS
 from ._scenario import Scenario
+from ._sharding import ROW_GROUP, device_mesh
 
 
 class BatchResult(NamedTuple):
@@ -72,11 +73,6 @@ def stack_scenarios(scenarios) -> Scenario:
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *scenarios)
 
 
-def _mesh(devices):
-    devices = jax.devices() if devices is None else list(devices)
-    return Mesh(np.array(devices), ("batch",))
-
-
 @functools.cache
 def chunk_planner(N, cfg, optimize, mesh):
     """The compiled planner of one chunk: jit(vmap(_plan_core)) with rows sharded over ``mesh``.
@@ -104,11 +100,6 @@ def _batch_rows(r, optimize):
         r.result, r.best, r.stage, stage_dv, np.stack([r.grid.best_a, r.grid.best_n], axis=1), r.refined.params[:, :2],
         last.iterations, last.final_penalty, last.converged,
     )  # fmt: skip
-
-
-ROW_GROUP = 4
-"""Rows per device come in multiples of this (four float64 lanes of a 256-bit vector):
-then a row's arithmetic, gradients included, is bit-identical whatever the chunk size."""
 
 
 def _chunks(B, chunk, ndev):
@@ -170,7 +161,7 @@ def plan_batch(
     """
     if method not in ("search", "optimize"):
         raise ValueError(f"method: must be 'search' or 'optimize', got {method!r}")
-    mesh = _mesh(devices)
+    mesh = device_mesh(devices)
     ndev = mesh.devices.size
     B = int(np.shape(scenarios.r0)[0])
     chunk, spans = _chunks(B, chunk, ndev)
@@ -191,29 +182,29 @@ def plan_batch(
 
 
 @functools.cache
-def _eval_fn(mesh, steps_per_arc, fov_samples):
+def _eval_fn(mesh, fov_samples):
     shard = NamedSharding(mesh, PartitionSpec("batch"))
 
     def one(scn, times):
         beta = scenario_beta(scn, times[-1])
-        return _evaluate(scn, times, jnp.where(jnp.isfinite(beta), beta, 0.0), True, steps_per_arc, fov_samples)
+        return _evaluate(scn, times, jnp.where(jnp.isfinite(beta), beta, 0.0), True, fov_samples)
 
     return jax.jit(jax.vmap(one), in_shardings=(shard, shard), out_shardings=shard), shard
 
 
 def evaluate_batch(
-    scenarios: Scenario, times, *, chunk=256, devices=None, steps_per_arc=64, fov_samples=32, progress=None
+    scenarios: Scenario, times, *, chunk=256, devices=None, fov_samples=FOV_SAMPLES, progress=None
 ) -> Plan:
     """Evaluate given firing times for a batch of scenarios; (B, N) times [s] -> Plan with (B,) axis.
 
     Never raises: each row's ``result`` says what, if anything, was wrong with it.
     """
-    mesh = _mesh(devices)
+    mesh = device_mesh(devices)
     ndev = mesh.devices.size
     times = np.asarray(times, dtype=np.asarray(scenarios.r0).dtype)
     B = times.shape[0]
     chunk, spans = _chunks(B, chunk, ndev)
-    fn, shard = _eval_fn(mesh, steps_per_arc, fov_samples)
+    fn, shard = _eval_fn(mesh, fov_samples)
     outs = []
     bar = _progress(B, f"evaluating N={times.shape[1]}", progress)
     for lo, hi in spans:

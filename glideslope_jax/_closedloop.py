@@ -33,7 +33,8 @@ import numpy as np
 from jax import lax
 
 from ._cw import cw_position, cw_target
-from ._plan import Plan, evaluate, los_angle, safe_norm
+from ._fov import los_angle, safe_norm
+from ._plan import Plan, evaluate
 from ._scenario import Scenario
 from ._truth import _check_truth, truth_arc
 

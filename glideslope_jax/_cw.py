@@ -8,8 +8,12 @@ because the in-plane block is 2x2 and the out-of-plane one is scalar.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax.numpy as jnp
 import numpy as np
+
+from ._numerics import fbroadcast
 
 MU_EARTH = 3.986004418e14
 """Earth's gravitational parameter [m^3/s^2]."""
@@ -92,19 +96,10 @@ def cw_state(n, t, r0, v0):
         r (..., 3) [m], v (..., 3) [m/s].
     """
     x = n * t
-    s, c = jnp.sin(x), jnp.cos(x)
-    # 1 - cos without cancellation for short arcs, and without a third transcendental call:
-    # s^2 / (1 + c) equals 1 - c and is accurate wherever c > 0.
-    omc = jnp.where(c > 0, s * s / (1 + jnp.abs(c)), 1 - c)
-    x0, y0, z0 = r0[..., 0], r0[..., 1], r0[..., 2]
-    u0, w0, q0 = v0[..., 0], v0[..., 1], v0[..., 2]
-    px = x0 + 6 * (x - s) * z0 + (4 * s - 3 * x) / n * u0 + 2 * omc / n * q0
-    py = c * y0 + s / n * w0
-    pz = (4 - 3 * c) * z0 - 2 * omc / n * u0 + s / n * q0
-    vx = 6 * n * omc * z0 + (4 * c - 3) * u0 + 2 * s * q0
-    vy = -n * s * y0 + c * w0
-    vz = 3 * n * s * z0 - 2 * s * u0 + c * q0
-    return jnp.stack([px, py, pz], axis=-1), jnp.stack([vx, vy, vz], axis=-1)
+    s, c = sincos(x)
+    comp = lambda a: (a[..., 0], a[..., 1], a[..., 2])  # noqa: E731
+    r, v = _state_components(n, x, s, c, _omc(s, c), comp(r0), comp(v0))
+    return jnp.stack(r, axis=-1), jnp.stack(v, axis=-1)
 
 
 def cw_acceleration(n, r, v):
@@ -142,13 +137,21 @@ def cw_target(n, dt, r_start, r_end):
         matrix is singular to working precision (in-plane near n dt = 2 pi k or 8.8387, or
         out-of-plane near n dt = pi k when the arc has out-of-plane motion).
     """
+    comp = lambda a: (a[..., 0], a[..., 1], a[..., 2])  # noqa: E731
+    vp, vm, singular = cw_target_components(n, dt, comp(r_start), comp(r_end))
+    return jnp.stack(vp, axis=-1), jnp.stack(vm, axis=-1), singular
+
+
+def cw_target_components(n, dt, r_start, r_end):
+    """:func:`cw_target` on tuples of components (x, y, z), each (...)."""
     x = n * dt
-    s, c = jnp.sin(x), jnp.cos(x)
-    omc = 2 * jnp.sin(0.5 * x) ** 2
+    s, c = sincos(x)
+    omc = 2 * sincos(0.5 * x)[0] ** 2
+    (x0, y0, z0), (x1, y1, z1) = r_start, r_end
     # d = r_end - Prr r_start
-    dx = r_end[..., 0] - (r_start[..., 0] + 6 * (x - s) * r_start[..., 2])
-    dy = r_end[..., 1] - c * r_start[..., 1]
-    dz = r_end[..., 2] - (4 - 3 * c) * r_start[..., 2]
+    dx = x1 - (x0 + 6 * (x - s) * z0)
+    dy = y1 - c * y0
+    dz = z1 - (4 - 3 * c) * z0
     # In-plane block of Prv times n: [[p, q], [-q, r]]; its determinant is 8(1 - c) - 3 x s.
     p, q, r = 4 * s - 3 * x, 2 * omc, s
     det = 8 * omc - 3 * x * s
@@ -162,10 +165,168 @@ def cw_target(n, dt, r_start, r_end):
     singular_out = (jnp.abs(x) > thresh * jnp.abs(s)) & (dy != 0)
     safe_s = jnp.where(jnp.abs(s) > 0, s, 1.0)
     vy = n * dy / safe_s
-    v_plus = jnp.stack([vx, vy, vz], axis=-1)
     # Arrival velocity: rows 4-6 of Phi.
-    ax = 6 * n * omc * r_start[..., 2] + (4 * c - 3) * vx + 2 * s * vz
-    ay = -n * s * r_start[..., 1] + c * vy
-    az = 3 * n * s * r_start[..., 2] - 2 * s * vx + c * vz
-    v_minus = jnp.stack([ax, ay, az], axis=-1)
-    return v_plus, v_minus, singular_in | singular_out
+    ax = 6 * n * omc * z0 + (4 * c - 3) * vx + 2 * s * vz
+    ay = -n * s * y0 + c * vy
+    az = 3 * n * s * z0 - 2 * s * vx + c * vz
+    return (vx, vy, vz), (ax, ay, az), singular_in | singular_out
+
+
+# pi/2 in three parts (fdlibm's): the first two have 33 significant bits, so k times them is
+# exact for |k| < 2^20 and the reduction loses nothing for the phases of any arc.
+_PIO2_1 = 1.57079632673412561417e00
+_PIO2_2 = 6.07710050630396597660e-11
+_PIO2_3 = 2.02226624879595063154e-21
+
+
+def sincos(x):
+    """sin x and cos x together, elementwise: Cody-Waite reduction by pi/2, then Taylor
+    polynomials on [-pi/4, pi/4] (about one ulp for |x| below 1e5 rad).
+
+    XLA's CPU sine and cosine cost ten times an exponential; this is plain multiply-adds
+    that vectorise, and the phases of CW arcs are a few radians.
+    """
+    k = jnp.round(x * (2.0 / np.pi))
+    r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
+    s, c = _sin_cos_small(r)
+    q = k - 4.0 * jnp.floor(0.25 * k)
+    sin = jnp.where(q == 0, s, jnp.where(q == 1, c, jnp.where(q == 2, -s, -c)))
+    cos = jnp.where(q == 0, c, jnp.where(q == 1, -s, jnp.where(q == 2, -c, s)))
+    return sin, cos
+
+
+def _sin_cos_small(d):
+    """sin d and cos d by their Taylor series, for |d| <= pi/4 (error below 1e-16)."""
+    d2 = d * d
+    s = d - d * d2 * (
+        1 / 6
+        - d2
+        * (
+            1 / 120
+            - d2
+            * (1 / 5040 - d2 * (1 / 362880 - d2 * (1 / 39916800 - d2 * (1 / 6227020800 - d2 * (1 / 1307674368000)))))
+        )
+    )
+    c = 1 - d2 * (
+        0.5
+        - d2
+        * (
+            1 / 24
+            - d2
+            * (
+                1 / 720
+                - d2
+                * (
+                    1 / 40320
+                    - d2 * (1 / 3628800 - d2 * (1 / 479001600 - d2 * (1 / 87178291200 - d2 * (1 / 20922789888000))))
+                )
+            )
+        )
+    )
+    return s, c
+
+
+def _state_components(n, x, s, c, omc, r0, v0):
+    # The CW position and velocity (the rows of Phi) at phase x = n t, given sin, cos and
+    # 1 - cos, as tuples of components.
+    (x0, y0, z0), (u0, w0, q0) = r0, v0
+    px = x0 + 6 * (x - s) * z0 + (4 * s - 3 * x) / n * u0 + 2 * omc / n * q0
+    py = c * y0 + s / n * w0
+    pz = (4 - 3 * c) * z0 - 2 * omc / n * u0 + s / n * q0
+    vx = 6 * n * omc * z0 + (4 * c - 3) * u0 + 2 * s * q0
+    vy = -n * s * y0 + c * w0
+    vz = 3 * n * s * z0 - 2 * s * u0 + c * q0
+    return (px, py, pz), (vx, vy, vz)
+
+
+def _omc(s, c):
+    # 1 - cos without cancellation for short arcs, and without a third transcendental call:
+    # s^2 / (1 + c) equals 1 - c and is accurate wherever c > 0.
+    return jnp.where(c > 0, s * s / (1 + jnp.abs(c)), 1 - c)
+
+
+class CW(NamedTuple):
+    """Clohessy-Wiltshire dynamics behind the evaluation kernel's seam.
+
+    The kernel asks a dynamics object for a few things about a coasting arc that starts at
+    absolute time ``t0`` [s]: the state after ``tau`` seconds (:meth:`state`,
+    :meth:`state_components`, and :meth:`state_near` next to a known sample), the
+    acceleration of the equations of motion (:meth:`acceleration`), positions at equally
+    spaced samples (:meth:`sample_positions`, with :meth:`phase` for :meth:`state_near`), and
+    the two-point targeting of an arc (:meth:`target`). Vectors travel as tuples of (x, y, z)
+    components, except in :meth:`state`: arrays with a trailing axis of 3 vectorise poorly
+    on a CPU. CW is time-invariant and ignores ``t0``; a time-varying model (an eccentric
+    target's transition matrix) implements the same methods.
+
+    Attributes:
+        mean_motion: () n [rad/s].
+    """
+
+    mean_motion: jnp.ndarray
+
+    def state(self, t0, tau, r0, v0):
+        """(r, v) after ``tau`` [s] from (r0, v0): (..., 3) [m], (..., 3) [m/s]."""
+        del t0
+        return cw_state(self.mean_motion, tau, r0, v0)
+
+    def state_components(self, t0, tau, r0, v0):
+        """As :meth:`state`, with r0, v0 and the result as tuples of three components."""
+        del t0
+        n = self.mean_motion
+        x = n * tau
+        s, c = sincos(x)
+        return _state_components(n, x, s, c, _omc(s, c), r0, v0)
+
+    def state_near(self, t0, tau, tau_ref, sin_ref, cos_ref, r0, v0):
+        """As :meth:`state_components` for ``tau`` within 0.5 / n of ``tau_ref``, whose sin
+        and cos of n tau_ref are known: angle addition with a short series, no
+        transcendental call (for the hot loop of the field-of-view search)."""
+        del t0
+        n = self.mean_motion
+        ds, dc = _sin_cos_small(n * (tau - tau_ref))
+        s = sin_ref * dc + cos_ref * ds
+        c = cos_ref * dc - sin_ref * ds
+        return _state_components(n, n * tau, s, c, 1 - c, r0, v0)
+
+    def acceleration(self, t, r, v):
+        """Acceleration of the equations of motion at (r, v), as components [m/s^2]."""
+        del t
+        n = self.mean_motion
+        return 2 * n * v[2], -n * n * r[1], -2 * n * v[0] + 3 * n * n * r[2]
+
+    def sample_positions(self, t0, dts, r0, v0, samples):
+        """Positions at ``samples`` equal steps over each arc, both ends included.
+
+        The position is regrouped on the basis (1, x, sin x, cos x), x = n tau, with
+        coefficients per arc, so a sample costs a sine, a cosine and nine multiply-adds.
+
+        Args:
+            t0: (M,) arc start times [s]. dts: (M,) durations [s]. r0, v0: start states as
+                (x, y, z) components, each (M,). samples: static count S >= 2.
+
+        Returns:
+            (x, y, z) position components, each (M, S) [m].
+        """
+        del t0
+        n = self.mean_motion
+        # fbroadcast: reverse mode sums the samples' cotangents back onto each arc's
+        # coefficients in one fixed order, whatever the batch shape (see _numerics).
+        spread = lambda v: fbroadcast(v, samples, 1)  # noqa: E731
+        x = spread(n * dts / (samples - 1)) * jnp.arange(samples, dtype=dts.dtype)
+        s, c = sincos(x)
+        (x0, y0, z0), (u0, w0, q0) = r0, tuple(v / n for v in v0)
+        px = spread(x0 + 2 * q0) + x * spread(6 * z0 - 3 * u0) + s * spread(4 * u0 - 6 * z0) - c * spread(2 * q0)
+        py = c * spread(y0) + s * spread(w0)
+        pz = spread(4 * z0 - 2 * u0) + s * spread(q0) + c * spread(2 * u0 - 3 * z0)
+        return px, py, pz
+
+    def phase(self, t0, tau):
+        """sin and cos of the arc's phase n tau, for :meth:`state_near`."""
+        del t0
+        return sincos(self.mean_motion * tau)
+
+    def target(self, t0, dt, r_start, r_end):
+        """Two-point targeting of arcs on components: (v_plus, v_minus, singular), see
+        :func:`cw_target`."""
+        del t0
+        return cw_target_components(self.mean_motion, dt, r_start, r_end)

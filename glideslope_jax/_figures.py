@@ -207,7 +207,7 @@ def _methods(res):
 def fig_fov(res, scn=None):
     """Field-of-view angle along the whole trajectory of each Table 1 method, with the limit."""
     from ._cases import paper_approach
-    from ._plan import los_angle
+    from ._fov import los_angle
 
     scn = paper_approach() if scn is None else scn
     fig = _figure((8.5, 5.0))

@@ -9,6 +9,9 @@ order (the axes they reduce are small and static).
 
 from __future__ import annotations
 
+import functools
+
+import jax
 import jax.numpy as jnp
 
 
@@ -21,15 +24,25 @@ def fsum(x, axis=-1):
     return acc
 
 
+@functools.partial(jax.custom_jvp, nondiff_argnums=(1, 2))
 def fbroadcast(x, size, axis):
-    """Insert a new axis of ``size`` at ``axis`` by stacking copies of x.
+    """Insert a new axis of ``size`` at ``axis``, with a fixed-order transpose.
 
     Reverse mode turns an implicit broadcast into a reduce_sum, and XLA's reduce_sum over a
-    longer axis rounds differently with the batch shape. The transpose of a stack is a chain
-    of adds in one fixed order instead. Use it wherever a differentiated array is spread over
-    samples; forward mode is unaffected.
+    longer axis rounds differently with the batch shape. Here the value is a plain broadcast
+    (cheap), while the tangent is a stack of copies, whose transpose is a chain of adds in
+    one fixed order. Use it wherever a differentiated array is spread over samples.
     """
-    return jnp.stack([x] * size, axis=axis)
+    x = jnp.expand_dims(x, axis)
+    shape = list(x.shape)
+    shape[axis] = size
+    return jnp.broadcast_to(x, tuple(shape))
+
+
+@fbroadcast.defjvp
+def _fbroadcast_jvp(size, axis, primals, tangents):
+    (x,), (t,) = primals, tangents
+    return fbroadcast(x, size, axis), jnp.stack([t] * size, axis=axis)
 
 
 def fcumsum(x):

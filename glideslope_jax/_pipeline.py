@@ -10,11 +10,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._plan import Plan, _evaluate, raise_for, scenario_beta
+from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, plan_table, raise_for, scenario_beta
 from ._refine import RefineResult, _optimize_core, _refine_logmap_core
 from ._results import RESULTS
 from ._scenario import Scenario, input_flags
 from ._search import PAPER_A, PAPER_N, GridResult, _grid_core
+from ._sharding import ROW_GROUP, device_mesh
 from ._timing import equal_times
 
 
@@ -26,7 +27,8 @@ class SolverConfig(NamedTuple):
         refine_steps: Adam steps of the (a, n) refinement (0 skips it).
         optimize_steps: Adam steps of the time optimisation (0 skips it).
         starts: starts of the time optimisation. refine_lr, optimize_lr, spread: step sizes
-            and the random starts' spread. steps_per_arc, fov_samples: evaluation sizes.
+            and the random starts' spread. fov_samples: field-of-view samples per arc inside
+            the search (the returned plan is always evaluated with the default, FOV_SAMPLES).
         chunk: candidates per vmapped chunk of the grid.
     """
 
@@ -39,8 +41,7 @@ class SolverConfig(NamedTuple):
     refine_lr: float = 0.02
     optimize_lr: float = 0.01
     spread: float = 0.5
-    steps_per_arc: int = 64
-    fov_samples: int = 32
+    fov_samples: int = FOV_SAMPLES
     chunk: int = 4096
 
 
@@ -52,11 +53,11 @@ FAST = SolverConfig(
     starts=3,
     refine_lr=0.05,
     optimize_lr=0.02,
-    steps_per_arc=16,
     fov_samples=16,
 )
 """A lighter configuration for large batches: a 12 x 9 grid, 40 refinement and 3 x 80
-optimisation steps, 16 RK4 steps and 16 field-of-view samples per arc. On sampled
+optimisation steps, 16 field-of-view samples per arc inside the search (the returned plan is
+evaluated with the default sampling). On sampled
 scenarios its fuel is within about 1 % (mean; 0.2 % median) of the default configuration's
 (``benchmarks/bench_batch.py --compare-default``)."""
 
@@ -98,25 +99,31 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool) ->
     # cannot poison its neighbours in a vmapped chunk; its status says what was wrong.
     beta = scenario_beta(scn)
     beta = jnp.where(jnp.isfinite(beta), beta, 0.0)
-    spa, fs = cfg.steps_per_arc, cfg.fov_samples
-    equal = _evaluate(scn, equal_times(scn.duration, N), beta, True, spa, fs)
+    # One profile table serves every stage and candidate: all share beta and T.
+    table = plan_table(scn, beta, scn.duration)
+    fs = cfg.fov_samples
+    equal = evaluate_on_table(scn, equal_times(scn.duration, N), table, True, fs)[0]
     a_grid = jnp.asarray(cfg.a_values, scn.r0.dtype)
     n_grid = jnp.asarray(cfg.n_values, scn.r0.dtype)
-    grid = _grid_core(scn, beta, a_grid, n_grid, N, cfg.enforce_bounds, cfg.chunk, spa, fs)
+    grid = _grid_core(scn, table, a_grid, n_grid, N, cfg.enforce_bounds, cfg.chunk, fs)
     refined = _refine_logmap_core(
-        scn, beta, grid.best_a, grid.best_n, N, cfg.enforce_bounds, max(cfg.refine_steps, 1), cfg.refine_lr, spa, fs
+        scn, table, grid.best_a, grid.best_n, N, cfg.enforce_bounds, max(cfg.refine_steps, 1), cfg.refine_lr, fs
     )
     if not cfg.refine_steps:
         refined = refined._replace(plan=grid.plan, start_plan=grid.plan, improved=jnp.array(False))
     if optimize and cfg.optimize_steps and N >= 3:
         start = _choose(refined.plan.feasible, refined.plan, _choose(grid.plan.feasible, grid.plan, equal))
         optimized = _optimize_core(
-            scn, beta, start.times, key, N, cfg.starts, cfg.optimize_steps, cfg.optimize_lr, cfg.spread, None, 0.0,
-            spa, fs,
+            scn, table, start.times, key, N, cfg.starts, cfg.optimize_steps, cfg.optimize_lr, cfg.spread, None, 0.0,
+            fs,
         )  # fmt: skip
     else:
         optimized = refined
     cands = [equal, grid.plan, refined.plan, optimized.plan]
+    if fs != FOV_SAMPLES:
+        # A lighter search still reports exact numbers: every stage's plan is evaluated again
+        # with the default field-of-view sampling, and the best is chosen from those.
+        cands = [evaluate_on_table(scn, p.times, table, True, FOV_SAMPLES)[0] for p in cands]
     fuels = jnp.stack([jnp.where(p.result == RESULTS.ok, p.total_dv, jnp.inf) for p in cands])
     k = jnp.argmin(fuels)
     best = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs)[k], *cands)
@@ -132,9 +139,9 @@ def _plan_copies(scn, key, N, cfg, optimize):
     # rows that fill whole vector registers one way and leftover rows another (a few ulps
     # apart in the gradients, which the optimisers amplify), so every device holds a multiple
     # of ROW_GROUP rows; here, copies of the one scenario.
-    from ._batch import ROW_GROUP, _mesh, chunk_planner
+    from ._batch import chunk_planner
 
-    mesh = _mesh(None)
+    mesh = device_mesh(None)
     fn, shard = chunk_planner(N, cfg, optimize, mesh)
     rows = ROW_GROUP * mesh.devices.size
     copies = jax.device_put(jax.tree_util.tree_map(lambda x: jnp.stack([x] * rows), scn), shard)

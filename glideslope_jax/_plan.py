@@ -7,13 +7,15 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
-from ._cw import cw_acceleration, cw_position, cw_state, cw_target
-from ._numerics import dot3, fbroadcast, fsum
-from ._profile import beta_residual, reachable, sigma_along, solve_beta
+from ._fov import arc_fov_max, norm3
+from ._numerics import fsum
+from ._profile import ProfileTable, beta_residual, profile_table, reachable, sigma_at_times, solve_beta
 from ._results import RESULTS, GlideslopeError, code_from_flags
-from ._scenario import Scenario, check_reachable, input_flags, line
+from ._scenario import Scenario, check_reachable, dynamics, input_flags, line
+
+FOV_SAMPLES = 32
+"""Samples per arc of the field-of-view search before its Newton refinement (the default)."""
 
 
 class Plan(NamedTuple):
@@ -30,7 +32,7 @@ class Plan(NamedTuple):
         max_fov_deg: () largest angle over the whole trajectory [deg].
         min_gap: () smallest gap between impulses [s]. largest_dv: () largest impulse [m/s].
         fov_ok, gap_ok, dv_ok: () bool, each constraint met exactly.
-        feasible: () bool, all three met.
+        feasible: () bool, all three met and nothing else wrong (result is ``ok``).
         beta: () profile parameter rho_T ln b. b: () the paper's b [1/m].
         result: () int32 code, see :class:`RESULTS` (``ok`` = a feasible plan).
     """
@@ -71,120 +73,14 @@ class Plan(NamedTuple):
     __str__ = __repr__
 
 
-def safe_norm(v, axis=-1):
-    """Euclidean norm with a zero (not NaN) gradient at the origin."""
-    sq = fsum(v * v, axis=axis)
-    pos = sq > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
-
-
-def los_angle(r, axis):
-    """Angle between the line of sight r (target to chaser) and the approach axis [rad].
-
-    atan2(|r x e|, r . e): the 3-D angle, equal to the paper's eq. 13 in the x-z plane
-    whenever the chaser is in front of the target (r . e > 0). Eq. 13 takes the absolute
-    value of the tangent and so folds a chaser behind the target back into the cone; this
-    does not.
-
-    Args:
-        r: (..., 3) position [m]. axis: (3,) unit vector.
-    """
-    return jnp.arctan2(safe_norm(jnp.cross(r, axis)), dot3(r, axis))
-
-
-def _cos_to_axis(r, axis):
-    # cos of the line-of-sight angle: the angle is largest where this is smallest. A sqrt and
-    # a divide, where atan2 in float64 costs an order of magnitude more on a CPU.
-    nr = safe_norm(r)
-    return jnp.where(nr > 0, dot3(r, axis) / jnp.where(nr > 0, nr, 1.0), 1.0)
-
-
-def _parabola_vertex(x0, x1, x2, f0, f1, f2):
-    """Abscissa of the vertex of the parabola through three points (x1 if they are collinear)."""
-    d10, d12 = x1 - x0, x1 - x2
-    num = d10**2 * (f1 - f2) - d12**2 * (f1 - f0)
-    den = d10 * (f1 - f2) - d12 * (f1 - f0)
-    ok = jnp.abs(den) > 0
-    return jnp.where(ok, x1 - 0.5 * num / jnp.where(ok, den, 1.0), x1)
-
-
-def _cos_and_slopes(n, t, r0, v0, axis):
-    """cos of the line-of-sight angle along a CW arc, and its first two time derivatives.
-
-    With f = (r . e) / |r|: f' = (v . e)/|r| - (r . e)(r . v)/|r|^3 and
-    f'' = (a . e)/|r| - (2 (v . e)(r . v) + (r . e)(v . v + r . a))/|r|^3 + 3 (r . e)(r . v)^2/|r|^5,
-    with v and a from the closed-form state and the CW equations: one sine and cosine per call.
-    """
-    r, v = cw_state(n, t, r0, v0)
-    a = cw_acceleration(n, r, v)
-    nr2 = dot3(r, r)
-    inv = 1.0 / jnp.sqrt(jnp.where(nr2 > 0, nr2, 1.0))
-    inv3 = inv**3
-    re, ve, ae = dot3(r, axis), dot3(v, axis), dot3(a, axis)
-    rv = dot3(r, v)
-    f = jnp.where(nr2 > 0, re * inv, 1.0)
-    f1 = ve * inv - re * rv * inv3
-    f2 = ae * inv - (2 * ve * rv + re * (dot3(v, v) + dot3(r, a))) * inv3 + 3 * re * rv * rv * inv3 * inv * inv
-    return f, f1, f2
-
-
-def arc_fov_max(n, dts, r_start, v_plus, axis, samples, refine_iters=2, r_end=None):
-    """Largest line-of-sight angle on each coasting arc, continuous in time [rad].
-
-    Samples each arc at ``samples`` equal steps (both ends included), takes the vertex of the
-    parabola through the best sample and its neighbours, and polishes it with Newton steps on
-    d cos(angle)/dt = 0, whose derivatives are closed form on the CW arc (one sine and cosine
-    a step; Newton converges quadratically from the vertex). Every candidate is kept only if
-    it beats the best so far, so the result is never below the best sample. The refined time
-    is held fixed for differentiation (envelope theorem: d max / d theta is d angle / d theta
-    there).
-
-    Args:
-        n: () mean motion. dts: (M,) arc durations [s]. r_start, v_plus: (M, 3) state at each
-        arc's start. axis: (3,). samples, refine_iters: static sizes (Newton steps). r_end:
-        (M, 3) the arcs' end points if known (else propagated).
-
-    Returns:
-        (M,) max angle [rad], and (M, samples) the sampled angles [rad], to first order about
-        each arc's refined maximum (exact there, below the maximum elsewhere).
-    """
-    # fbroadcast: the samples' cotangents are summed in a fixed order (see _numerics).
-    tau = fbroadcast(dts, samples, 1) * jnp.linspace(0.0, 1.0, samples, dtype=dts.dtype)
-    r = cw_position(n, tau, fbroadcast(r_start, samples, 1), fbroadcast(v_plus, samples, 1))
-    cos = _cos_to_axis(r, axis)
-    j = jnp.clip(jnp.argmin(cos, axis=1), 1, samples - 2)
-    dt = lax.stop_gradient(dts)
-    h = dt / (samples - 1)
-    rs, vs, ns = lax.stop_gradient(r_start), lax.stop_gradient(v_plus), lax.stop_gradient(n)
-    take = lambda k: jnp.take_along_axis(lax.stop_gradient(cos), k[:, None], axis=1)[:, 0]  # noqa: E731
-    x0, x1, x2 = (j - 1) * h, j * h, (j + 1) * h
-    best, c_best = x1, take(j)
-    t = jnp.clip(_parabola_vertex(x0, x1, x2, take(j - 1), c_best, take(j + 1)), x0, x2)
-    for _ in range(refine_iters + 1):
-        f, f1, f2 = _cos_and_slopes(ns, t, rs, vs, axis)
-        better = f < c_best
-        best, c_best = jnp.where(better, t, best), jnp.where(better, f, c_best)
-        # Newton on f' = 0 where f is convex (near a maximum of the angle); else stay put.
-        step = jnp.where(f2 > 0, f1 / jnp.where(f2 > 0, f2, 1.0), 0.0)
-        t = jnp.clip(t - step, 0.0, dt)
-    if r_end is None:
-        r_end = cw_position(n, dts, r_start, v_plus)
-    r_best = cw_position(n, lax.stop_gradient(best), r_start, v_plus)
-    # The arc's ends are candidates too: the largest angle is often where an arc starts.
-    ang = los_angle(jnp.stack([r_best, r_start, r_end], axis=1), axis)
-    # Sampled angles for smooth maxima, to first order in cos about the refined point:
-    # theta ~ theta* - (cos - cos*) / sin theta*. arccos is concave there, so this never
-    # puts a sample above the refined maximum, and it costs no atan2 per sample.
-    t_star, c_star = ang[:, 0], _cos_to_axis(r_best, axis)
-    sin_star = jnp.maximum(jnp.sin(t_star), 1e-12)
-    spread = lambda x: fbroadcast(x, samples, 1)  # noqa: E731
-    approx = spread(t_star) - (cos - spread(c_star)) / spread(sin_star)
-    return jnp.max(ang, axis=1), approx
-
-
-def evaluate_with_samples(scn: Scenario, times, beta, check_root, steps_per_arc, fov_samples):
+def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov_samples):
     """Traceable core of :func:`evaluate`: the Plan and the sampled angles (N-1, fov_samples)
-    [rad] that the smoothed constraints of the optimisers need. Never raises."""
+    [rad] that the smoothed constraints of the optimisers need. Never raises.
+
+    ``table`` is the profile of the plan's duration (built once and shared by every candidate
+    of a grid or an optimiser run); ``check_root`` checks the table's beta against the plan's
+    last firing time.
+    """
     dtype = jnp.result_type(times, scn.r0)
     times = jnp.asarray(times, dtype)
     u, rho_T, rd0, rdT = line(scn)
@@ -196,45 +92,64 @@ def evaluate_with_samples(scn: Scenario, times, beta, check_root, steps_per_arc,
     rho_safe = jnp.where(rho_T > 0, rho_T, 1.0)
     # The plan's own T is its last firing time, which need not be scn.duration.
     unreachable = (unreachable | ~reachable(times[-1], rd0, rdT, rho_safe)) & ~invalid
-    sig, _ = sigma_along(times, beta, rd0, rdT, rho_safe, steps_per_arc)
-    pos = scn.r0 + fbroadcast(sig * rho_T, 3, 1) * u
-    pos = pos.at[-1].set(scn.rT)
-    n = scn.mean_motion
-    vp_arc, vm_arc, singular = cw_target(n, dts, pos[:-1], pos[1:])
-    v_minus = jnp.concatenate([scn.v0[None], vm_arc])
-    v_plus = jnp.concatenate([vp_arc, scn.vT[None]])
-    dv = v_plus - v_minus
-    dv_norm = safe_norm(dv)
-    fov_arc, theta = arc_fov_max(n, dts, pos[:-1], vp_arc, scn.axis, fov_samples, r_end=pos[1:])
+    rho = sigma_at_times(table, times) * rho_T
+    # Vectors as (x, y, z) components until the Plan is assembled: arrays with a trailing
+    # axis of 3 vectorise poorly on a CPU.
+    pos = tuple((scn.r0[i] + rho * u[i]).at[-1].set(scn.rT[i]) for i in range(3))
+    start, end = tuple(p[:-1] for p in pos), tuple(p[1:] for p in pos)
+    dyn = dynamics(scn)
+    vp_arc, vm_arc, singular = dyn.target(times[:-1], dts, start, end)
+    v_minus = tuple(jnp.concatenate([scn.v0[i][None], vm_arc[i]]) for i in range(3))
+    v_plus = tuple(jnp.concatenate([vp_arc[i], scn.vT[i][None]]) for i in range(3))
+    dv = tuple(a - b for a, b in zip(v_plus, v_minus))
+    dv_norm = norm3(dv)
+    total = fsum(dv_norm)
+    fov_arc, theta = arc_fov_max(dyn, times[:-1], dts, start, vp_arc, end, scn.axis, fov_samples)
     max_fov = jnp.max(fov_arc)
     min_gap = jnp.min(dts)
     largest = jnp.max(dv_norm)
     fov_ok = max_fov <= 0.5 * scn.fov
     gap_ok = min_gap >= scn.min_gap
     dv_ok = largest <= scn.max_dv
-    feasible = fov_ok & gap_ok & dv_ok
+    # An overflowing input shows as a non-finite impulse: an input error, never zero fuel.
+    invalid |= ~jnp.isfinite(total) | ~jnp.isfinite(max_fov)
     tol = 1e-8 if dtype == jnp.float64 else 1e-4
-    not_conv = check_root & ~(beta_residual(beta, times[-1], rd0, rdT, rho_safe) <= tol)
+    not_conv = check_root & ~(beta_residual(table.beta, times[-1], rd0, rdT, rho_safe) <= tol)
     code = code_from_flags(
         invalid=invalid,
         unreachable=unreachable,
         singular=jnp.any(singular),
         not_converged=not_conv,
-        infeasible=~feasible,
+        infeasible=~(fov_ok & gap_ok & dv_ok),
     )
-    b = jnp.exp(beta / rho_safe)
+    # feasible means a plan that can be flown: every constraint met and nothing else wrong.
+    feasible = code == RESULTS.ok
+    b = jnp.exp(table.beta / rho_safe)
+    vec = lambda c: jnp.stack(c, axis=-1)  # noqa: E731
     plan = Plan(
-        times, pos, v_minus, v_plus, dv, dv_norm, fsum(dv_norm), jnp.degrees(fov_arc),
-        jnp.degrees(max_fov), min_gap, largest, fov_ok, gap_ok, dv_ok, feasible, beta, b, code,
+        times, vec(pos), vec(v_minus), vec(v_plus), vec(dv), dv_norm, total, jnp.degrees(fov_arc),
+        jnp.degrees(max_fov), min_gap, largest, fov_ok, gap_ok, dv_ok, feasible, table.beta, b, code,
     )  # fmt: skip
     return plan, theta
 
 
-def _evaluate(scn: Scenario, times, beta, check_root, steps_per_arc, fov_samples):
-    return evaluate_with_samples(scn, times, beta, check_root, steps_per_arc, fov_samples)[0]
+def plan_table(scn: Scenario, beta, T):
+    """The profile table of a scenario's line for beta and duration T [s]; traceable."""
+    _, rho_T, rd0, rdT = line(scn)
+    rho_safe = jnp.where(rho_T > 0, rho_T, 1.0)
+    # Invalid rows get a harmless stand-in profile (their status already says why).
+    ok = (rd0 > 0) & (rdT > 0) & jnp.isfinite(beta) & (T > 0)
+    return profile_table(
+        jnp.where(ok, beta, 0.0), jnp.where(ok, rd0, 1.0), jnp.where(ok, rdT, 1.0), rho_safe, jnp.where(ok, T, 1.0)
+    )
 
 
-_evaluate_jit = jax.jit(_evaluate, static_argnums=(3, 4, 5))
+def _evaluate(scn: Scenario, times, beta, check_root, fov_samples):
+    times = jnp.asarray(times, jnp.result_type(times, scn.r0))
+    return evaluate_on_table(scn, times, plan_table(scn, beta, times[-1]), check_root, fov_samples)[0]
+
+
+_evaluate_jit = jax.jit(_evaluate, static_argnums=(3, 4))
 
 
 def scenario_beta(scn: Scenario, T=None):
@@ -244,7 +159,7 @@ def scenario_beta(scn: Scenario, T=None):
     return solve_beta(T, rd0, rdT, jnp.where(rho_T > 0, rho_T, 1.0))
 
 
-def evaluate(scn: Scenario, times, beta=None, *, steps_per_arc=64, fov_samples=32, throw=True) -> Plan:
+def evaluate(scn: Scenario, times, beta=None, *, fov_samples=FOV_SAMPLES, throw=True) -> Plan:
     """Evaluate a plan: impulses, fuel and constraints for given firing times.
 
     Differentiable (and jit/vmap-able) in ``scn``, ``times`` and ``beta``; when called on
@@ -255,8 +170,11 @@ def evaluate(scn: Scenario, times, beta=None, *, steps_per_arc=64, fov_samples=3
         scn: the scenario. times: (N,) firing times [s], t_0 = 0, strictly increasing; the
             last is the transfer time. beta: () profile parameter; default solved for
             times[-1] (the root's residual is then checked).
-        steps_per_arc: static RK4 steps per arc. fov_samples: static samples per arc for
-            the field-of-view maximum (refined to well under 1e-3 deg).
+        fov_samples: static samples per arc for the field-of-view maximum (refined by Newton
+            steps to within 1e-6 deg of the continuous maximum).
+
+    rho(t) comes from the profile table over [0, times[-1]] (:func:`profile_table`), exact
+    to about 1e-11 in sigma; there is no step-count knob.
 
     >>> from glideslope_jax import paper_approach, equal_times
     >>> scn = paper_approach()
@@ -272,7 +190,7 @@ def evaluate(scn: Scenario, times, beta=None, *, steps_per_arc=64, fov_samples=3
     check_root = beta is None
     if beta is None:
         beta = scenario_beta(scn, jnp.asarray(times)[-1])
-    plan = _evaluate_jit(scn, jnp.asarray(times), beta, check_root, steps_per_arc, fov_samples)
+    plan = _evaluate_jit(scn, jnp.asarray(times), beta, check_root, fov_samples)
     if throw and not _traced(plan.result):
         raise_for(plan.result, allow_infeasible=True)
     return plan

@@ -8,28 +8,46 @@ b itself is within 1e-3 of 1 for kilometre ranges and b^rho_T is what matters.
 from __future__ import annotations
 
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-# Composite Gauss-Legendre on [0, 1]. The integrand 1/rhodot is smooth but, for a long
-# approach, peaks sharply where rhodot nearly touches zero; many short panels of a moderate
-# order resolve that peak without adaptivity, which would not vmap.
-_PANELS = 128
+# Composite Gauss-Legendre on [0, 1], without adaptivity (which would not vmap). The
+# integrand 1/rhodot is smooth but can be sharp in two places: for a long approach it peaks
+# where rhodot nearly touches zero, and near sigma = 1 it changes by the ratio of the rates
+# within 1/beta (beta > 1), rising like 1/x down to a width of about
+# rhodot_T / (|rhodot_T - rhodot_0| (1 + beta)) when the end rate is the small one. So: 128
+# even panels on [0, 1 - L] and 64 panels on [1 - L, 1] that shrink geometrically toward
+# sigma = 1 down to a tenth of that width, with L = min(1/2, 30 / beta) (exp(-30) of the
+# final bend lies before 1 - L).
+_EVEN_PANELS = 128
+_END_PANELS = 64
+_PANELS = _EVEN_PANELS + _END_PANELS
 _ORDER = 12
+_LAYER = 30.0
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(_ORDER)
 
 
-def _quadrature_nodes():
-    x, w = np.polynomial.legendre.leggauss(_ORDER)
-    edges = np.linspace(0.0, 1.0, _PANELS + 1)
-    half = 0.5 * np.diff(edges)[:, None]
-    mid = 0.5 * (edges[1:] + edges[:-1])[:, None]
-    return (mid + half * x[None, :]).ravel(), (half * w[None, :]).ravel()
-
-
-_SIGMA_NODES, _SIGMA_WEIGHTS = _quadrature_nodes()
+def _quadrature(beta, rhodot_0, rhodot_T):
+    """Nodes and weights (..., PANELS * ORDER) on [0, 1] for a profile; the rule is chosen
+    per profile but held fixed for differentiation."""
+    beta, rhodot_0, rhodot_T = (lax.stop_gradient(jnp.asarray(x)) for x in (beta, rhodot_0, rhodot_T))
+    col = lambda x: x[..., None]  # noqa: E731
+    L = col(jnp.minimum(0.5, _LAYER / jnp.maximum(beta, 1.0)))
+    scale = col(rhodot_T / (jnp.abs(rhodot_T - rhodot_0) + 1e-300) / (1.0 + jnp.maximum(beta, 0.0)))
+    finest = jnp.minimum(L / _END_PANELS, 0.1 * scale)
+    ratio = (finest / L) ** (1.0 / (_END_PANELS - 1))
+    j = jnp.arange(_END_PANELS, dtype=L.dtype)
+    even = (1.0 - L) * jnp.arange(_EVEN_PANELS + 1, dtype=L.dtype) / _EVEN_PANELS
+    edges = jnp.concatenate([even, 1.0 - L * ratio ** j[1:], jnp.ones_like(L)], axis=-1)
+    half = 0.5 * (edges[..., 1:] - edges[..., :-1])
+    mid = 0.5 * (edges[..., 1:] + edges[..., :-1])
+    nodes = mid[..., :, None] + half[..., :, None] * _GL_X
+    weights = half[..., :, None] * _GL_W
+    return nodes.reshape(nodes.shape[:-2] + (-1,)), weights.reshape(weights.shape[:-2] + (-1,))
 
 
 def _fixed_order_sum(x):
@@ -44,8 +62,12 @@ def _fixed_order_sum(x):
     for k in range(1, _ORDER):
         acc = acc + x[..., k]
     while acc.shape[-1] > 1:
-        half = acc.shape[-1] // 2
-        acc = acc[..., :half] + acc[..., half:]
+        n = acc.shape[-1]
+        half = n // 2
+        head = acc[..., :half] + acc[..., half : 2 * half]
+        if n % 2:  # an odd one out joins the first
+            head = jnp.concatenate([head[..., :1] + acc[..., 2 * half :], head[..., 1:]], axis=-1)
+        acc = head
     return acc[..., 0]
 
 
@@ -76,8 +98,9 @@ def transfer_time(beta, rhodot_0, rhodot_T, rho_T):
     Fixed composite Gauss-Legendre quadrature, so it is differentiable in every argument and
     vmaps. Returns +inf where the profile is not positive on the whole line.
     """
-    vals = rhodot(_SIGMA_NODES, beta[..., None], rhodot_0[..., None], rhodot_T[..., None])
-    t = rho_T * _fixed_order_sum(_SIGMA_WEIGHTS / vals)
+    nodes, weights = _quadrature(beta, rhodot_0, rhodot_T)
+    vals = rhodot(nodes, beta[..., None], rhodot_0[..., None], rhodot_T[..., None])
+    t = rho_T * _fixed_order_sum(weights / vals)
     return jnp.where(min_rhodot(beta, rhodot_0, rhodot_T) > 0, t, jnp.inf)
 
 
@@ -108,11 +131,12 @@ def reachable(T, rhodot_0, rhodot_T, rho_T):
 
 def _log_time_and_slope(beta, rhodot_0, rhodot_T, rho_T):
     # log T(beta) and d log T / d beta in one pass over the nodes.
-    e = jnp.exp(beta * (_SIGMA_NODES - 1.0))
-    vals = rhodot_0 + (rhodot_T - rhodot_0) * _SIGMA_NODES * e
-    t = _fixed_order_sum(_SIGMA_WEIGHTS / vals)
-    dvals = (rhodot_T - rhodot_0) * _SIGMA_NODES * (_SIGMA_NODES - 1.0) * e
-    dt = -_fixed_order_sum(_SIGMA_WEIGHTS * dvals / vals**2)
+    nodes, weights = _quadrature(beta, rhodot_0, rhodot_T)
+    e = jnp.exp(beta * (nodes - 1.0))
+    vals = rhodot_0 + (rhodot_T - rhodot_0) * nodes * e
+    t = _fixed_order_sum(weights / vals)
+    dvals = (rhodot_T - rhodot_0) * nodes * (nodes - 1.0) * e
+    dt = -_fixed_order_sum(weights * dvals / vals**2)
     return jnp.log(rho_T * t), dt / t
 
 
@@ -222,47 +246,168 @@ def beta_residual(beta, T, rhodot_0, rhodot_T, rho_T):
     return jnp.abs(transfer_time(beta, rhodot_0, rhodot_T, rho_T) - T) / T
 
 
-def rho_at_times(times, beta, rhodot_0, rhodot_T, rho_T, steps_per_arc=64):
-    """Distance travelled along the line at each firing time, by fixed-step RK4 [m].
+PROFILE_NODES = 2048
+"""RK4 steps (table intervals) of :func:`profile_table`. With the graded grid this holds
+sigma(t) to about 1e-11 on profiles from a departure near its time limit to an approach 20x
+slower than the linear profile (tests/test_kernel.py checks against DOP853)."""
 
-    Integrates d sigma/dt = rhodot(sigma)/rho_T arc by arc, with steps_per_arc equal steps on
-    each arc [t_m, t_{m+1}], so rho(t_m) is differentiable in every firing time. The ends are
-    exact: rho(t_0) = 0 and rho(t_{N-1}) = rho_T (the root makes them agree to solver
-    precision; pinning them puts the first and last impulse points exactly on r0 and rT).
+_GRADE = 0.5
+# Share of the grading variable that runs uniformly in time; the rest follows the variation
+# of ln rhodot, which packs steps where the profile bends (a short approach's final braking,
+# a departure's final burst), where a uniform time grid would need tens of thousands.
+
+
+class ProfileTable(NamedTuple):
+    """sigma(t) = rho(t) / rho_T tabulated once per (scenario, beta) for every candidate.
+
+    Nodes come from fixed-step RK4 on a graded grid; :func:`sigma_at` reads it by cubic
+    Hermite interpolation with the ODE's own slopes at the nodes. A pytree: tables stack
+    under vmap, and derivatives in beta, T, the rates and rho_T flow through the nodes.
+
+    Attributes:
+        t: (K+1,) node times [s], 0 first, about T last. sigma: (K+1,) sigma at the nodes.
+        sigma_dot: (K+1,) d sigma / dt = rhodot(sigma) / rho_T at the nodes [1/s].
+        beta: () profile parameter. rhodot_0, rhodot_T: () boundary range rates [m/s].
+        rho_T: () line length [m]. T: () transfer time [s].
+    """
+
+    t: jnp.ndarray
+    sigma: jnp.ndarray
+    sigma_dot: jnp.ndarray
+    beta: jnp.ndarray
+    rhodot_0: jnp.ndarray
+    rhodot_T: jnp.ndarray
+    rho_T: jnp.ndarray
+    T: jnp.ndarray
+
+
+def _rate_and_bend(sigma, beta, rhodot_0, rhodot_T, rho_T):
+    # d sigma/dt and its derivative in sigma (= d ln rhodot / dt), one exponential for both.
+    d = rhodot_T - rhodot_0
+    e = jnp.exp(beta * (sigma - 1.0))
+    return (rhodot_0 + d * sigma * e) / rho_T, d * e * (1.0 + beta * sigma) / rho_T
+
+
+def _log_rate_variation(beta, rhodot_0, rhodot_T):
+    """Total variation of ln rhodot along the line, closed form: the profile is monotone
+    unless beta < -1, when it has one extremum at sigma = -1/beta."""
+    s_ext = jnp.where(beta < -1.0, -1.0 / jnp.minimum(beta, -1.0), 1.0)
+    r_ext = rhodot_0 + (rhodot_T - rhodot_0) * s_ext * jnp.exp(beta * (s_ext - 1.0))
+    r_ext = jnp.where(r_ext > 0, r_ext, rhodot_0)
+    return jnp.abs(jnp.log(r_ext / rhodot_0)) + jnp.abs(jnp.log(rhodot_T / r_ext))
+
+
+def profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes=PROFILE_NODES):
+    """Integrate sigma(t) over [0, T] once, by fixed-step RK4 on a graded grid (MODEL.md 3).
+
+    The independent variable is s with ds/dt = g/T + (1 - g) |d ln rhodot/dt| / V (V the
+    total variation of ln rhodot, g = 1/2): steps are short in time where the profile bends
+    and never longer than 2T/K. RK4 advances (sigma, t) in s with equal steps; s = 1 ends at
+    t = T up to the integration error, which the interpolation absorbs.
+
+    Args:
+        beta: () profile parameter. rhodot_0, rhodot_T: () boundary range rates [m/s], > 0.
+        rho_T: () line length [m]. T: () transfer time [s]. nodes: static step count K.
+
+    Returns:
+        :class:`ProfileTable`.
+
+    >>> import jax; jax.config.update("jax_enable_x64", True)
+    >>> tab = profile_table(0.0, 10.0, 0.1, 9850.0, float(linear_transfer_time(10.0, 0.1, 9850.0)))
+    >>> round(float(sigma_at(tab, tab.T)), 9)
+    1.0
+    """
+    beta, rhodot_0, rhodot_T, rho_T, T = (
+        jnp.asarray(x, jnp.result_type(float)) for x in (beta, rhodot_0, rhodot_T, rho_T, T)
+    )
+    V = _log_rate_variation(beta, rhodot_0, rhodot_T)
+    Vn = V + 1e-3
+    g = _GRADE
+
+    def rhs(y):
+        f, fp = _rate_and_bend(y[0], beta, rhodot_0, rhodot_T, rho_T)
+        inv_w = 1.0 / (g / T + (1.0 - g) * jnp.abs(fp) / Vn)
+        return jnp.stack([f * inv_w, inv_w])
+
+    h = (g + (1.0 - g) * V / Vn) / nodes
+
+    def step(y, _):
+        k1 = rhs(y)
+        k2 = rhs(y + 0.5 * h * k1)
+        k3 = rhs(y + 0.5 * h * k2)
+        k4 = rhs(y + h * k3)
+        y = y + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return y, y
+
+    y0 = jnp.zeros(2, beta.dtype)
+    _, ys = lax.scan(step, y0, None, length=nodes, unroll=8)
+    ys = jnp.concatenate([y0[None], ys])
+    sig, t = ys[:, 0], ys[:, 1]
+    rate, _ = _rate_and_bend(sig, beta, rhodot_0, rhodot_T, rho_T)
+    return ProfileTable(t, sig, rate, beta, rhodot_0, rhodot_T, rho_T, T)
+
+
+def _hermite(q, t, sig, sd):
+    # Cubic Hermite on the node interval holding q (the last interval past either end).
+    k = jnp.clip(jnp.searchsorted(t, q, side="right", method="scan_unrolled") - 1, 0, t.shape[-1] - 2)
+    t0, t1 = t[k], t[k + 1]
+    H = t1 - t0
+    x = (q - t0) / H
+    x2 = x * x
+    y0, y1, d0, d1 = sig[k], sig[k + 1], H * sd[k], H * sd[k + 1]
+    return y0 + x * d0 + x2 * (3.0 * (y1 - y0) - 2.0 * d0 - d1) + x2 * x * (2.0 * (y0 - y1) + d0 + d1)
+
+
+@jax.custom_jvp
+def _sigma_interp(q, t, sig, sd, beta, rhodot_0, rhodot_T, rho_T):
+    return _hermite(q, t, sig, sd)
+
+
+@_sigma_interp.defjvp
+def _sigma_interp_jvp(primals, tangents):
+    # d sigma / dq is the ODE itself at the interpolated sigma (exact, where the cubic's own
+    # slope is only third-order); the table's tangents flow through the interpolation.
+    q, t, sig, sd, beta, rd0, rdT, rho_T = primals
+    dq, dt, dsig, dsd = tangents[:4]
+    out, d_table = jax.jvp(lambda a, b, c: _hermite(q, a, b, c), (t, sig, sd), (dt, dsig, dsd))
+    rate, _ = _rate_and_bend(out, beta, rd0, rdT, rho_T)
+    return out, d_table + rate * dq
+
+
+def sigma_at(table: ProfileTable, t):
+    """sigma = rho / rho_T at times ``t`` (any shape) [-], from the table.
+
+    d sigma / dt is rhodot(sigma) / rho_T exactly (custom JVP).
+    """
+    t = jnp.asarray(t, table.t.dtype)
+    f = _sigma_interp
+    for _ in range(t.ndim):
+        f = jax.vmap(f, in_axes=(0,) + (None,) * 7)
+    return f(t, table.t, table.sigma, table.sigma_dot, table.beta, table.rhodot_0, table.rhodot_T, table.rho_T)
+
+
+def sigma_at_times(table: ProfileTable, times):
+    """sigma at the N firing times (N,), ends pinned: sigma(t_0) = 0 and sigma(t_{N-1}) = 1.
+
+    The root makes the table's end agree with 1 to solver and RK4 precision; pinning puts the
+    first and last impulse points exactly on r0 and rT.
+    """
+    inner = sigma_at(table, times[1:-1])
+    return jnp.concatenate([jnp.zeros(1, inner.dtype), inner, jnp.ones(1, inner.dtype)])
+
+
+def rho_at_times(times, beta, rhodot_0, rhodot_T, rho_T):
+    """Distance travelled along the line at each firing time [m].
+
+    Builds the profile table over [0, times[-1]] (:func:`profile_table`) and reads it.
 
     Args:
         times: (N,) firing times [s], t_0 = 0, increasing. beta: () profile parameter.
         rhodot_0, rhodot_T: () boundary range rates [m/s]. rho_T: () line length [m].
-        steps_per_arc: static number of RK4 steps on each arc.
 
     Returns:
-        (N,) rho(t_m) [m].
+        (N,) rho(t_m) [m], exactly 0 and rho_T at the ends.
     """
-    sig, _ = sigma_along(times, beta, rhodot_0, rhodot_T, rho_T, steps_per_arc)
-    return sig * rho_T
-
-
-def sigma_along(times, beta, rhodot_0, rhodot_T, rho_T, steps_per_arc=64):
-    """As :func:`rho_at_times` but dimensionless: returns (sigma at the N times (N,), and the
-    unpinned RK4 value at the last time, (), for convergence checks)."""
-
-    def f(s):
-        return rhodot(s, beta, rhodot_0, rhodot_T) / rho_T
-
-    def arc(s, dt):
-        h = dt / steps_per_arc
-
-        def step(s, _):
-            k1 = f(s)
-            k2 = f(s + 0.5 * h * k1)
-            k3 = f(s + 0.5 * h * k2)
-            k4 = f(s + h * k3)
-            return s + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), None
-
-        s, _ = lax.scan(step, s, None, length=steps_per_arc)
-        return s, s
-
-    zero = jnp.zeros((), jnp.result_type(times, beta))
-    s_end, s_all = lax.scan(arc, zero, jnp.diff(times))
-    sig = jnp.concatenate([zero[None], s_all[:-1], jnp.ones_like(zero)[None]])
-    return sig, s_end
+    times = jnp.asarray(times, jnp.result_type(float))
+    table = profile_table(beta, rhodot_0, rhodot_T, rho_T, times[-1])
+    return sigma_at_times(table, times) * rho_T

@@ -19,7 +19,7 @@ import optax
 from jax import lax
 
 from ._numerics import fcumsum, fsum, project_simplex
-from ._plan import Plan, evaluate_with_samples, raise_for, scenario_beta
+from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, plan_table, raise_for, scenario_beta
 from ._results import RESULTS
 from ._scenario import Scenario, line
 from ._timing import logmap_n_bound, logmap_times
@@ -162,14 +162,14 @@ def _logmap_from_params(p):
     return jnp.exp(p[0]), jnp.exp(p[1])
 
 
-def _refine_logmap_core(scn, beta, a0, n0, N, enforce_bounds, steps, lr, steps_per_arc, fov_samples):
+def _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, steps, lr, fov_samples):
     T = scn.duration
     _, _, rd0, rdT = line(scn)
     approach = rdT < rd0
 
     def evaluate_an(p, sharp=FOV_SHARPNESS[1]):
         a, n = _logmap_from_params(p)
-        plan, theta = evaluate_with_samples(scn, logmap_times(T, N, a, n), beta, False, steps_per_arc, fov_samples)
+        plan, theta = evaluate_on_table(scn, logmap_times(T, N, a, n), table, False, fov_samples)
         pen = constraint_penalty(scn, plan, theta, sharp)
         feasible = plan.feasible & ((plan.result == RESULTS.ok) | (plan.result == RESULTS.infeasible_constraints))
         if enforce_bounds and N >= 3:
@@ -189,7 +189,7 @@ def _refine_logmap_core(scn, beta, a0, n0, N, enforce_bounds, steps, lr, steps_p
     start_fuel = jnp.where(start_feasible, start_plan.total_dv, jnp.inf)
     best_p, best_f, conv, pen, fh, ph, finite, it = _run(loss, p0, start_fuel, steps, lr)
     a, n = _logmap_from_params(best_p)
-    plan = evaluate_with_samples(scn, logmap_times(T, N, a, n), beta, True, steps_per_arc, fov_samples)[0]
+    plan = evaluate_on_table(scn, logmap_times(T, N, a, n), table, True, fov_samples)[0]
     improved = jnp.isfinite(best_f) & (best_f < start_fuel)
     return _result(plan, start_plan, jnp.stack([a, n]), improved, conv, it, pen, fh, ph, finite, best_f)
 
@@ -203,9 +203,10 @@ def _result(plan, start_plan, params, improved, conv, it, pen, fh, ph, finite, b
     return RefineResult(plan, start_plan, params, improved, conv, it, pen, fh, ph, finite, code.astype(jnp.int32))
 
 
-@functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8, 9))
-def _refine_logmap_jit(scn, beta, a0, n0, N, enforce_bounds, steps, lr, steps_per_arc, fov_samples):
-    return _refine_logmap_core(scn, beta, a0, n0, N, enforce_bounds, steps, lr, steps_per_arc, fov_samples)
+@functools.partial(jax.jit, static_argnums=(4, 5, 6, 8))
+def _refine_logmap_jit(scn, beta, a0, n0, N, enforce_bounds, steps, lr, fov_samples):
+    table = plan_table(scn, beta, scn.duration)
+    return _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, steps, lr, fov_samples)
 
 
 def refine_logmap(
@@ -217,8 +218,7 @@ def refine_logmap(
     enforce_bounds: bool = True,
     steps: int = 300,
     learning_rate: float = 0.02,
-    steps_per_arc: int = 64,
-    fov_samples: int = 32,
+    fov_samples: int = FOV_SAMPLES,
     throw: bool = True,
 ) -> RefineResult:
     """Refine the log-mapping parameters (a, n) with optax from a start (the grid's best).
@@ -240,8 +240,8 @@ def refine_logmap(
     dtype = jnp.result_type(float)
     beta = scenario_beta(scn)
     res = _refine_logmap_jit(
-        scn, beta, jnp.asarray(a0, dtype), jnp.asarray(n0, dtype), N, enforce_bounds, steps, learning_rate,
-        steps_per_arc, fov_samples,
+        scn, beta, jnp.asarray(a0, dtype), jnp.asarray(n0, dtype), N, enforce_bounds, steps,
+        jnp.asarray(learning_rate, dtype), fov_samples,
     )  # fmt: skip
     if throw:
         raise_for(res.result)
@@ -278,9 +278,7 @@ def slack_from_times(times, tau):
     return project_simplex((gaps - tau) / (T - m * tau))
 
 
-def _optimize_core(
-    scn, beta0, times0, key, N, starts, steps, lr, spread, t_bounds, time_weight, steps_per_arc, fov_samples
-):
+def _optimize_core(scn, table0, times0, key, N, starts, steps, lr, spread, t_bounds, time_weight, fov_samples):
     T0 = scn.duration
     tau = scn.min_gap
     free_T = t_bounds is not None
@@ -289,9 +287,8 @@ def _optimize_core(
         if free_T:
             lo, hi = t_bounds
             T = lo + (hi - lo) * jax.nn.sigmoid(p[-1])
-            beta = scenario_beta(scn, T)
-            return times_from_slack(p[:-1], T, tau), beta, T
-        return times_from_slack(p, T0, tau), beta0, T0
+            return times_from_slack(p[:-1], T, tau), plan_table(scn, scenario_beta(scn, T), T), T
+        return times_from_slack(p, T0, tau), table0, T0
 
     def project(p):
         if free_T:
@@ -299,8 +296,8 @@ def _optimize_core(
         return project_simplex(p)
 
     def evaluate_p(p, sharp=FOV_SHARPNESS[1]):
-        times, beta, T = unpack(p)
-        plan, theta = evaluate_with_samples(scn, times, beta, free_T, steps_per_arc, fov_samples)
+        times, table, T = unpack(p)
+        plan, theta = evaluate_on_table(scn, times, table, free_T, fov_samples)
         pen = constraint_penalty(scn, plan, theta, sharp)
         feasible = plan.feasible & (plan.result == RESULTS.ok)
         return plan, pen, feasible, T
@@ -329,16 +326,17 @@ def _optimize_core(
     run = jax.vmap(lambda p: _run(loss, p, start_obj, steps, lr, project))
     best_p, best_f, conv, pen, fh, ph, finite, it = run(zs)
     k = jnp.argmin(best_f)
-    times, beta, T = unpack(best_p[k])
-    plan = evaluate_with_samples(scn, times, beta, True, steps_per_arc, fov_samples)[0]
+    times, table, T = unpack(best_p[k])
+    plan = evaluate_on_table(scn, times, table, True, fov_samples)[0]
     improved = jnp.isfinite(best_f[k]) & (best_f[k] < start_obj)
     params = times[1:-1] if not free_T else jnp.concatenate([times[1:-1], T[None]])
     return _result(plan, start_plan, params, improved, conv[k], it[k], pen[k], fh[k], ph[k], jnp.all(finite), best_f[k])
 
 
-@functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8, 9, 10, 11, 12))
-def _optimize_jit(scn, beta0, times0, key, N, starts, steps, lr, spread, t_bounds, time_weight, spa, fs):
-    return _optimize_core(scn, beta0, times0, key, N, starts, steps, lr, spread, t_bounds, time_weight, spa, fs)
+@functools.partial(jax.jit, static_argnums=(4, 5, 6, 9, 11))
+def _optimize_jit(scn, beta0, times0, key, N, starts, steps, lr, spread, t_bounds, time_weight, fs):
+    table = plan_table(scn, beta0, scn.duration)
+    return _optimize_core(scn, table, times0, key, N, starts, steps, lr, spread, t_bounds, time_weight, fs)
 
 
 def optimize_times(
@@ -352,8 +350,7 @@ def optimize_times(
     seed: int = 0,
     duration_bounds=None,
     time_weight: float = 0.0,
-    steps_per_arc: int = 64,
-    fov_samples: int = 32,
+    fov_samples: int = FOV_SAMPLES,
     throw: bool = True,
 ) -> RefineResult:
     """Optimise the interior firing times directly (the paper's case 3) with optax.
@@ -396,8 +393,8 @@ def optimize_times(
             raise ValueError("duration_bounds: need T_min < T_max")
     beta = scenario_beta(scn)
     res = _optimize_jit(
-        scn, beta, times0, jax.random.PRNGKey(seed), N, starts, steps, learning_rate, spread,
-        duration_bounds, float(time_weight), steps_per_arc, fov_samples,
+        scn, beta, times0, jax.random.PRNGKey(seed), N, starts, steps, jnp.asarray(learning_rate, times0.dtype),
+        jnp.asarray(spread, times0.dtype), duration_bounds, jnp.asarray(time_weight, times0.dtype), fov_samples,
     )  # fmt: skip
     if throw:
         raise_for(res.result)

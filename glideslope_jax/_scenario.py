@@ -13,6 +13,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from ._cw import CW
 from ._cw import mean_motion as _mean_motion
 from ._numerics import dot3
 from ._profile import linear_transfer_time, reachable
@@ -220,3 +221,8 @@ def input_flags(scn: Scenario):
     invalid |= ~(scn.fov > 0) | ~(scn.min_gap >= 0) | ~(scn.max_dv > 0) | ~(scn.duration > 0)
     unreachable = ~reachable(scn.duration, rd0, rdT, jnp.where(rho_T > 0, rho_T, 1.0))
     return invalid, unreachable & ~invalid
+
+
+def dynamics(scn: Scenario) -> CW:
+    """The relative dynamics of a scenario's target orbit (circular: Clohessy-Wiltshire)."""
+    return CW(scn.mean_motion)

@@ -9,10 +9,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+from jax.sharding import PartitionSpec
 
-from ._plan import Plan, _evaluate, raise_for, scenario_beta
+from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, plan_table, raise_for, scenario_beta
 from ._results import RESULTS
 from ._scenario import Scenario, input_flags, line
+from ._sharding import ROW_GROUP, device_mesh, padded_size
 from ._timing import logmap_times, logmap_valid
 
 PAPER_A = np.round(np.arange(11, 101) / 10.0, 10)
@@ -47,31 +49,37 @@ class GridResult(NamedTuple):
     plan: Plan
 
 
-def _grid_core(scn, beta, a_grid, n_grid, N, enforce_bounds, chunk, steps_per_arc, fov_samples):
-    """Traceable grid search for one scenario (vmappable over scenarios)."""
+def _grid_candidates(scn, table, flat_a, flat_n, N, chunk, fov_samples):
+    """Fuel and feasibility of log-mapping candidates (C,) on one shared profile table."""
     T = scn.duration
-    _, _, rd0, rdT = line(scn)
-    approach = rdT < rd0
-    aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
-    flat_a, flat_n = aa.ravel(), nn.ravel()
 
     def one(an):
         a, n = an
-        p = _evaluate(scn, logmap_times(T, N, a, n), beta, False, steps_per_arc, fov_samples)
+        p, _ = evaluate_on_table(scn, logmap_times(T, N, a, n), table, False, fov_samples)
         ok_code = (p.result == RESULTS.ok) | (p.result == RESULTS.infeasible_constraints)
-        fuel = jnp.where(ok_code & jnp.isfinite(p.total_dv), p.total_dv, jnp.inf)
-        return fuel, p.feasible & ok_code
+        return jnp.where(ok_code & jnp.isfinite(p.total_dv), p.total_dv, jnp.inf), p.feasible
 
     # lax.map with batch_size evaluates vmapped chunks in sequence, so memory is bounded by
-    # the chunk whatever the grid's size.
-    fuel, feas = lax.map(one, (flat_a, flat_n), batch_size=min(chunk, flat_a.size))
-    bound_ok = logmap_valid(flat_a, flat_n, N, approach)
+    # the chunk whatever the grid's size; chunks of ROW_GROUP multiples keep rows bit-stable.
+    size = flat_a.shape[0]
+    batch = max(ROW_GROUP, chunk // ROW_GROUP * ROW_GROUP)
+    if size <= batch:
+        return jax.vmap(one)((flat_a, flat_n))
+    return lax.map(one, (flat_a, flat_n), batch_size=batch)
+
+
+def _grid_select(scn, table, a_grid, n_grid, fuel, feas, N, enforce_bounds, fov_samples):
+    """The best candidate of a grid and its exactly evaluated plan (check_root on)."""
+    _, _, rd0, rdT = line(scn)
+    aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
+    flat_a, flat_n = aa.ravel(), nn.ravel()
+    bound_ok = logmap_valid(flat_a, flat_n, N, rdT < rd0)
     if enforce_bounds:
         feas = feas & bound_ok
     score = jnp.where(feas, fuel, jnp.inf)
     k = jnp.argmin(score)
     best_a, best_n = flat_a[k], flat_n[k]
-    plan = _evaluate(scn, logmap_times(T, N, best_a, best_n), beta, True, steps_per_arc, fov_samples)
+    plan, _ = evaluate_on_table(scn, logmap_times(scn.duration, N, best_a, best_n), table, True, fov_samples)
     shape = aa.shape
     return GridResult(
         a_grid, n_grid, fuel.reshape(shape), feas.reshape(shape), bound_ok.reshape(shape),
@@ -79,9 +87,42 @@ def _grid_core(scn, beta, a_grid, n_grid, N, enforce_bounds, chunk, steps_per_ar
     )  # fmt: skip
 
 
-@functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8))
-def _grid_jit(scn, beta, a_grid, n_grid, N, enforce_bounds, chunk, steps_per_arc, fov_samples):
-    return _grid_core(scn, beta, a_grid, n_grid, N, enforce_bounds, chunk, steps_per_arc, fov_samples)
+def _grid_core(scn, table, a_grid, n_grid, N, enforce_bounds, chunk, fov_samples):
+    """Traceable grid search for one scenario (vmappable over scenarios)."""
+    aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
+    fuel, feas = _grid_candidates(scn, table, aa.ravel(), nn.ravel(), N, chunk, fov_samples)
+    return _grid_select(scn, table, a_grid, n_grid, fuel, feas, N, enforce_bounds, fov_samples)
+
+
+@functools.cache
+def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
+    """jit program of one scenario's grid with the candidate axis split over ``mesh``.
+
+    Each device evaluates its share of the candidates (shard_map); the selection of the best
+    runs on the gathered (C,) fuel and feasibility. Candidates are padded with copies of the
+    last one to a multiple of ROW_GROUP per device.
+    """
+    ndev = mesh.devices.size
+    spec = PartitionSpec("batch")
+
+    def run(scn, beta, a_grid, n_grid):
+        table = plan_table(scn, beta, scn.duration)
+        aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
+        flat_a, flat_n = aa.ravel(), nn.ravel()
+        C = flat_a.shape[0]
+        pad = padded_size(C, ndev) - C
+        fa = jnp.concatenate([flat_a, jnp.full(pad, flat_a[-1])])
+        fn = jnp.concatenate([flat_n, jnp.full(pad, flat_n[-1])])
+        cands = jax.shard_map(
+            lambda s, tab, x, y: _grid_candidates(s, tab, x, y, N, chunk, fov_samples),
+            mesh=mesh,
+            in_specs=(PartitionSpec(), PartitionSpec(), spec, spec),
+            out_specs=(spec, spec),
+        )
+        fuel, feas = cands(scn, table, fa, fn)
+        return _grid_select(scn, table, a_grid, n_grid, fuel[:C], feas[:C], N, enforce_bounds, fov_samples)
+
+    return jax.jit(run)
 
 
 def grid_search(
@@ -92,21 +133,24 @@ def grid_search(
     *,
     enforce_bounds: bool = True,
     chunk: int = 4096,
-    steps_per_arc: int = 64,
-    fov_samples: int = 32,
+    fov_samples: int = FOV_SAMPLES,
+    devices=None,
     throw: bool = True,
 ) -> GridResult:
     """Search a grid of (a, n) for the least fuel that meets every constraint.
 
     Every candidate is evaluated exactly (impulses by CW targeting, the continuous field-of-view
-    maximum, gaps, impulse sizes); candidates that break a constraint, or eq. 10/11 when
-    ``enforce_bounds`` (the default), are rejected. Grids of any size run in vmapped chunks of
-    ``chunk`` candidates.
+    maximum, gaps, impulse sizes) on one profile table shared by all of them; candidates that
+    break a constraint, or eq. 10/11 when ``enforce_bounds`` (the default), are rejected.
+    The candidates are split over ``devices`` (default: every JAX device; on a CPU, set
+    ``--xla_force_host_platform_device_count`` to the core count to use every core) and run
+    in vmapped chunks of ``chunk`` candidates per device.
 
     Args:
         scn: scenario (its ``duration`` is T). N: static number of impulses.
         a_values: (A,) values of a, default the paper's 1.1..10 step 0.1.
         n_values: (B,) values of n, default the paper's 0.1..3.0 step 0.1.
+        fov_samples: static samples per arc of the field-of-view search.
         throw: raise if the scenario is invalid or no candidate is feasible.
 
     >>> import jax; jax.config.update("jax_enable_x64", True)
@@ -121,7 +165,8 @@ def grid_search(
     if throw:
         _check_search_inputs(scn, N, a_grid, n_grid)
     beta = scenario_beta(scn)
-    res = _grid_jit(scn, beta, a_grid, n_grid, N, enforce_bounds, chunk, steps_per_arc, fov_samples)
+    run = grid_program(int(N), bool(enforce_bounds), int(chunk), int(fov_samples), device_mesh(devices))
+    res = run(scn, beta, a_grid, n_grid)
     if throw:
         raise_for(res.plan.result, allow_infeasible=True)
         if not bool(res.found):

@@ -19,8 +19,7 @@ from glideslope_jax._io import scenario_from_dict
 jax.config.update("jax_enable_x64", True)
 
 TINY = gs.SolverConfig(
-    a_values=(2.0, 5.0, 8.6), n_values=(0.8, 1.3), refine_steps=5, optimize_steps=5, starts=2,
-    steps_per_arc=16, fov_samples=8,
+    a_values=(2.0, 5.0, 8.6), n_values=(0.8, 1.3), refine_steps=5, optimize_steps=5, starts=2, fov_samples=8,
 )  # fmt: skip
 
 PERIOD = 2 * np.pi / float(gs.mean_motion(400e3))

@@ -120,19 +120,23 @@ def linear_times():
 @pytest.mark.parametrize("grid", ["equal", "logmap", "many"])
 def test_rho_linear_profile_closed_form(linear_times, grid):
     times = linear_times[grid]
-    rho = np.asarray(g.rho_at_times(times, 0.0, RD0, RDT, RHO_T, steps_per_arc=64))
+    rho = np.asarray(g.rho_at_times(times, 0.0, RD0, RDT, RHO_T))
     ref = rho_closed_form_linear(times, RD0, RDT, RHO_T)
-    np.testing.assert_allclose(rho[1:-1], ref[1:-1], rtol=1e-8)
+    np.testing.assert_allclose(rho[1:-1], ref[1:-1], rtol=1e-11)
     assert rho[0] == 0.0 and rho[-1] == RHO_T
 
 
 def test_rk4_is_fourth_order(linear_times):
-    times = linear_times["equal"]
-    ref = rho_closed_form_linear(times, RD0, RDT, RHO_T)[1:-1]
-    errs = [
-        np.abs(np.asarray(g.rho_at_times(times, 0.0, RD0, RDT, RHO_T, steps_per_arc=s))[1:-1] - ref).max()
-        for s in (8, 16, 32)
-    ]
+    # The profile table's nodes come from fixed-step RK4: halving the step divides the error
+    # by 16 (read at the table's own nodes, where no interpolation enters).
+    T = float(g.linear_transfer_time(RD0, RDT, RHO_T))
+
+    def node_error(nodes):
+        tab = g.profile_table(0.0, RD0, RDT, RHO_T, T, nodes=nodes)
+        t = np.asarray(tab.t)[1:-1]
+        return np.abs(np.asarray(tab.sigma)[1:-1] * RHO_T - rho_closed_form_linear(t, RD0, RDT, RHO_T)).max()
+
+    errs = [node_error(k) for k in (16, 32, 64)]
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert errs[-1] > 1e-11 * RHO_T  # still above round-off, so the ratio measures truncation
     assert np.all((orders > 3.7) & (orders < 4.3)), orders
@@ -142,14 +146,14 @@ def test_rk4_is_fourth_order(linear_times):
 def test_rho_curved_profile_vs_solve_ivp(rd0, rdT, T):
     beta = float(g.solve_beta(T, rd0, rdT, RHO_T))
     times = np.asarray(g.equal_times(T, 6))
-    rho = np.asarray(g.rho_at_times(times, beta, rd0, rdT, RHO_T, steps_per_arc=64))
+    rho = np.asarray(g.rho_at_times(times, beta, rd0, rdT, RHO_T))
 
     def f(_, y):
         s = y[0] / RHO_T
         return [rd0 + (rdT - rd0) * s * math.exp(beta * (s - 1.0))]
 
     sol = integrate.solve_ivp(f, (0.0, T), [0.0], method="DOP853", t_eval=times, rtol=1e-13, atol=1e-10)
-    np.testing.assert_allclose(rho[1:-1], sol.y[0][1:-1], rtol=1e-8)
+    np.testing.assert_allclose(rho[1:-1], sol.y[0][1:-1], rtol=1e-10)
     # The root makes the free integration land on rho_T at t = T.
     assert sol.y[0][-1] == pytest.approx(RHO_T, rel=1e-8)
 

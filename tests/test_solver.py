@@ -76,13 +76,13 @@ def _times_from_x(x, scn):
 
 
 def _slsqp_objective(x, scn, beta):
-    return _evaluate(scn, _times_from_x(x, scn), beta, False, 64, 32).total_dv
+    return _evaluate(scn, _times_from_x(x, scn), beta, False, 32).total_dv
 
 
 def _slsqp_constraints(x, scn, beta):
     """Inequalities c(x) >= 0: per-arc FOV maximum, every impulse, every gap."""
     times = _times_from_x(x, scn)
-    p = _evaluate(scn, times, beta, False, 64, 32)
+    p = _evaluate(scn, times, beta, False, 32)
     lim = jnp.degrees(0.5 * scn.fov)
     return jnp.concatenate(
         [
@@ -100,7 +100,7 @@ def _slsqp_derivatives(x, scn, beta):
     return f, df, _slsqp_constraints(x, scn, beta), jax.jacfwd(_slsqp_constraints)(x, scn, beta)
 
 
-_eval_jit = jax.jit(_evaluate, static_argnums=(3, 4, 5))
+_eval_jit = jax.jit(_evaluate, static_argnums=(3, 4))
 
 
 def slsqp_starts(scn, N, grid_times, seed=0):
@@ -139,7 +139,7 @@ def slsqp_best(scn, N, starts):
             constraints=[cons],
             options={"maxiter": 300, "ftol": 1e-12},
         )
-        p = _eval_jit(scn, _times_from_x(jnp.asarray(res.x), scn), beta, False, 64, 32)
+        p = _eval_jit(scn, _times_from_x(jnp.asarray(res.x), scn), beta, False, 32)
         if bool(p.feasible) and int(p.result) == RESULTS.ok:
             n_feasible += 1
             if float(p.total_dv) < best:
@@ -292,7 +292,7 @@ def test_optimized_within_slsqp(case):
     assert n_feasible >= 5, n_feasible
     assert np.isfinite(ref)
     # SLSQP's best is itself a genuine plan of the model.
-    assert_constraints_exact(scn, _eval_jit(scn, jnp.asarray(ref_times), g.scenario_beta(scn), False, 64, 32))
+    assert_constraints_exact(scn, _eval_jit(scn, jnp.asarray(ref_times), g.scenario_beta(scn), False, 32))
     assert ours <= ref * (1 + 1e-4), f"{case}: ours {ours:.7f} m/s vs SLSQP {ref:.7f} m/s ({ours / ref - 1:.2e})"
 
 

@@ -1,0 +1,188 @@
+"""The sensor field of view (paper eq. 12-13, MODEL.md section 6): the line-of-sight angle to
+the approach axis and its continuous maximum along each coasting arc."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jax import lax
+
+from ._numerics import dot3, fbroadcast, fsum
+
+
+def safe_norm(v, axis=-1):
+    """Euclidean norm with a zero (not NaN) gradient at the origin; NaN stays NaN."""
+    sq = fsum(v * v, axis=axis)
+    pos = sq > 0
+    return jnp.where(pos | jnp.isnan(sq), jnp.sqrt(jnp.where(pos, sq, 1.0)) * jnp.where(pos, 1.0, sq), 0.0)
+
+
+def norm3(v):
+    """Norm of a vector given as (x, y, z) components; zero (not NaN) gradient at the origin,
+    and NaN stays NaN (a non-finite impulse must not read as zero fuel)."""
+    sq = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+    pos = sq > 0
+    return jnp.where(pos | jnp.isnan(sq), jnp.sqrt(jnp.where(pos, sq, 1.0)) * jnp.where(pos, 1.0, sq), 0.0)
+
+
+def los_angle(r, axis):
+    """Angle between the line of sight r (target to chaser) and the approach axis [rad].
+
+    atan2(|r x e|, r . e): the 3-D angle, equal to the paper's eq. 13 in the x-z plane
+    whenever the chaser is in front of the target (r . e > 0). Eq. 13 takes the absolute
+    value of the tangent and so folds a chaser behind the target back into the cone; this
+    does not.
+
+    Args:
+        r: (..., 3) position [m]. axis: (3,) unit vector.
+    """
+    return jnp.arctan2(safe_norm(jnp.cross(r, axis)), dot3(r, axis))
+
+
+def cos_to_axis(r, axis):
+    """cos of the line-of-sight angle; the angle is largest where this is smallest.
+
+    A sqrt and a divide, where atan2 in float64 costs an order of magnitude more on a CPU.
+    """
+    nr2 = dot3(r, r)
+    pos = nr2 > 0
+    return jnp.where(pos, dot3(r, axis) / jnp.sqrt(jnp.where(pos, nr2, 1.0)), 1.0)
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cos_and_slopes(r, v, a, axis):
+    """cos of the line-of-sight angle and its first two time derivatives at (r, v, a),
+    each given as a tuple of components.
+
+    With f = (r . e) / |r|: f' = (v . e)/|r| - (r . e)(r . v)/|r|^3 and
+    f'' = (a . e)/|r| - (2 (v . e)(r . v) + (r . e)(v . v + r . a))/|r|^3 + 3 (r . e)(r . v)^2/|r|^5.
+    """
+    nr2 = _dot(r, r)
+    inv = 1.0 / jnp.sqrt(jnp.where(nr2 > 0, nr2, 1.0))
+    inv2 = inv * inv
+    re, ve, ae, rv = _dot(r, axis), _dot(v, axis), _dot(a, axis), _dot(r, v)
+    f = jnp.where(nr2 > 0, re * inv, 1.0)
+    f1 = (ve - re * rv * inv2) * inv
+    f2 = (ae - (2 * ve * rv + re * (_dot(v, v) + _dot(r, a))) * inv2 + 3 * re * rv * rv * inv2 * inv2) * inv
+    return f, f1, f2
+
+
+def _cos(r, e):
+    return _dot(r, e) / jnp.sqrt(jnp.maximum(_dot(r, r), 1e-300))
+
+
+def _two_humps(q):
+    """Sample indices (float, (M,) each) of the two best local maxima of the sampled angle.
+
+    q (M, S) is cos|cos| of the samples, smallest at the largest angle. An end sample that
+    beats its inner neighbour makes the bracket next to it (samples 0-1-2, or the last three)
+    a maximum, ranked by that end, so the bracket holds it. Without a second maximum the
+    second is the first again. One elementwise pass over the columns, in a fixed order: no
+    reductions over the samples (XLA's CPU code runs them far slower than the arithmetic).
+    """
+    samples = q.shape[1]
+    inf = jnp.full_like(q[:, 0], jnp.inf)
+    r1 = r2 = inf
+    k1 = k2 = jnp.zeros_like(inf)
+    for k in range(1, samples - 1):
+        qa, qb, qc = q[:, k - 1], q[:, k], q[:, k + 1]
+        is_max = (qb <= qa) & (qb <= qc)
+        rank = qb
+        if k == 1:
+            is_max |= qa < qb
+            rank = jnp.minimum(rank, qa)
+        if k == samples - 2:
+            is_max |= qc < qb
+            rank = jnp.minimum(rank, qc)
+        first = is_max & (rank < r1)
+        other = is_max & ~first & (rank < r2)
+        r2, k2 = jnp.where(first, r1, jnp.where(other, rank, r2)), jnp.where(first, k1, jnp.where(other, k, k2))
+        r1, k1 = jnp.where(first, rank, r1), jnp.where(first, k, k1)
+    return k1, jnp.where(jnp.isfinite(r2), k2, k1)
+
+
+def arc_fov_max(dyn, t_start, dts, r_start, v_plus, r_end, axis, samples, newton_steps=3):
+    """Largest line-of-sight angle on each coasting arc, continuous in time [rad].
+
+    Samples each arc at ``samples`` equal steps (both ends included) in one elementwise pass
+    that keeps the two best local maxima of the sampled angle (an arc can have two humps),
+    and polishes both with Newton steps on d cos(angle)/dt = 0 inside their brackets (closed-form velocity and
+    acceleration, the state by angle addition from the bracket's sample: no transcendental
+    call). The arc's two ends are candidates too (the largest angle is often where an arc
+    starts); of the four, the one with the smallest cosine is the maximum, and only its angle
+    is computed (one atan2 an arc). The refined times are held fixed for differentiation
+    (envelope theorem: d max / d theta is d angle / d theta there).
+
+    Args:
+        dyn: dynamics (:class:`glideslope_jax.CW`). t_start: (M,) arc start times [s].
+        dts: (M,) arc durations [s]. r_start, v_plus: each arc's start state as (x, y, z)
+        components, each (M,). r_end: the arcs' end points, components [m]. axis: (3,) unit
+        vector.
+        samples: static samples per arc (>= 3). newton_steps: static Newton steps.
+
+    Returns:
+        (M,) max angle [rad], and (M, samples) the sampled angles [rad] to first order about
+        each arc's maximum (exact there, below it elsewhere), for smooth maxima.
+    """
+    px, py, pz = dyn.sample_positions(t_start, dts, r_start, v_plus, samples)
+    re = px * axis[0] + py * axis[1] + pz * axis[2]
+    r2 = px * px + py * py + pz * pz
+    pos = r2 > 0
+    safe = jnp.where(pos, r2, 1.0)
+    cos = jnp.where(pos, re / jnp.sqrt(safe), 1.0)
+    # The search only picks times; it is not differentiated. cos|cos| orders the samples as
+    # cos does, without a square root.
+    q = lax.stop_gradient(jnp.where(pos, re * jnp.abs(re) / safe, 1.0))
+    e = (axis[0], axis[1], axis[2])
+    h = lax.stop_gradient(dts) / (samples - 1)
+    dyn_c = lax.stop_gradient(dyn)
+    t0c = lax.stop_gradient(t_start)
+    r_comp, v_comp = tuple(r_start), tuple(v_plus)
+    rs, vs = lax.stop_gradient(r_comp), lax.stop_gradient(v_comp)
+    cands = []
+    for k in _two_humps(q):
+        # Newton from the bracket's sample, clipped to the bracket: quadratic convergence
+        # from a sample spacing away.
+        x1 = k * h
+        x0, x2 = x1 - h, x1 + h
+        t = x1
+        s_ref, c_ref = dyn_c.phase(t0c, x1)
+        for _ in range(newton_steps):
+            rt, vt = dyn_c.state_near(t0c, t, x1, s_ref, c_ref, rs, vs)
+            _, f1, f2 = _cos_and_slopes(rt, vt, dyn_c.acceleration(t0c + t, rt, vt), e)
+            # Newton on f' = 0 where f is convex (near a maximum of the angle); else stay put.
+            step = jnp.where(f2 > 0, f1 / jnp.where(f2 > 0, f2, 1.0), 0.0)
+            t = jnp.clip(t - step, jnp.maximum(x0, 0.0), jnp.minimum(x2, h * (samples - 1)))
+        # The refined point, differentiable in the arc's start state (t held fixed). The
+        # bracket's sample stands in where the polish went astray (a worse cosine).
+        s1, c1 = dyn.phase(t_start, x1)
+        r_t = dyn.state_near(t_start, t, x1, s1, c1, r_comp, v_comp)[0]
+        r_1 = dyn.state_near(t_start, x1, x1, s1, c1, r_comp, v_comp)[0]
+        worse = _cos(lax.stop_gradient(r_t), e) > _cos(lax.stop_gradient(r_1), e)
+        cands.append(tuple(jnp.where(worse, b, a) for a, b in zip(r_t, r_1)))
+    # Of the refined humps and the two ends, the smallest cosine is the largest angle.
+    # Components throughout: arrays with a trailing axis of 3 vectorise poorly.
+    cands += [r_comp, tuple(r_end)]
+    r_max, c_max = cands[0], _cos(lax.stop_gradient(cands[0]), e)
+    for c in cands[1:]:
+        cc = _cos(lax.stop_gradient(c), e)
+        take = cc < c_max
+        r_max = tuple(jnp.where(take, a, b) for a, b in zip(c, r_max))
+        c_max = jnp.where(take, cc, c_max)
+    along = _dot(r_max, e)
+    cx = r_max[1] * e[2] - r_max[2] * e[1]
+    cy = r_max[2] * e[0] - r_max[0] * e[2]
+    cz = r_max[0] * e[1] - r_max[1] * e[0]
+    sq = cx * cx + cy * cy + cz * cz
+    cross = jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
+    ang = jnp.arctan2(cross, along)
+    # Sampled angles for smooth maxima, to first order in cos about the maximum:
+    # theta ~ theta* - (cos - cos*) / sin theta*. arccos is concave there, so this never
+    # puts a sample above the maximum, and it costs no atan2 per sample.
+    spread = lambda x: fbroadcast(x, samples, 1)  # noqa: E731
+    nr = jnp.sqrt(jnp.maximum(cross * cross + along * along, 1e-300))
+    sin_star = jnp.maximum(cross / nr, 1e-12)
+    approx = spread(ang) - (cos - spread(along / nr)) / spread(sin_star)
+    return ang, approx

@@ -1,0 +1,297 @@
+"""The evaluation kernel against independent references.
+
+* Fuel: the profile table (RK4 once per scenario, Hermite reads) against a test-only
+  reference built from scipy alone: beta by adaptive quadrature and brentq
+  (benchmarks/numpy_model.py), sigma(t) by DOP853 at rtol 1e-12, impulses from the matrix
+  exponential of the CW system matrix.
+* Field of view: the refined maximum of each arc against dense sampling (1e5 points an arc).
+* Gradients through the table against central finite differences.
+"""
+
+import math
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import RD0, RDT, RHO_T, cw_matrix
+from scipy import integrate
+from scipy.linalg import expm
+
+import glideslope_jax as g
+from glideslope_jax._batch_cli import sample_scenarios
+from glideslope_jax._io import scenario_from_dict
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+
+import numpy_model as nm  # noqa: E402
+
+FUEL_RTOL = 1e-10
+T_LIN = float(g.linear_transfer_time(RD0, RDT, RHO_T))
+
+
+def reference_fuel(scn, times):
+    """Total dv [m/s] of firing times on a scenario, from scipy alone (see module doc)."""
+    r0, v0, rT, vT = (np.asarray(x, float) for x in (scn.r0, scn.v0, scn.rT, scn.vT))
+    n = float(scn.mean_motion)
+    times = np.asarray(times, float)
+    d = rT - r0
+    rho_T = float(np.linalg.norm(d))
+    u = d / rho_T
+    rd0, rdT = float(v0 @ u), float(vT @ u)
+    beta = nm.solve_beta(float(times[-1]), rd0, rdT, rho_T)
+
+    def f(_, y):
+        s = y[0]
+        return [(rd0 + (rdT - rd0) * s * math.exp(beta * (s - 1.0))) / rho_T]
+
+    sol = integrate.solve_ivp(f, (0.0, times[-1]), [0.0], method="DOP853", t_eval=times, rtol=1e-12, atol=1e-15)
+    sig = sol.y[0]
+    sig[0], sig[-1] = 0.0, 1.0  # the plan's ends are r0 and rT by definition
+    pos = r0 + sig[:, None] * rho_T * u
+    A = cw_matrix(n)
+    v_minus, v_plus = [v0], []
+    for m in range(len(times) - 1):
+        phi = expm(A * (times[m + 1] - times[m]))
+        vp = np.linalg.solve(phi[:3, 3:], pos[m + 1] - phi[:3, :3] @ pos[m])
+        v_plus.append(vp)
+        v_minus.append(phi[3:, :3] @ pos[m] + phi[3:, 3:] @ vp)
+    v_plus.append(vT)
+    return float(np.sum(np.linalg.norm(np.array(v_plus) - np.array(v_minus), axis=1)))
+
+
+def _approach(T):
+    return g.Scenario.create([10000, 0, 0], [-RD0, 0, 0], [150, 0, 0], [-RDT, 0, 0], T)
+
+
+def _departure(T):
+    return g.Scenario.create([150, 0, 0], [RDT, 0, 0], [10000, 0, 0], [RD0, 0, 0], T)
+
+
+def _named_cases():
+    """(name, scenario, times): the paper's cases, departures to T = 50000 s, and approaches
+    from just above the shortest reachable T to 20x the linear profile's time."""
+    app = g.paper_approach()
+    cases = [("table1_" + c, app, np.asarray(g.TABLE1[c]["times"])) for c in ("logmap", "optimized")]
+    cases.append(("table1_equal", app, np.asarray(g.equal_times(app.duration, 6))))
+    for T in (g.PAPER_T, 3000.0, 6000.0):  # cases 4-6: a = 2, n = 1
+        s = _approach(T)
+        cases.append((f"case_T{T:.0f}", s, np.asarray(g.logmap_times(s.duration, 6, 2.0, 1.0))))
+    dep = g.paper_departure()
+    cases.append(("departure_paper", dep, np.asarray(g.logmap_times(dep.duration, 6, 4.0, 2.4))))
+    for T in (3000.0, 6000.0, 50000.0):
+        s = _departure(T)
+        cases.append((f"departure_T{T:.0f}", s, np.asarray(g.equal_times(T, 6))))
+        cases.append((f"departure_T{T:.0f}_logmap", s, np.asarray(g.logmap_times(T, 8, 3.0, 2.0))))
+    for k in (1.05, 1.2, 2.0):
+        T = k * RHO_T / RD0
+        cases.append((f"approach_{k}x_min", _approach(T), np.asarray(g.equal_times(T, 6))))
+    for k in (1.0, 2.0, 5.0, 20.0):
+        T = k * T_LIN
+        cases.append((f"approach_{k}x_linear", _approach(T), np.asarray(g.equal_times(T, 6))))
+        cases.append((f"approach_{k}x_linear_logmap", _approach(T), np.asarray(g.logmap_times(T, 10, 8.0, 1.2))))
+    return cases
+
+
+NAMED = _named_cases()
+
+
+@pytest.mark.parametrize(("name", "scn", "times"), NAMED, ids=[c[0] for c in NAMED])
+def test_fuel_matches_adaptive_reference(name, scn, times):
+    p = g.evaluate(scn, times)
+    ref = reference_fuel(scn, times)
+    assert float(p.total_dv) == pytest.approx(ref, rel=FUEL_RTOL), name
+
+
+def _random_plans(count, seed):
+    """Sampled scenarios (every direction, out-of-plane offsets, N 4-10) with random firing
+    times: a log-mapping with random (a, n), or random gaps."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for row in sample_scenarios(count, seed=seed):
+        scn = scenario_from_dict(row)[0]
+        N, T = row["impulses"], float(scn.duration)
+        if rng.random() < 0.5:
+            times = np.asarray(g.logmap_times(T, N, rng.uniform(1.5, 10.0), rng.uniform(0.3, 2.5)))
+        else:
+            w = rng.dirichlet(np.full(N - 1, 2.0))
+            times = np.concatenate([[0.0], np.cumsum(w)[:-1] * T, [T]])
+        out.append((scn, times))
+    return out
+
+
+def test_fuel_matches_adaptive_reference_on_random_scenarios():
+    plans = _random_plans(200, seed=11)
+    worst, checked = 0.0, 0
+    for scn, times in plans:
+        p = g.evaluate(scn, times, throw=False)
+        if int(p.result) not in (g.RESULTS.ok, g.RESULTS.infeasible_constraints):
+            continue  # a singular arc from the random gaps: no fuel to compare
+        ref = reference_fuel(scn, times)
+        worst = max(worst, abs(float(p.total_dv) - ref) / ref)
+        checked += 1
+    assert checked >= 190
+    assert worst <= FUEL_RTOL, worst
+
+
+@pytest.fixture(scope="module")
+def sampled_batch():
+    rows = [r for r in sample_scenarios(40, seed=4) if r["impulses"] == 6][:8]
+    return [scenario_from_dict(r)[0] for r in rows]
+
+
+@pytest.mark.parametrize("config", ["FAST", "coarse_fov"])
+def test_every_solver_configuration_reports_exact_fuel(sampled_batch, config):
+    """Whatever a configuration searches with (FAST is what ``glideslope batch`` uses), the
+    plan it returns carries the exact fuel and field of view of its own times."""
+    cfg = g.FAST if config == "FAST" else g.FAST._replace(fov_samples=6, refine_steps=10, optimize_steps=10)
+    cfg = cfg._replace(a_values=cfg.a_values[::3], n_values=cfg.n_values[::3])
+    b = g.plan_batch(g.stack_scenarios(sampled_batch), 6, config=cfg, chunk=8, progress=False)
+    for i, scn in enumerate(sampled_batch):
+        if b.status[i] != g.RESULTS.ok:
+            continue
+        times = b.best.times[i]
+        assert float(b.best.total_dv[i]) == pytest.approx(reference_fuel(scn, times), rel=FUEL_RTOL)
+        exact = g.evaluate(scn, times)
+        assert float(b.best.max_fov_deg[i]) == pytest.approx(float(exact.max_fov_deg), abs=1e-9)
+    assert np.sum(b.status == g.RESULTS.ok) >= 4
+
+
+# --------------------------------------------------------------------------------------------
+# The field-of-view maximum
+# --------------------------------------------------------------------------------------------
+
+
+def _dense_max_deg(n, dt, r0, v0, axis, points=100_000):
+    """Largest angle [deg] over ``points`` equally spaced times, NumPy closed form."""
+    t = np.linspace(0.0, dt, points)
+    x = n * t
+    s, c = np.sin(x), np.cos(x)
+    (x0, y0, z0), (u0, w0, q0) = r0, v0 / n
+    px = x0 + 6 * (x - s) * z0 + (4 * s - 3 * x) * u0 + 2 * (1 - c) * q0
+    py = c * y0 + s * w0
+    pz = (4 - 3 * c) * z0 - 2 * (1 - c) * u0 + s * q0
+    r = np.stack([px, py, pz], axis=1)
+    ang = np.degrees(np.arctan2(np.linalg.norm(np.cross(r, axis), axis=1), r @ axis))
+    inner = ang[1:-1]
+    humps = int(np.sum((inner > ang[:-2]) & (inner >= ang[2:])))
+    return ang.max(), humps, int(np.argmax(ang)) in (0, points - 1)
+
+
+@pytest.fixture(scope="module")
+def random_arcs():
+    """1,000 coasting arcs of evaluated plans of sampled scenarios (random firing times), with
+    their dense-sampling maxima. Arcs whose largest angle exceeds 90 deg (the chaser swinging
+    behind the target, no sensor cone is that wide) are left out."""
+    arcs = []
+    for scn, times in _random_plans(400, seed=3):
+        p = g.evaluate(scn, times, throw=False)
+        if int(p.result) not in (g.RESULTS.ok, g.RESULTS.infeasible_constraints):
+            continue
+        for m in range(len(times) - 1):
+            arcs.append((float(scn.mean_motion), times[m + 1] - times[m], np.asarray(p.positions[m]),
+                         np.asarray(p.v_plus[m]), np.asarray(p.positions[m + 1]), np.asarray(scn.axis)))  # fmt: skip
+    out = []
+    for arc in arcs:
+        ref, humps, at_end = _dense_max_deg(arc[0], arc[1], arc[2], arc[3], arc[5])
+        if ref < 90.0:
+            out.append((arc, ref, humps, at_end))
+        if len(out) == 1000:
+            break
+    return out
+
+
+def test_fov_max_matches_dense_sampling(random_arcs):
+    assert len(random_arcs) == 1000
+    n = jnp.asarray(random_arcs[0][0][0])
+    cols = list(zip(*[a[0] for a in random_arcs]))
+    dts, r0, v0, r1, axes = (jnp.asarray(np.array(c)) for c in cols[1:])
+
+    @jax.jit
+    @jax.vmap
+    def fov(dt, a, b, c, e):
+        comp = lambda v: tuple(v[i][None] for i in range(3))  # noqa: E731
+        return g.arc_fov_max(g.CW(n), jnp.zeros(1), dt[None], comp(a), comp(b), comp(c), e, g.FOV_SAMPLES)[0][0]
+
+    got = np.degrees(np.asarray(fov(dts, r0, v0, r1, axes)))
+    ref = np.array([a[1] for a in random_arcs])
+    two_humps = sum(a[2] >= 2 for a in random_arcs)
+    at_end = sum(a[3] for a in random_arcs)
+    assert two_humps >= 20 and at_end >= 50, (two_humps, at_end)
+    err = got - ref
+    # Dense sampling is itself a lower bound (1e5 points an arc): the refined maximum may sit
+    # above it by the sampling error only.
+    assert np.all(err >= -1e-6), (err.min(), int(np.argmin(err)))
+    assert np.all(err <= 1e-6), (err.max(), int(np.argmax(err)))
+
+
+def test_sincos_is_exact_to_an_ulp():
+    x = np.concatenate([np.linspace(-60.0, 60.0, 200_001), [0.0, np.pi / 4, np.pi / 2, 1e-9]])
+    s, c = g.sincos(jnp.asarray(x))
+    np.testing.assert_allclose(np.asarray(s), np.sin(x), rtol=0, atol=2.3e-16)
+    np.testing.assert_allclose(np.asarray(c), np.cos(x), rtol=0, atol=2.3e-16)
+
+
+# --------------------------------------------------------------------------------------------
+# The table's derivatives
+# --------------------------------------------------------------------------------------------
+
+
+def test_sigma_time_derivative_is_the_ode():
+    T = 6000.0
+    beta = g.solve_beta(T, RD0, RDT, RHO_T)
+    tab = g.profile_table(beta, RD0, RDT, RHO_T, T)
+    t = jnp.linspace(10.0, T - 10.0, 7)
+    d = jax.vmap(jax.grad(lambda q: g.sigma_at(tab, q)))(t)
+    sig = g.sigma_at(tab, t)
+    np.testing.assert_allclose(np.asarray(d), np.asarray(g.rhodot(sig, beta, RD0, RDT)) / RHO_T, rtol=1e-14)
+
+
+@pytest.mark.parametrize("wrt", ["beta", "T", "rhodot_0", "rhodot_T", "rho_T"])
+def test_sigma_derivatives_through_the_table_vs_finite_differences(wrt):
+    base = {"beta": -0.4, "T": 6000.0, "rhodot_0": RD0, "rhodot_T": RDT, "rho_T": RHO_T}
+    q = jnp.asarray([700.0, 2500.0, 5100.0])
+
+    def sig(v):
+        p = dict(base, **{wrt: v})
+        return g.sigma_at(g.profile_table(p["beta"], p["rhodot_0"], p["rhodot_T"], p["rho_T"], p["T"]), q)
+
+    x0 = base[wrt]
+    jac = np.asarray(jax.jacfwd(sig)(jnp.asarray(x0)))
+    h = 1e-5 * max(abs(x0), 1.0)
+    fd = (np.asarray(sig(jnp.asarray(x0 + h))) - np.asarray(sig(jnp.asarray(x0 - h)))) / (2 * h)
+    if wrt == "T":
+        # sigma(t) does not depend on T at fixed beta: only the grid moves. Both are ~0.
+        assert np.abs(jac).max() < 1e-9 and np.abs(fd).max() < 1e-9
+        return
+    np.testing.assert_allclose(jac, fd, rtol=1e-6)
+    # And against the reference ODE's own sensitivity (finite differences of DOP853 solves).
+    if wrt == "beta":
+
+        def ref(b):
+            f = lambda _, y: [(RD0 + (RDT - RD0) * y[0] * math.exp(b * (y[0] - 1.0))) / RHO_T]  # noqa: E731
+            return integrate.solve_ivp(f, (0, 6000.0), [0.0], method="DOP853", t_eval=np.asarray(q), rtol=1e-13,
+                                       atol=1e-16).y[0]  # fmt: skip
+
+        fd_ref = (ref(x0 + 1e-4) - ref(x0 - 1e-4)) / 2e-4
+        np.testing.assert_allclose(jac, fd_ref, rtol=1e-6)
+
+
+def test_fuel_gradient_in_duration_vs_finite_differences():
+    """d fuel / d T when the times scale with T and beta is solved for T (the free-duration
+    path): through the root's implicit derivative and a table rebuilt for each T."""
+    scn = g.paper_approach()
+    frac = np.asarray(g.logmap_times(1.0, 6, 8.6, 1.3))
+
+    def fuel(T):
+        s = scn._replace(duration=T)
+        return g.evaluate(s, frac * T, throw=False).total_dv
+
+    T0 = float(scn.duration)
+    d = float(jax.jit(jax.grad(fuel))(jnp.asarray(T0)))
+    h = 0.05
+    fd = (float(fuel(jnp.asarray(T0 + h))) - float(fuel(jnp.asarray(T0 - h)))) / (2 * h)
+    assert abs(fd) > 1e-5
+    assert d == pytest.approx(fd, rel=1e-6)
