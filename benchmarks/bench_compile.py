@@ -81,7 +81,7 @@ def entry_points():
     pair = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), scn)
     yield from [
         ("evaluate", _evaluate_jit, (scn, times, beta, False, 32), (scn, times, beta)),
-        ("grid_search", grid, (scn, beta, a, n), (scn, beta, a, n)),
+        ("grid_search", grid, (scn, a, n), (scn, a, n)),
         ("refine_logmap", _refine_logmap_jit, (scn, beta, a0, n0, 6, True, 300, f(0.02), 32),
          (scn, beta, a0, n0, f(0.02))),
         ("optimize_times", _optimize_jit, (scn, beta, times0, key, 6, 8, 600, f(0.01), f(0.5), None, f(0.0), 32),
@@ -115,7 +115,7 @@ def precision_worker(repeats):
     eval_run = _best(lambda: ev(cols["logmap"]), repeats)
     plans = {c: ev(t) for c, t in cols.items()}
     a, n = jnp.asarray(PAPER_A), jnp.asarray(PAPER_N)
-    grid = lambda: grid_program(6, True, 4096, 32, device_mesh())(scn, beta, a, n)  # noqa: E731
+    grid = lambda: grid_program(6, True, 4096, 32, device_mesh())(scn, a, n)  # noqa: E731
     g, grid_first, grid_first_cpu = _clock(lambda: jax.block_until_ready(grid()))
     grid_run = _best(grid, repeats)
     return {

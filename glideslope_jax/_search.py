@@ -105,8 +105,10 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
     ndev = mesh.devices.size
     spec = PartitionSpec("batch")
 
-    def run(scn, beta, a_grid, n_grid):
-        table = plan_table(scn, beta, scn.duration)
+    def run(scn, a_grid, n_grid):
+        # The beta root in the same program: one dispatch for the whole search.
+        beta = scenario_beta(scn)
+        table = plan_table(scn, jnp.where(jnp.isfinite(beta), beta, 0.0), scn.duration)
         aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
         flat_a, flat_n = aa.ravel(), nn.ravel()
         C = flat_a.shape[0]
@@ -164,14 +166,16 @@ def grid_search(
     n_grid = jnp.asarray(PAPER_N if n_values is None else n_values, dtype)
     if throw:
         _check_search_inputs(scn, N, a_grid, n_grid)
-    beta = scenario_beta(scn)
     run = grid_program(int(N), bool(enforce_bounds), int(chunk), int(fov_samples), device_mesh(devices))
-    res = run(scn, beta, a_grid, n_grid)
+    res = run(scn, a_grid, n_grid)
     if throw:
         raise_for(res.plan.result, allow_infeasible=True)
         if not bool(res.found):
             raise_for(RESULTS.infeasible_constraints)
     return res
+
+
+_input_flags_jit = jax.jit(input_flags)
 
 
 def _check_search_inputs(scn, N, a_grid, n_grid):
@@ -182,6 +186,6 @@ def _check_search_inputs(scn, N, a_grid, n_grid):
         raise ValueError("a: the values of a must be a non-empty 1-D list of finite numbers > 0")
     if n.ndim != 1 or n.size == 0 or not np.all(np.isfinite(n)) or not np.all(n > 0):
         raise ValueError("n: the values of n must be a non-empty 1-D list of finite numbers > 0")
-    invalid, unreachable = input_flags(scn)
+    invalid, unreachable = _input_flags_jit(scn)
     if bool(invalid) or bool(unreachable):
         raise ValueError("scenario: invalid or unreachable; build it with Scenario.create to see which field")

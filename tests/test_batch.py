@@ -161,7 +161,9 @@ def test_four_devices_equal_one_device(planned):
         p = gs.evaluate_batch(gs.stack_scenarios(scns), times, chunk=32)
         cfg = gs.SolverConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(sys.argv[1]).items()})
         b = gs.plan_batch(gs.stack_scenarios(scns[:8]), 6, config=cfg, chunk=8, progress=False)
-        print(json.dumps({"dv": p.total_dv.tolist(), "fov": p.max_fov_deg.tolist(), "plan": b.best.total_dv.tolist()}))
+        grid = gs.grid_search(gs.paper_approach(), 6)  # its candidates split over the 4 devices
+        print(json.dumps({"dv": p.total_dv.tolist(), "fov": p.max_fov_deg.tolist(), "plan": b.best.total_dv.tolist(),
+                          "grid": np.asarray(grid.fuel).ravel().tolist()}))
         """
     )
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
@@ -176,6 +178,9 @@ def test_four_devices_equal_one_device(planned):
     np.testing.assert_allclose(four["fov"], one.max_fov_deg, rtol=1e-10)
     # The planned rows: the 1-device reference is the clean planned batch's first 8 rows.
     np.testing.assert_allclose(four["plan"], b_clean.best.total_dv[:8], rtol=1e-10)
+    # A grid's candidates are independent: split over 4 devices they come out bit for bit.
+    grid = gs.grid_search(gs.paper_approach(), 6)
+    np.testing.assert_array_equal(np.asarray(four["grid"]), np.asarray(grid.fuel).ravel())
 
 
 SHORT = gs.FAST._replace(a_values=(2.0, 5.0, 8.6), n_values=(0.8, 1.3, 2.0), refine_steps=20, optimize_steps=60)

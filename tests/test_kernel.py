@@ -142,12 +142,12 @@ def sampled_batch():
     return [scenario_from_dict(r)[0] for r in rows]
 
 
-@pytest.mark.parametrize("config", ["FAST", "coarse_fov"])
-def test_every_solver_configuration_reports_exact_fuel(sampled_batch, config):
-    """Whatever a configuration searches with (FAST is what ``glideslope batch`` uses), the
-    plan it returns carries the exact fuel and field of view of its own times."""
-    cfg = g.FAST if config == "FAST" else g.FAST._replace(fov_samples=6, refine_steps=10, optimize_steps=10)
-    cfg = cfg._replace(a_values=cfg.a_values[::3], n_values=cfg.n_values[::3])
+def test_every_solver_configuration_reports_exact_fuel(sampled_batch):
+    """Whatever a configuration searches with (FAST, what ``glideslope batch`` uses, samples
+    the field of view at 16 points an arc), the plan it returns carries the exact fuel and
+    field of view of its own times. (The default configuration is checked against Table 1
+    and SLSQP in test_solver.py.)"""
+    cfg = g.FAST._replace(a_values=g.FAST.a_values[::3], n_values=g.FAST.n_values[::3])
     b = g.plan_batch(g.stack_scenarios(sampled_batch), 6, config=cfg, chunk=8, progress=False)
     for i, scn in enumerate(sampled_batch):
         if b.status[i] != g.RESULTS.ok:
