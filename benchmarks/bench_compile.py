@@ -17,10 +17,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+# One XLA device, as a library user gets by default (bench_grid, imported below, would
+# otherwise split the CPU into one host device per core, as the CLI does).
+os.environ.setdefault("GLIDESLOPE_HOST_DEVICES", "1")
 
 _DTYPE = sys.argv[sys.argv.index("--worker") + 1] if "--worker" in sys.argv else "float64"
 

@@ -204,7 +204,9 @@ def test_rows_do_not_depend_on_chunk_size():
     # velocity's y component of the last rows of a 32-row chunk one ulp apart from a 4-row
     # chunk (positions, departure velocities, fuel and times stay bit-identical). Held to
     # that ulp here so that any larger drift fails; see the closing note of this change.
-    np.testing.assert_array_max_ulp(b32.best.dv, b4.best.dv, maxulp=1)
+    a, b = b32.best.dv, b4.best.dv
+    np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+    np.testing.assert_array_max_ulp(a[~np.isnan(a)], b[~np.isnan(b)], maxulp=1)
     np.testing.assert_array_equal(b32.stage_dv, b4.stage_dv)
     for i in (0, 5, 11):
         r = gs.plan(scns[i], 6, config=SHORT, throw=False)
