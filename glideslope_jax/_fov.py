@@ -6,14 +6,13 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import lax
 
-from ._numerics import dot3, fbroadcast, fsum
+from ._numerics import dot3, fbroadcast
 
 
 def safe_norm(v, axis=-1):
-    """Euclidean norm with a zero (not NaN) gradient at the origin; NaN stays NaN."""
-    sq = fsum(v * v, axis=axis)
-    pos = sq > 0
-    return jnp.where(pos | jnp.isnan(sq), jnp.sqrt(jnp.where(pos, sq, 1.0)) * jnp.where(pos, 1.0, sq), 0.0)
+    """Euclidean norm of 3-vectors along ``axis``; see :func:`norm3`."""
+    v = jnp.moveaxis(v, axis, 0)
+    return norm3((v[0], v[1], v[2]))
 
 
 def norm3(v):
@@ -36,16 +35,6 @@ def los_angle(r, axis):
         r: (..., 3) position [m]. axis: (3,) unit vector.
     """
     return jnp.arctan2(safe_norm(jnp.cross(r, axis)), dot3(r, axis))
-
-
-def cos_to_axis(r, axis):
-    """cos of the line-of-sight angle; the angle is largest where this is smallest.
-
-    A sqrt and a divide, where atan2 in float64 costs an order of magnitude more on a CPU.
-    """
-    nr2 = dot3(r, r)
-    pos = nr2 > 0
-    return jnp.where(pos, dot3(r, axis) / jnp.sqrt(jnp.where(pos, nr2, 1.0)), 1.0)
 
 
 def _dot(a, b):
