@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -41,25 +41,71 @@ def add_parser(sub):
 # ------------------------------------------------------------------------------------ reading
 
 
+class BadLine(NamedTuple):
+    """A line of a scenario file that could not be read as a row; plan_rows turns it into that
+    row's ``invalid_input`` with ``error``."""
+
+    error: str
+
+
 def read_rows(path):
-    """Rows of a .jsonl or .csv scenario file as dicts (CSV columns flattened as r0_x, ...)."""
+    """Rows of a .jsonl or .csv scenario file as dicts (CSV columns flattened as r0_x, ...).
+
+    A line that cannot be read (invalid UTF-8, malformed JSON, nested too deeply, a bad CSV
+    value) becomes a :class:`BadLine` in its place, so it costs only its own row.
+    """
     from ._cli import UsageError
 
     p = Path(path)
     try:
-        text = p.read_text()
+        data = p.read_bytes()
     except OSError as e:
         raise UsageError(f"{path}: cannot read ({e.strerror})") from None
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
     if p.suffix.lower() == ".csv":
-        return [_row_from_csv(r) for r in csv.DictReader(text.splitlines())]
+        return _read_csv(data)
     rows = []
-    for i, line in enumerate(text.splitlines(), 1):
-        if not line.strip():
+    for i, raw in enumerate(data.split(b"\n"), 1):
+        if not raw.strip():
             continue
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError as e:
-            rows.append({"_error": f"line {i}: malformed JSON: {e.msg}"})
+        rows.append(_read_line(raw, i))
+    return rows
+
+
+def _read_line(raw: bytes, i: int):
+    try:
+        line = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        return BadLine(f"line {i}: not valid UTF-8 (byte 0x{raw[e.start]:02x} at column {e.start + 1})")
+    try:
+        return json.loads(line)
+    except json.JSONDecodeError as e:
+        return BadLine(f"line {i}: malformed JSON at column {e.colno}: {e.msg}")
+    except RecursionError:
+        return BadLine(f"line {i}: JSON nested too deeply to read")
+    except ValueError as e:  # an integer literal with more digits than Python reads, ...
+        return BadLine(f"line {i}: unreadable JSON: {' '.join(str(e).split())}")
+
+
+def _read_csv(data: bytes):
+    # Undecodable bytes survive as lone surrogates, so that only their own row fails.
+    text = data.decode("utf-8", errors="surrogateescape")
+    reader = csv.DictReader(text.splitlines())
+    rows = []
+    try:
+        for r in reader:
+            i = reader.line_num
+            vals = [v for v in r.values() if isinstance(v, str)] + [k for k in r if isinstance(k, str)]
+            if any(any("\udc80" <= ch <= "\udcff" for ch in v) for v in vals):
+                rows.append(BadLine(f"line {i}: not valid UTF-8"))
+                continue
+            try:
+                rows.append(_row_from_csv(r))
+            except (ValueError, TypeError, OverflowError, RecursionError) as e:
+                rows.append(BadLine(f"line {i}: {' '.join(str(e).split())}"))
+    except csv.Error as e:
+        rows.append(BadLine(f"line {reader.line_num}: malformed CSV: {e}"))
     return rows
 
 
@@ -72,6 +118,16 @@ def _num(v):
         return v
 
 
+def _int(name, v):
+    try:
+        x = float(v)
+    except ValueError:
+        raise ValueError(f"{name}: must be an integer, got {v!r}") from None
+    if not (x.is_integer() and abs(x) < 2**53):
+        raise ValueError(f"{name}: must be an integer, got {v!r}")
+    return int(x)
+
+
 def _row_from_csv(r):
     d = {}
     for k in VEC_KEYS:
@@ -80,13 +136,16 @@ def _row_from_csv(r):
         if r.get(k) not in (None, ""):
             d[k] = _num(r[k])
     if r.get("impulses") not in (None, ""):
-        d["impulses"] = int(float(r["impulses"]))
+        d["impulses"] = _int("impulses", r["impulses"])
     cons = {k: _num(r[k]) for k in ("fov_deg", "min_gap", "max_dv", "axis_angle_deg") if r.get(k) not in (None, "")}
     if cons:
         d["constraints"] = cons
     if r.get("firing"):
         f = r["firing"]
-        d["firing"] = json.loads(f) if f.startswith("{") else f
+        try:
+            d["firing"] = json.loads(f) if f.startswith("{") else f
+        except json.JSONDecodeError as e:
+            raise ValueError(f"firing: malformed JSON: {e.msg}") from None
     if r.get("id") not in (None, ""):
         d["id"] = r["id"]
     return d
@@ -100,14 +159,17 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
 
     Rows are grouped by (N, kind): search/optimize rows go through :func:`plan_batch`, rows
     with explicit firing (equal, logmap, times) through :func:`evaluate_batch`. A row that
-    cannot be parsed gets status invalid_input and its message.
+    fails the input checks (as ``glideslope plan`` would reject it) never reaches the solver:
+    it gets status ``invalid_input`` (or ``unreachable_duration``), null numbers and the
+    check's message in ``error``, so it cannot change any other row. Every row whose status
+    is not ok has null numbers and an ``error``.
     """
     from ._batch import evaluate_batch, plan_batch, stack_scenarios
-    from ._io import plan_to_dict, scenario_from_dict
+    from ._io import _f, failed_row, firing_times, plan_to_dict, scenario_from_dict
     from ._pipeline import FAST, STAGES
     from ._plan import Plan
     from ._results import RESULTS
-    from ._timing import equal_times, logmap_times
+    from ._scenario import UnreachableDurationError
 
     config = FAST if config is None else config
     out = [None] * len(rows)
@@ -115,50 +177,52 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
     for i, d in enumerate(rows):
         rid = d.get("id", i) if isinstance(d, dict) else i
         try:
-            if "_error" in d:
-                raise ValueError(d["_error"])
+            if isinstance(d, BadLine):
+                raise ValueError(d.error)
             if isinstance(d, dict) and "firing" not in d:
                 d = {**d, "firing": method}
-            scn, N, (kind, payload) = scenario_from_dict(d, validate=False)
-        except (ValueError, TypeError) as e:
-            out[i] = {"id": rid, "status": RESULTS.invalid_input.name, "error": str(e)}
+            scn, N, (kind, payload) = scenario_from_dict(d)
+            times = None if kind in ("search", "optimize") else firing_times(scn, N, kind, payload)
+        except UnreachableDurationError as e:
+            out[i] = {"id": rid, **failed_row(RESULTS.unreachable_duration.name, _line(e))}
+            continue
+        except (ValueError, TypeError, OverflowError, RecursionError) as e:
+            out[i] = {"id": rid, **failed_row(RESULTS.invalid_input.name, _line(e))}
             continue
         key = (N, "plan:" + kind) if kind in ("search", "optimize") else (N, "eval")
-        if kind == "equal":
-            times = np.asarray(equal_times(scn.duration, N))
-        elif kind == "logmap":
-            times = np.asarray(logmap_times(scn.duration, N, *payload))
-        elif kind == "times":
-            times = np.asarray(payload, float)
-        else:
-            times = None
         groups.setdefault(key, []).append((i, rid, scn, times))
     for (N, kind), items in groups.items():
         scns = stack_scenarios([s for _, _, s, _ in items])
         if kind == "eval":
             plans = evaluate_batch(scns, np.stack([t for *_, t in items]), progress=progress)
-            for j, (i, rid, _, _) in enumerate(items):
+            for j, (i, rid, scn, _) in enumerate(items):
                 p = Plan(*(np.asarray(x)[j] for x in plans))
-                out[i] = {"id": rid, **plan_to_dict(p), "method": "evaluate"}
+                out[i] = {"id": rid, **plan_to_dict(p, scn), "method": "evaluate"}
             continue
         b = plan_batch(scns, N, method=kind[5:], config=config, seed=seed, chunk=chunk, progress=progress)
-        for j, (i, rid, _, _) in enumerate(items):
+        for j, (i, rid, scn, _) in enumerate(items):
             p = Plan(*(np.asarray(x)[j] for x in b.best))
-            row = {"id": rid, **plan_to_dict(p)}
-            row["status"] = RESULTS(int(b.status[j])).name
+            row = {"id": rid, **plan_to_dict(p, scn, status=int(b.status[j]))}
+            ok = row["status"] == RESULTS.ok.name
             row["method"] = kind[5:]
-            row["best_stage"] = STAGES[int(b.stage[j])]
+            row["best_stage"] = STAGES[int(b.stage[j])] if ok else None
             for s, v in zip(STAGES, b.stage_dv[j]):
-                row[f"{s}_total_dv"] = None if not math.isfinite(v) else float(v)
-            row["grid_a"], row["grid_n"] = float(b.grid_an[j, 0]), float(b.grid_an[j, 1])
+                row[f"{s}_total_dv"] = _f(v) if ok else None
+            row["grid_a"], row["grid_n"] = (_f(b.grid_an[j, 0]), _f(b.grid_an[j, 1])) if ok else (None, None)
             row["iterations"] = int(b.iterations[j])
-            row["final_penalty"] = float(b.final_penalty[j])
+            row["final_penalty"] = _f(b.final_penalty[j]) if ok else None
             row["converged"] = bool(b.converged[j])
             out[i] = row
     return out
 
 
+def _line(e):
+    return " ".join(str(e).split())
+
+
 def _flatten(row):
+    from ._io import dumps
+
     flat = {}
     for k, v in row.items():
         if isinstance(v, list) and v and isinstance(v[0], list):
@@ -169,13 +233,16 @@ def _flatten(row):
             for m, x in enumerate(v):
                 flat[f"{k}_{m}"] = x
         elif isinstance(v, dict):
-            flat[k] = json.dumps(v)
+            flat[k] = dumps(v)
         else:
             flat[k] = v
     return flat
 
 
 def write_rows(path, rows):
+    """Rows to .csv or .jsonl; strict JSON (a non-finite number is written as null)."""
+    from ._io import dumps
+
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     if p.suffix.lower() == ".csv":
@@ -190,7 +257,7 @@ def write_rows(path, rows):
     else:
         with open(p, "w") as f:
             for r in rows:
-                f.write(json.dumps(r) + "\n")
+                f.write(dumps(r) + "\n")
 
 
 def cmd_batch(args):
@@ -287,20 +354,27 @@ def cmd_trade(args):
     from ._cli import UsageError, _load_json, _x64
 
     _x64()
-    from ._io import scenario_from_dict
+    from ._io import dumps, scenario_from_dict
+    from ._timing import MAX_IMPULSES
     from ._trade import plot_trade, trade_study
 
     d = _load_json(args.scenario)
     try:
         scn, N, _ = scenario_from_dict(d)
-        ns = [int(x) for x in args.impulses.split(",")]
+        try:
+            ns = [int(x) for x in args.impulses.split(",")]
+        except ValueError:
+            raise ValueError(f"--impulses: must be comma-separated integers, got {args.impulses!r}") from None
+        bad = [n for n in ns if not 2 <= n <= MAX_IMPULSES]
+        if bad:
+            raise ValueError(f"--impulses: each N must be from 2 to {MAX_IMPULSES}, got {bad[0]}")
     except ValueError as e:
         raise UsageError(str(e)) from None
     res = trade_study(scn, N, n_durations=args.durations, impulses=ns)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     files = plot_trade(res, out)
-    (out / "trade.json").write_text(json.dumps(res.to_dict(), indent=2))
+    (out / "trade.json").write_text(dumps(res.to_dict(), indent=2))
     print(res.table())
     print(f"wrote {', '.join(files + ['trade.json'])} to {out}/", file=sys.stderr)
     return 0

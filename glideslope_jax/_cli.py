@@ -51,13 +51,27 @@ class UsageError(Exception):
 
 def _load_json(path):
     try:
-        text = Path(path).read_text()
+        data = Path(path).read_bytes()
     except OSError as e:
         raise UsageError(f"{path}: cannot read ({e.strerror})") from None
+    return _parse_json(data, str(path))
+
+
+def _parse_json(data: bytes, where: str):
+    """JSON from bytes; a UsageError naming ``where`` for invalid UTF-8, malformed JSON, nesting
+    too deep for the parser or an integer too long to read."""
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise UsageError(f"{where}: not valid UTF-8 (byte 0x{data[e.start]:02x} at offset {e.start})") from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
-        raise UsageError(f"{path}: malformed JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+        raise UsageError(f"{where}: malformed JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+    except RecursionError:
+        raise UsageError(f"{where}: JSON nested too deeply to read") from None
+    except ValueError as e:  # e.g. an integer literal with more digits than Python reads
+        raise UsageError(f"{where}: unreadable JSON: {e}") from None
 
 
 # ------------------------------------------------------------------------------------------ plan
@@ -67,27 +81,25 @@ def _plan_one(d, validate=True, seed=0):
     """Plan one scenario dict; returns a JSON-ready dict. Raises ValueError on bad input."""
     import jax.numpy as jnp
 
-    from ._io import plan_to_dict, scenario_from_dict
+    from ._io import firing_times, plan_to_dict, scenario_from_dict
     from ._pipeline import STAGES, plan
-    from ._plan import evaluate, scenario_beta
-    from ._timing import equal_times, logmap_times
+    from ._plan import describe_failure, evaluate
+    from ._results import RESULTS
 
     scn, N, (kind, payload) = scenario_from_dict(d, validate=validate)
     out = {}
     if kind in ("equal", "logmap", "times"):
-        if kind == "equal":
-            times = equal_times(scn.duration, N)
-        elif kind == "logmap":
-            times = logmap_times(scn.duration, N, *payload)
-        else:
-            times = jnp.asarray(payload)
-        p = evaluate(scn, times, scenario_beta(scn), throw=False)
-        out.update(plan_to_dict(p))
+        times = firing_times(scn, N, kind, payload)
+        p = evaluate(scn, jnp.asarray(times, scn.r0.dtype), throw=False)
+        code = RESULTS(int(p.result))
+        if validate and code in (RESULTS.singular_arc, RESULTS.invalid_input, RESULTS.unreachable_duration):
+            # Input the checks above let through but the plan cannot be flown: an input error.
+            raise ValueError(describe_failure(p, scn, code))
+        out.update(plan_to_dict(p, scn))
         out["method"] = kind
         return out
     res = plan(scn, N, method=kind, seed=seed, throw=False)
-    out.update(plan_to_dict(res.best))
-    out["status"] = _status(res.result)
+    out.update(plan_to_dict(res.best, scn, status=res.result))
     out["method"] = kind
     out["best_stage"] = STAGES[int(res.stage)]
     out["stages"] = {
@@ -109,12 +121,19 @@ def _status(code):
 
 
 def _stage(p):
-    return {"total_dv": float(p.total_dv), "feasible": bool(p.feasible), "max_fov_deg": float(p.max_fov_deg),
-            "times": [float(t) for t in p.times]}  # fmt: skip
+    from ._io import _f
+    from ._results import RESULTS
+
+    ok = RESULTS(int(p.result)) is RESULTS.ok
+    return {"status": _status(p.result), "total_dv": _f(p.total_dv) if ok else None, "feasible": ok,
+            "max_fov_deg": _f(p.max_fov_deg) if ok else None,
+            "times": [_f(t) for t in p.times] if ok else None}  # fmt: skip
 
 
 def _opt_info(r):
-    return {"iterations": int(r.iterations), "final_penalty": float(r.final_penalty), "converged": bool(r.converged),
+    from ._io import _f
+
+    return {"iterations": int(r.iterations), "final_penalty": _f(r.final_penalty), "converged": bool(r.converged),
             "improved": bool(r.improved), "stop_reason": r.stop_reason}  # fmt: skip
 
 
@@ -129,9 +148,10 @@ def cmd_plan(args):
         out = _plan_one(d, seed=args.seed)
     except ValueError as e:
         raise UsageError(str(e)) from None
+    from ._io import dumps
+
     out["units"] = UNITS
-    json.dump(out, sys.stdout, indent=2)
-    sys.stdout.write("\n")
+    sys.stdout.write(dumps(out, indent=2) + "\n")
     return 0
 
 
@@ -191,7 +211,9 @@ def cmd_reproduce(args):
         "refined": {"a": a, "n": n},
         "units": {"times": "s", "dv": "m/s", "max_fov_deg": "deg"},
     }
-    (out / "table1.json").write_text(json.dumps(summary, indent=2))
+    from ._io import dumps
+
+    (out / "table1.json").write_text(dumps(summary, indent=2))
     with open(out / "table1.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
@@ -242,11 +264,9 @@ def main(argv=None):
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except UsageError as e:
-        print(f"glideslope {args.command}: error: {e}", file=sys.stderr)
-        return 2
-    except ValueError as e:
-        print(f"glideslope {args.command}: error: {e}", file=sys.stderr)
+    except (UsageError, ValueError) as e:
+        msg = " ".join(str(e).split())  # one line, whatever the message held
+        print(f"glideslope {args.command}: error: {msg}", file=sys.stderr)
         return 2
 
 

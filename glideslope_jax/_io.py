@@ -4,20 +4,24 @@ The keys are those of ``glideslope plan`` (README): r0, v0, rT, vT [m, m/s]; alt
 mean_motion [rad/s]; duration [s]; impulses (N); constraints {fov_deg, min_gap, max_dv,
 axis_angle_deg}; firing: "equal" | "search" | "optimize" | {"logmap": {"a", "n"}} |
 {"times": [...]}. Every error is a ValueError whose message starts with the field's name.
+Limits (README, "Input limits and errors"): N and the number of explicit times at most
+:data:`MAX_IMPULSES`, checked before anything is allocated.
 """
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
 
-from ._plan import Plan
+from ._plan import Plan, describe_failure
 from ._results import RESULTS
-from ._scenario import Scenario
+from ._scenario import Scenario, brief
+from ._timing import MAX_IMPULSES
 
 SCENARIO_KEYS = {"id", "r0", "v0", "rT", "vT", "altitude", "mean_motion", "duration", "impulses", "constraints",
-                 "firing", "errors"}  # fmt: skip
+                 "firing"}  # fmt: skip
 CONSTRAINT_KEYS = {"fov_deg", "min_gap", "max_dv", "axis_angle_deg"}
 FIRING_WORDS = ("equal", "search", "optimize")
 
@@ -38,6 +42,8 @@ def parse_firing(firing):
         if not isinstance(val, dict) or set(val) != {"a", "n"}:
             raise ValueError('firing.logmap: needs exactly the keys "a" and "n"')
         a, n = _number("firing.logmap.a", val["a"]), _number("firing.logmap.n", val["n"])
+        if a == 1:
+            raise ValueError("firing.logmap.a: must not be 1 (the map is log base a)")
         if not a > 0:
             raise ValueError(f"firing.logmap.a: must be > 0, got {a}")
         if not n > 0:
@@ -45,7 +51,9 @@ def parse_firing(firing):
         return "logmap", (a, n)
     if kind == "times":
         if not isinstance(val, list) or len(val) < 2:
-            raise ValueError("firing.times: must be a list of at least 2 times [s]")
+            raise ValueError(f"firing.times: must be a list of at least 2 times [s], got {brief(val)}")
+        if len(val) > MAX_IMPULSES:
+            raise ValueError(f"firing.times: at most {MAX_IMPULSES} times, got {len(val)}")
         t = np.array([_number(f"firing.times[{i}]", x) for i, x in enumerate(val)])
         if t[0] != 0:
             raise ValueError(f"firing.times: the first time must be 0, got {t[0]}")
@@ -59,37 +67,45 @@ def parse_firing(firing):
 
 def _number(name, v):
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ValueError(f"{name}: must be a number, got {v!r}")
-    x = float(v)
+        raise ValueError(f"{name}: must be a number, got {brief(v)}")
+    try:
+        x = float(v)
+    except OverflowError:
+        x = math.inf
     if not math.isfinite(x):
-        raise ValueError(f"{name}: must be finite, got {v!r}")
+        raise ValueError(f"{name}: must be finite, got {brief(v)}")
     return x
 
 
 def _vec(name, v):
     if not isinstance(v, list) or len(v) != 3:
-        raise ValueError(f"{name}: must be a list of 3 numbers, got {v!r}")
+        raise ValueError(f"{name}: must be a list of 3 numbers, got {brief(v)}")
     return [_number(f"{name}[{i}]", x) for i, x in enumerate(v)]
 
 
-def scenario_from_dict(d, validate=True):
+def scenario_from_dict(d, validate=True, extra_keys=()):
     """Parse a scenario object. Returns (Scenario, N, (firing kind, payload)).
 
-    With ``validate=False`` (batches) physical errors (unreachable T, r0 = rT, ...) do not
-    raise: they come back as the row's status. Malformed structure always raises.
+    With ``validate=False`` physical errors (unreachable T, r0 = rT, ...) do not raise: they
+    come back as the row's status. Malformed structure (wrong types, unknown keys, N out of
+    range) always raises. ``extra_keys``: further top-level keys a caller reads itself (the
+    Monte Carlo command's ``errors``); any other unknown key is an error.
     """
     if not isinstance(d, dict):
         raise ValueError(f"scenario: must be a JSON object, got {type(d).__name__}")
-    unknown = set(d) - SCENARIO_KEYS
+    known = SCENARIO_KEYS | set(extra_keys)
+    unknown = set(d) - known
     if unknown:
-        raise ValueError(f"{sorted(unknown)[0]}: unknown key (known: {', '.join(sorted(SCENARIO_KEYS))})")
+        raise ValueError(f"{sorted(map(str, unknown))[0]}: unknown key (known: {', '.join(sorted(known))})")
     for k in ("r0", "v0", "rT", "vT"):
         if k not in d:
             raise ValueError(f"{k}: missing")
     vec = {k: (_vec(k, d[k]) if validate else _vec_loose(k, d[k])) for k in ("r0", "v0", "rT", "vT")}
-    cons = d.get("constraints") or {}
+    cons = d.get("constraints")
+    if cons is None:
+        cons = {}
     if not isinstance(cons, dict):
-        raise ValueError("constraints: must be an object")
+        raise ValueError(f"constraints: must be an object (or null), got {brief(cons)}")
     unknown = set(cons) - CONSTRAINT_KEYS
     if unknown:
         raise ValueError(f"constraints.{sorted(unknown)[0]}: unknown key (known: {', '.join(sorted(CONSTRAINT_KEYS))})")
@@ -98,16 +114,18 @@ def scenario_from_dict(d, validate=True):
         if cons.get(k) is not None:
             kw[k] = _number(f"constraints.{k}", cons[k]) if validate else _loose(cons[k])
     N = d.get("impulses", 6)
-    if isinstance(N, bool) or not isinstance(N, int) or N < 2:
-        raise ValueError(f"impulses: must be an integer >= 2, got {N!r}")
+    if isinstance(N, bool) or not isinstance(N, int) or not 2 <= N <= MAX_IMPULSES:
+        raise ValueError(f"impulses: must be an integer from 2 to {MAX_IMPULSES}, got {brief(N)}")
     kind, payload = parse_firing(d.get("firing"))
     duration = d.get("duration")
     if kind == "times":
         if len(payload) != N and "impulses" in d:
             raise ValueError(f"firing.times: {len(payload)} times but impulses = {N}")
         N = len(payload)
-        if duration is not None and abs(float(duration) - payload[-1]) > 1e-9 * payload[-1]:
-            raise ValueError(f"duration: {duration} s differs from the last firing time {payload[-1]} s")
+        if duration is not None:
+            dur = _number("duration", duration)
+            if abs(dur - payload[-1]) > 1e-9 * payload[-1]:
+                raise ValueError(f"duration: {dur} s differs from the last firing time {payload[-1]} s")
         duration = payload[-1]
     if duration is not None:
         duration = _number("duration", duration) if validate else _loose(duration)
@@ -119,17 +137,47 @@ def scenario_from_dict(d, validate=True):
 
 
 def _loose(v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return math.nan
     try:
         return float(v)
-    except (TypeError, ValueError):
-        return math.nan
+    except OverflowError:
+        return math.inf
 
 
 def _vec_loose(name, v):
     # Structure is always checked; only the values may be bad (they become the row's status).
     if not isinstance(v, list) or len(v) != 3:
-        raise ValueError(f"{name}: must be a list of 3 numbers, got {v!r}")
+        raise ValueError(f"{name}: must be a list of 3 numbers, got {brief(v)}")
     return [_loose(x) for x in v]
+
+
+def firing_times(scn: Scenario, N: int, kind: str, payload) -> np.ndarray:
+    """The (N,) firing times [s] of an explicit firing (equal, logmap, times), checked.
+
+    A log mapping whose times collapse (n so large that s^n underflows, say) is an error
+    naming ``firing.logmap``.
+    """
+    from ._timing import equal_times, logmap_times
+
+    if kind == "equal":
+        return np.asarray(equal_times(scn.duration, N), float)
+    if kind == "times":
+        return np.asarray(payload, float)
+    if kind != "logmap":
+        raise ValueError(f"firing: {kind!r} has no explicit times")
+    a, n = payload
+    t = np.asarray(logmap_times(scn.duration, N, a, n), float)
+    if not np.all(np.isfinite(t)):
+        raise ValueError(f"firing.logmap: a = {a:g}, n = {n:g} give non-finite firing times")
+    bad = np.nonzero(np.diff(t) <= 0)[0]
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(
+            f"firing.logmap: a = {a:g}, n = {n:g} map firing times {i} and {i + 1} onto one time ({t[i]:.6g} s); "
+            "choose a smaller n or a"
+        )
+    return t
 
 
 def _f(x):
@@ -137,11 +185,32 @@ def _f(x):
     return x if math.isfinite(x) else None
 
 
-def plan_to_dict(p: Plan) -> dict:
-    """A Plan as plain JSON-ready numbers (units in the key names' docs: s, m, m/s, deg)."""
-    return {
-        "status": RESULTS(int(p.result)).name,
-        "feasible": bool(p.feasible),
+PLAN_NUMBERS = ("times", "positions", "dv", "dv_norm", "total_dv", "max_fov_deg", "fov_arc_deg", "min_gap",
+                "largest_dv", "beta", "b")  # fmt: skip
+"""The numeric fields of :func:`plan_to_dict`; null in a row whose status is not ``ok``."""
+PLAN_FLAGS = ("fov_ok", "gap_ok", "dv_ok")
+
+
+def failed_row(status: str, error: str) -> dict:
+    """A result dict for input that never reached the solver: every number null, and why."""
+    row = {"status": status, "feasible": False}
+    row.update({k: None for k in PLAN_NUMBERS + PLAN_FLAGS})
+    row["error"] = error
+    return row
+
+
+def plan_to_dict(p: Plan, scn: Scenario | None = None, status=None) -> dict:
+    """A Plan as plain JSON-ready numbers (units in the key names' docs: s, m, m/s, deg).
+
+    ``feasible`` is true only for status ``ok`` (``status``: a result code overriding the
+    plan's own, as the planner reports it). A plan with any other status has its numbers
+    null and an ``error`` saying why (``scn`` lets a singular arc be named); an ``ok`` plan
+    whose numbers are not all finite is reported as ``invalid_input``.
+    """
+    code = RESULTS(int(p.result if status is None else status))
+    out = {
+        "status": code.name,
+        "feasible": code is RESULTS.ok,
         "times": [_f(t) for t in np.asarray(p.times)],
         "positions": [[_f(x) for x in row] for row in np.asarray(p.positions)],
         "dv": [[_f(x) for x in row] for row in np.asarray(p.dv)],
@@ -157,3 +226,42 @@ def plan_to_dict(p: Plan) -> dict:
         "beta": _f(p.beta),
         "b": _f(p.b),
     }
+    if code is RESULTS.ok and (_has_null(out) or not out["total_dv"] >= 0):
+        return failed_row(RESULTS.invalid_input.name, "invalid_input: the plan's numbers overflow (non-finite)")
+    if code is not RESULTS.ok:
+        error = describe_failure(p, scn, code)
+        keep = {k: out[k] for k in PLAN_FLAGS} if code is RESULTS.infeasible_constraints else {}
+        out = failed_row(code.name, error)
+        out.update(keep)
+    return out
+
+
+def _has_null(v):
+    if isinstance(v, dict):
+        return any(_has_null(x) for x in v.values())
+    if isinstance(v, list):
+        return any(_has_null(x) for x in v)
+    return v is None
+
+
+def strict(v):
+    """A JSON-ready copy of ``v`` with every non-finite float replaced by None (NumPy scalars
+    and arrays become Python numbers and lists)."""
+    if isinstance(v, dict):
+        return {k: strict(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [strict(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return strict(v.tolist())
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return _f(v)
+    return v
+
+
+def dumps(v, **kw) -> str:
+    """Strict JSON text: no NaN or Infinity literals anywhere (non-finite numbers as null)."""
+    return json.dumps(strict(v), allow_nan=False, **kw)

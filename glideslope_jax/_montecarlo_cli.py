@@ -74,12 +74,24 @@ def load_scenario(path):
     Raises InputError naming the field.
     """
     try:
-        with open(path) as f:
-            data = json.load(f)
+        with open(path, "rb") as f:
+            raw = f.read()
     except OSError as e:
         raise InputError(f"scenario: cannot read {path}: {e.strerror}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise InputError(
+            f"scenario: {path} is not valid UTF-8 (byte 0x{raw[e.start]:02x} at offset {e.start})"
+        ) from None
+    try:
+        data = json.loads(text)
     except json.JSONDecodeError as e:
         raise InputError(f"scenario: {path} is not valid JSON: {e}") from None
+    except RecursionError:
+        raise InputError(f"scenario: {path} is JSON nested too deeply to read") from None
+    except ValueError as e:
+        raise InputError(f"scenario: {path} is unreadable JSON: {e}") from None
     if not isinstance(data, dict):
         raise InputError("scenario: the file must hold a JSON object")
     scn, times = scenario_from_dict(data)
@@ -90,19 +102,15 @@ def scenario_from_dict(data):
     """(Scenario, (N,) times) from a parsed scenario object; raises InputError naming the field."""
     import jax.numpy as jnp
 
+    from ._io import firing_times
     from ._io import scenario_from_dict as parse
-    from ._timing import equal_times, logmap_times
 
     try:
-        scn, N, (kind, payload) = parse(data)
+        scn, N, (kind, payload) = parse(data, extra_keys=("errors",))
+        if kind in ("equal", "logmap", "times"):
+            return scn, jnp.asarray(firing_times(scn, N, kind, payload), scn.r0.dtype)
     except ValueError as e:
         raise InputError(str(e)) from None
-    if kind == "equal":
-        return scn, equal_times(scn.duration, N)
-    if kind == "logmap":
-        return scn, logmap_times(scn.duration, N, *payload)
-    if kind == "times":
-        return scn, jnp.asarray(payload, scn.r0.dtype)
     from ._pipeline import plan
 
     return scn, plan(scn, N, method=kind).best.times
@@ -190,8 +198,10 @@ def run(args) -> int:
     summary["fov_samples"] = samples
     summary["plots"] = {k: os.path.basename(v) for k, v in paths.items()}
     spath = os.path.join(args.out, "summary.json")
+    from ._io import dumps
+
     with open(spath, "w") as f:
-        json.dump(summary, f, indent=2)
+        f.write(dumps(summary, indent=2))
     print(f"wrote {spath} and {', '.join(os.path.basename(p) for p in paths.values())} to {args.out}")
     return 0
 

@@ -12,7 +12,8 @@ from ._fov import arc_fov_max, norm3
 from ._numerics import fsum
 from ._profile import ProfileTable, beta_residual, profile_table, reachable, sigma_at_times, solve_beta
 from ._results import RESULTS, GlideslopeError, code_from_flags
-from ._scenario import Scenario, check_reachable, dynamics, input_flags, line
+from ._scenario import MAX_DURATION, Scenario, brief, check_reachable, dynamics, input_flags, line
+from ._timing import MAX_IMPULSES
 
 FOV_SAMPLES = 32
 """Samples per arc of the field-of-view search before its Newton refinement (the default)."""
@@ -59,7 +60,11 @@ class Plan(NamedTuple):
     def __repr__(self):
         if isinstance(self.total_dv, jax.core.Tracer) or np.ndim(self.total_dv) != 0:
             return f"Plan(<{np.shape(self.times)} times>)"
-        lines = [f"Plan: status {RESULTS(int(self.result)).name}, total dv {float(self.total_dv):.6f} m/s"]
+        code = RESULTS(int(self.result))
+        if code is not RESULTS.ok and code is not RESULTS.infeasible_constraints:
+            return f"Plan: status {code.name}, not feasible ({code.message}); its numbers mean nothing"
+        feas = "feasible" if bool(self.feasible) else "not feasible"
+        lines = [f"Plan: status {code.name} ({feas}), total dv {float(self.total_dv):.6f} m/s"]
         lines.append(f"  beta {float(self.beta):.9g} (b = {float(self.b):.12g})")
         lines.append("     m     t [s]     |dv| [m/s]   dv [m/s]")
         for m, (t, dn, d) in enumerate(zip(np.asarray(self.times), np.asarray(self.dv_norm), np.asarray(self.dv))):
@@ -182,6 +187,17 @@ def evaluate(scn: Scenario, times, beta=None, *, fov_samples=FOV_SAMPLES, throw=
     >>> round(float(p.total_dv), 4)
     20.5453
     """
+    bad_beta = False
+    if not _traced(times):
+        # Shape and type are checked whatever ``throw`` says: a string or a ragged list has no
+        # plan to report a status for.
+        times = _times_array(times)
+    if beta is not None and not _traced(beta):
+        if not _is_real(beta) or np.ndim(beta) != 0:
+            raise ValueError(f"beta: must be a number, got {brief(beta)}")
+        bad_beta = not np.isfinite(float(beta))
+        if throw and bad_beta:
+            raise ValueError(f"beta: must be finite, got {float(beta)}")
     if throw and not _traced(times, beta, scn):
         _check_times(times)
         rho_T, rd0, rdT = (float(x) for x in line(scn)[1:])
@@ -191,9 +207,40 @@ def evaluate(scn: Scenario, times, beta=None, *, fov_samples=FOV_SAMPLES, throw=
     if beta is None:
         beta = scenario_beta(scn, jnp.asarray(times)[-1])
     plan = _evaluate_jit(scn, jnp.asarray(times), beta, check_root, fov_samples)
+    if bad_beta:
+        # A NaN beta must not come back as fuel: the plan is invalid input.
+        plan = plan._replace(result=jnp.asarray(RESULTS.invalid_input, jnp.int32), feasible=jnp.asarray(False))
     if throw and not _traced(plan.result):
+        if RESULTS(int(plan.result)) is RESULTS.singular_arc:
+            raise GlideslopeError(describe_singular(scn, plan))
         raise_for(plan.result, allow_infeasible=True)
     return plan
+
+
+def _is_real(x):
+    if isinstance(x, (bool, np.bool_, str, bytes)):
+        return False
+    dt = getattr(x, "dtype", None)
+    if dt is not None:
+        return np.dtype(dt).kind in "iuf"
+    return isinstance(x, (int, float))
+
+
+def _times_array(times):
+    """Concrete firing times as a float array; a ValueError naming ``times`` for anything that
+    is not a 1-D sequence of 2 to MAX_IMPULSES numbers."""
+    if isinstance(times, (str, bytes, dict)) or (not hasattr(times, "__len__") and not hasattr(times, "shape")):
+        raise ValueError(f"times: must be a 1-D list or array of numbers [s], got {brief(times)}")
+    n = len(times) if not hasattr(times, "shape") else (np.shape(times)[0] if np.ndim(times) else 0)
+    if n > MAX_IMPULSES:
+        raise ValueError(f"times: at most {MAX_IMPULSES} firing times, got {n}")
+    if hasattr(times, "dtype"):
+        if np.dtype(times.dtype).kind not in "iuf":
+            raise ValueError(f"times: must be numbers [s], got an array of {np.dtype(times.dtype)}")
+        return times
+    if not all(_is_real(x) for x in times):
+        raise ValueError(f"times: must be a 1-D list of numbers [s], got {brief(times)}")
+    return [float(x) for x in times]
 
 
 def _traced(*xs):
@@ -206,11 +253,69 @@ def _check_times(times):
         raise ValueError(f"times: need N >= 2 firing times in a 1-D list, got shape {t.shape}")
     if not np.all(np.isfinite(t)):
         raise ValueError("times: must be finite")
+    if t[-1] > MAX_DURATION:
+        raise ValueError(f"times: the last firing time must be at most {MAX_DURATION:g} s, got {t[-1]}")
     if t[0] != 0:
         raise ValueError(f"times: the first firing time must be 0, got {t[0]}")
     if not np.all(np.diff(t) > 0):
         i = int(np.argmin(np.diff(t) > 0))
         raise ValueError(f"times: must be strictly increasing; t[{i + 1}] = {t[i + 1]} <= t[{i}] = {t[i]}")
+
+
+def singular_arcs(scn: Scenario, plan: Plan):
+    """Indices of the arcs of a (concrete, single) plan whose CW targeting is singular."""
+    from ._cw import cw_target
+
+    pos = jnp.asarray(plan.positions)
+    dts = jnp.diff(jnp.asarray(plan.times))
+    return np.nonzero(np.asarray(cw_target(scn.mean_motion, dts, pos[:-1], pos[1:])[2]))[0].tolist()
+
+
+def describe_singular(scn: Scenario, plan: Plan) -> str:
+    """A one-line message naming the first singular arc of a plan: which firing times, the gap
+    in orbital periods, and which singularity (in-plane or out-of-plane)."""
+    arcs = singular_arcs(scn, plan)
+    if not arcs:
+        return f"times: {RESULTS.singular_arc.message} (singular_arc)"
+    m = arcs[0]
+    t = np.asarray(plan.times, float)
+    n = float(scn.mean_motion)
+    dt = t[m + 1] - t[m]
+    x = n * dt
+    period = 2 * np.pi / n
+    dy = float(np.asarray(plan.positions)[m + 1, 1] - np.cos(x) * np.asarray(plan.positions)[m, 1])
+    half = abs(x / np.pi - round(x / np.pi)) < 1e-6 and dy != 0 and round(x / np.pi) % 2 == 1
+    if abs(x / (2 * np.pi) - round(x / (2 * np.pi))) < 1e-6:
+        why = "the gap is a whole number of orbital periods"
+    elif half:
+        why = "the gap is an odd number of half orbital periods and the arc has out-of-plane motion"
+    else:
+        why = f"n dt = {x:.6g} rad is a root of the in-plane targeting determinant 8 (1 - cos n dt) - 3 n dt sin n dt"
+    more = f" ({len(arcs)} singular arcs in all)" if len(arcs) > 1 else ""
+    return (
+        f"times: arc {m} from t[{m}] = {t[m]:.6g} s to t[{m + 1}] = {t[m + 1]:.6g} s (gap {dt:.6g} s = "
+        f"{dt / period:.6g} orbital periods) cannot be targeted: {why}{more} (singular_arc)"
+    )
+
+
+def describe_failure(plan: Plan, scn: Scenario | None, code) -> str:
+    """One line saying why a (concrete, single) plan's status is not ok."""
+    code = RESULTS(int(code))
+    if code is RESULTS.singular_arc and scn is not None:
+        return describe_singular(scn, plan)
+    if code is RESULTS.infeasible_constraints:
+        parts = []
+        if not bool(plan.fov_ok):
+            parts.append(f"largest field-of-view angle {float(plan.max_fov_deg):.6g} deg over half the cone")
+        if not bool(plan.gap_ok):
+            parts.append(f"smallest gap {float(plan.min_gap):.6g} s under min_gap")
+        if not bool(plan.dv_ok):
+            parts.append(f"largest impulse {float(plan.largest_dv):.6g} m/s over max_dv")
+        detail = "; ".join(parts) if parts else "no stage met every constraint"
+        return f"{code.name}: {code.message} (best plan: {detail})"
+    if code is RESULTS.invalid_input and not np.all(np.isfinite(np.asarray(plan.dv_norm))):
+        return f"{code.name}: the impulses overflow to non-finite numbers (an input too large for the arithmetic)"
+    return f"{code.name}: {code.message}"
 
 
 def raise_for(code, allow_infeasible=False):

@@ -8,6 +8,7 @@ are passed separately, as static arguments.
 from __future__ import annotations
 
 import math
+import numbers
 from typing import NamedTuple
 
 import jax.numpy as jnp
@@ -17,6 +18,26 @@ from ._cw import CW
 from ._cw import mean_motion as _mean_motion
 from ._numerics import dot3
 from ._profile import linear_transfer_time, reachable
+
+# Input limits (README, "Input limits and errors"): far beyond any rendezvous, and small
+# enough that no intermediate of the kernel (squares of positions, n t phases) overflows or
+# loses its argument reduction.
+MAX_POSITION = 1e8
+"""Largest size of a position component [m]."""
+MAX_SPEED = 1e5
+"""Largest size of a velocity component [m/s]."""
+MAX_DURATION = 1e7
+"""Longest transfer time (and firing time) [s]."""
+MAX_ALTITUDE = 1e9
+"""Highest target altitude [m]."""
+MAX_MEAN_MOTION = 0.1
+"""Largest mean motion [rad/s]."""
+MIN_RANGE = 1e-3
+"""Shortest ideal line |rT - r0| [m]."""
+
+
+class UnreachableDurationError(ValueError):
+    """The transfer time has no profile parameter (the message starts with ``duration``)."""
 
 
 class Scenario(NamedTuple):
@@ -83,20 +104,28 @@ class Scenario(NamedTuple):
         4581.91
         """
         dtype = jnp.result_type(float)
-        vec = {k: _vector(k, v, validate) for k, v in (("r0", r0), ("v0", v0), ("rT", rT), ("vT", vT))}
+        limits = {"r0": (MAX_POSITION, "m"), "v0": (MAX_SPEED, "m/s"), "rT": (MAX_POSITION, "m"),
+                  "vT": (MAX_SPEED, "m/s")}  # fmt: skip
+        vec = {k: _vector(k, v, validate, limits[k]) for k, v in (("r0", r0), ("v0", v0), ("rT", rT), ("vT", vT))}
         if mean_motion is not None and altitude is not None and validate:
             raise ValueError("altitude, mean_motion: give one or the other, not both")
         if mean_motion is None:
             alt = 400e3 if altitude is None else _scalar("altitude", altitude, validate, positive=False)
-            if validate and alt <= -6378137.0:
-                raise ValueError(f"altitude: {alt} m is inside the Earth")
-            n = float(_mean_motion(alt))
+            if validate and alt < 0:
+                raise ValueError(f"altitude: {alt} m is below the Earth's surface; must be >= 0")
+            if validate and alt > MAX_ALTITUDE:
+                raise ValueError(f"altitude: must be at most {MAX_ALTITUDE:g} m, got {alt}")
+            n = float(_mean_motion(alt)) if math.isfinite(alt) and alt > -6378137.0 else math.nan
         else:
             n = _scalar("mean_motion", mean_motion, validate, positive=True)
+            if validate and n > MAX_MEAN_MOTION:
+                raise ValueError(f"mean_motion: must be at most {MAX_MEAN_MOTION:g} rad/s, got {n}")
         d = vec["rT"] - vec["r0"]
         rho_T = float(np.linalg.norm(d))
         if validate and rho_T == 0.0:
             raise ValueError("rT: equals r0; the ideal line needs two distinct ends")
+        if validate and rho_T < MIN_RANGE:
+            raise ValueError(f"rT: only {rho_T:.3g} m from r0; the ideal line must be at least {MIN_RANGE:g} m long")
         u = d / rho_T if rho_T > 0 else np.array([1.0, 0.0, 0.0])
         rd0, rdT = float(vec["v0"] @ u), float(vec["vT"] @ u)
         if validate:
@@ -114,11 +143,14 @@ class Scenario(NamedTuple):
             T = float(linear_transfer_time(rd0, rdT, rho_T)) if rd0 > 0 and rdT > 0 else float("nan")
         else:
             T = _scalar("duration", duration, validate, positive=True)
+        if validate and T > MAX_DURATION:
+            raise ValueError(f"duration: must be at most {MAX_DURATION:g} s, got {T}")
         if validate:
             check_reachable(T, rd0, rdT, rho_T)
-        fov = math.inf if fov_deg is None else math.radians(_scalar("fov_deg", fov_deg, validate, positive=True))
-        if validate and fov_deg is not None and fov_deg > 360:
-            raise ValueError(f"fov_deg: {fov_deg} deg is more than a full turn")
+        fov_d = None if fov_deg is None else _scalar("fov_deg", fov_deg, validate, positive=True)
+        if validate and fov_d is not None and fov_d > 360:
+            raise ValueError(f"fov_deg: {fov_d} deg is more than a full turn")
+        fov = math.inf if fov_d is None else math.radians(fov_d)
         gap = 0.0 if min_gap is None else _scalar("min_gap", min_gap, validate, positive=False)
         if validate and gap < 0:
             raise ValueError(f"min_gap: {gap} s must be >= 0")
@@ -126,10 +158,11 @@ class Scenario(NamedTuple):
         if axis is not None and axis_angle_deg is not None and validate:
             raise ValueError("axis, axis_angle_deg: give one or the other, not both")
         if axis_angle_deg is not None:
-            A = math.radians(_scalar("axis_angle_deg", axis_angle_deg, validate, positive=False))
+            # Any finite angle is an angle: reduce it to one turn first, so a huge one keeps its digits.
+            A = math.radians(math.fmod(_scalar("axis_angle_deg", axis_angle_deg, validate, positive=False), 360.0))
             e = np.array([math.cos(A), 0.0, math.sin(A)])
         elif axis is not None:
-            e = _vector("axis", axis, validate)
+            e = _vector("axis", axis, validate, (math.inf, ""))
             ne = np.linalg.norm(e)
             if validate and ne == 0:
                 raise ValueError("axis: must be a non-zero 3-vector")
@@ -151,31 +184,57 @@ def default_axis(r0, rT):
     return far / nf if nf > 0 else np.array([1.0, 0.0, 0.0])
 
 
-def _vector(name, v, validate):
-    try:
-        a = np.asarray(v, dtype=float)
-    except (TypeError, ValueError):
+def brief(v, width=80):
+    """repr of a value, cut to one short line for an error message."""
+    r = repr(v).replace("\n", " ")
+    return r if len(r) <= width else r[: width - 3] + "..."
+
+
+def _is_number(x):
+    """A real number that is not a bool or a string: Python and NumPy ints and floats, 0-d arrays."""
+    if isinstance(x, (bool, np.bool_, str, bytes)):
+        return False
+    if isinstance(x, numbers.Real):
+        return True
+    dt = getattr(x, "dtype", None)
+    return dt is not None and np.shape(x) == () and np.dtype(dt).kind in "iuf"
+
+
+def _vector(name, v, validate, limit):
+    bound, unit = limit
+    if isinstance(v, (list, tuple)):
+        ok = len(v) == 3 and all(_is_number(x) for x in v)
+    else:
+        dt = getattr(v, "dtype", None)
+        ok = dt is not None and np.shape(v) == (3,) and np.dtype(dt).kind in "iuf"
+    if not ok:
         if validate:
-            raise ValueError(f"{name}: must be a list of 3 numbers, got {v!r}") from None
+            raise ValueError(f"{name}: must be a list of 3 numbers, got {brief(v)}")
         return np.full(3, np.nan)
-    if a.shape != (3,):
+    try:
+        a = np.asarray([float(x) for x in v], dtype=float)
+    except (TypeError, ValueError, OverflowError):
         if validate:
-            raise ValueError(f"{name}: must be a list of 3 numbers, got shape {a.shape}")
+            raise ValueError(f"{name}: must be a list of 3 finite numbers, got {brief(v)}") from None
         return np.full(3, np.nan)
     if validate and not np.all(np.isfinite(a)):
         raise ValueError(f"{name}: must be finite, got {a.tolist()}")
+    if validate and np.max(np.abs(a)) > bound:
+        raise ValueError(f"{name}: each component must be at most {bound:g} {unit} in size, got {a.tolist()}")
     return a
 
 
 def _scalar(name, v, validate, positive):
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        if validate:
-            raise ValueError(f"{name}: must be a number, got {v!r}") from None
-        return math.nan
+    x = math.nan
+    if _is_number(v):
+        try:
+            x = float(v)
+        except (TypeError, ValueError, OverflowError):
+            x = math.nan if not validate else math.inf
+    elif validate:
+        raise ValueError(f"{name}: must be a number, got {brief(v)}")
     if validate and not math.isfinite(x):
-        raise ValueError(f"{name}: must be finite, got {x}")
+        raise ValueError(f"{name}: must be finite, got {brief(v)}")
     if validate and positive and not x > 0:
         raise ValueError(f"{name}: must be > 0, got {x}")
     return x
@@ -192,7 +251,7 @@ def check_reachable(T, rhodot_0, rhodot_T, rho_T):
         rng = f"a departure needs 0 < T < rho_T / rhodot_0 = {lim:.6g} s"
     else:
         rng = f"equal boundary range rates need T = rho_T / rhodot_0 = {lim:.6g} s"
-    raise ValueError(f"duration: T = {T:.6g} s cannot be reached by the exponential profile: {rng}")
+    raise UnreachableDurationError(f"duration: T = {T:.6g} s cannot be reached by the exponential profile: {rng}")
 
 
 def line(scn: Scenario):

@@ -6,10 +6,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+MAX_IMPULSES = 100
+"""Largest number of impulses N (and of explicit firing times) any entry point accepts; checked
+before anything is allocated or compiled (README, "Input limits and errors")."""
+
 
 def _check_n_impulses(N):
     if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 2:
         raise ValueError(f"N: the number of impulses must be an integer >= 2, got {N!r}")
+    if N > MAX_IMPULSES:
+        raise ValueError(f"N: the number of impulses must be at most {MAX_IMPULSES}, got {N!r}")
 
 
 def _check_positive(name, x):
