@@ -12,6 +12,8 @@ from typing import NamedTuple
 import numpy as np
 
 VEC_KEYS = ("r0", "v0", "rT", "vT")
+MAX_TRADE_DURATIONS = 1000
+"""Most durations (and N values) ``glideslope trade`` sweeps."""
 AXES = ("x", "y", "z")
 
 
@@ -365,6 +367,10 @@ def cmd_trade(args):
             ns = [int(x) for x in args.impulses.split(",")]
         except ValueError:
             raise ValueError(f"--impulses: must be comma-separated integers, got {args.impulses!r}") from None
+        if not 2 <= args.durations <= MAX_TRADE_DURATIONS:
+            raise ValueError(f"--durations: must be from 2 to {MAX_TRADE_DURATIONS}, got {args.durations}")
+        if not 1 <= len(ns) <= MAX_TRADE_DURATIONS:
+            raise ValueError(f"--impulses: give 1 to {MAX_TRADE_DURATIONS} values, got {len(ns)}")
         bad = [n for n in ns if not 2 <= n <= MAX_IMPULSES]
         if bad:
             raise ValueError(f"--impulses: each N must be from 2 to {MAX_IMPULSES}, got {bad[0]}")

@@ -538,3 +538,50 @@ def test_batch_csv_bad_lines(tmp_path, capsys):
     assert "impulses" in rows[1]["error"] and "impulses" in rows[2]["error"] and "UTF-8" in rows[3]["error"]
     for r in rows:
         _assert_honest_row(r)
+
+
+# ---- the other commands: same checks, strict output ------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "opts, field",
+    [
+        (["--impulses", "1000000000000"], "--impulses"),
+        (["--impulses", "4,x"], "--impulses"),
+        (["--durations", "1000000000"], "--durations"),
+    ],
+)
+def test_trade_options_checked_before_work(tmp_path, capsys, opts, field):
+    src = tmp_path / "s.json"
+    src.write_text(json.dumps(scenario()))
+    t0 = time.perf_counter()
+    rc = main(["trade", str(src), "--out", str(tmp_path / "o"), *opts])
+    err = capsys.readouterr().err
+    assert rc == 2 and time.perf_counter() - t0 < 1.0
+    assert err.startswith(f"glideslope trade: error: {field}") and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    "raw, what",
+    [
+        (b'{"r0": "\xff"}', "not valid UTF-8"),
+        (b"[" * 100000 + b"]" * 100000, "nested too deeply"),
+        (json.dumps(scenario(bogus=1)).encode(), "bogus: unknown key"),
+        (json.dumps(scenario(impulses=10**12)).encode(), "impulses"),
+    ],
+)
+def test_montecarlo_bad_file(tmp_path, capsys, raw, what):
+    src = tmp_path / "mc.json"
+    src.write_bytes(raw)
+    rc = main(["montecarlo", str(src), "--runs", "10", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and what in err and "Traceback" not in err, err
+    if "UTF-8" in what or "nested" in what:
+        assert str(src) in err
+
+
+def test_sample_output_is_strict(tmp_path, capsys):
+    dst = tmp_path / "s.jsonl"
+    assert main(["sample", "--count", "3", "--out", str(dst)]) == 0
+    rows = [strict_loads(s) for s in dst.read_text().splitlines()]
+    assert len(rows) == 3 and all(set(r) >= {"r0", "v0", "rT", "vT", "duration"} for r in rows)
