@@ -1,11 +1,12 @@
 """Batch planning throughput: scenarios per second and peak memory against batch size.
 
 Usage: python benchmarks/bench_batch.py [--sizes 100,1000,10000] [--method optimize]
-                                        [--compare-default 64]
+                                        [--compare-adam 64]
 Samples scenarios with the CLI's sampler, keeps those with N = 6 (one compiled shape), plans
-them with plan_batch (the FAST config) over one XLA host device per core, as the CLI does,
-and reports compile time apart from run time. ``--compare-default K`` also plans the first K
-rows with the default SolverConfig and reports FAST's fuel relative to it.
+them with plan_batch (the default SolverConfig, as plan() and the CLI) over one XLA host
+device per core, as the CLI does, and reports compile time apart from run time.
+``--compare-adam K`` also plans the first K rows with ADAM_CONFIG (the first-order pipeline)
+and reports its fuel relative to the default's.
 Writes benchmarks/results/bench_batch.json.
 """
 
@@ -48,7 +49,7 @@ def main():
     ap.add_argument("--sizes", default="100,1000,10000")
     ap.add_argument("--method", default="optimize", choices=("search", "optimize"))
     ap.add_argument("--chunk", type=int, default=64)
-    ap.add_argument("--compare-default", type=int, default=0, metavar="K")
+    ap.add_argument("--compare-adam", type=int, default=0, metavar="K")
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
     rows = [r for r in sample_scenarios(8 * max(sizes), seed=0) if r["impulses"] == 6]
@@ -71,19 +72,19 @@ def main():
         results.append({"scenarios": k, "seconds": dt, "per_second": k / dt, "peak_rss_mb": rss, "status": counts})
         print(f"{k:10d} {dt:10.2f} {k / dt:9.1f} {1000 * dt / k:9.2f} {rss:14.0f}  {counts}")
     quality = None
-    if args.compare_default:
-        k = args.compare_default
-        ref = gs.plan_batch(take(k), 6, method=args.method, config=gs.SolverConfig(), chunk=64, progress=False)
-        fast = gs.plan_batch(take(k), 6, method=args.method, chunk=args.chunk, progress=False)
-        both = (ref.status == 0) & (fast.status == 0)
-        ratio = fast.best.total_dv[both] / ref.best.total_dv[both]
-        quality = {"rows": k, "ok_default": int(np.sum(ref.status == 0)), "ok_fast": int(np.sum(fast.status == 0)),
+    if args.compare_adam:
+        k = args.compare_adam
+        adam = gs.plan_batch(take(k), 6, method=args.method, config=gs.ADAM_CONFIG, chunk=args.chunk, progress=False)
+        ref = gs.plan_batch(take(k), 6, method=args.method, chunk=args.chunk, progress=False)
+        both = (ref.status == 0) & (adam.status == 0)
+        ratio = adam.best.total_dv[both] / ref.best.total_dv[both]
+        quality = {"rows": k, "ok_default": int(np.sum(ref.status == 0)), "ok_adam": int(np.sum(adam.status == 0)),
                    "ratio_median": float(np.median(ratio)), "ratio_mean": float(np.mean(ratio)),
                    "ratio_max": float(np.max(ratio)), "ratio_min": float(np.min(ratio))}  # fmt: skip
-        print(f"FAST against the default config on {k} rows: {quality}")
+        print(f"ADAM_CONFIG's fuel over the default's on {k} rows: {quality}")
     out = {
-        "benchmark": "bench_batch", "method": args.method, "config": "FAST", "chunk": args.chunk, "N": 6,
-        "compile_s": compile_s, "results": results, "fast_vs_default": quality, "machine": {"cpu": _cpu(), "cores": os.cpu_count(),
+        "benchmark": "bench_batch", "method": args.method, "config": "default", "chunk": args.chunk, "N": 6,
+        "compile_s": compile_s, "results": results, "adam_vs_default": quality, "machine": {"cpu": _cpu(), "cores": os.cpu_count(),
         "devices": [str(d) for d in jax.devices()]}, "jax": jax.__version__, "numpy": np.__version__,
         "dtype": "float64",
     }  # fmt: skip

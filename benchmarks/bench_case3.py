@@ -1,13 +1,13 @@
 """Table 1 case 3 (optimised firing times): time to reach 17.62 m/s or better, feasibly.
 
-* ours: ``glideslope_jax.optimize_times`` (projected Adam on the gaps' simplex, 8 starts in
-  one vmap, penalty continuation) from the grid's best log-mapping times, after the grid search
-  (``grid_search``) that gives that start. Compile time is reported apart; run times are the
-  best of several repeats.
+* ours: ``glideslope_jax.plan(paper_approach(), 6)`` itself, every stage in the default
+  configuration (a 12 x 9 log-mapping grid, then the interior-point Newton stage on the
+  times from its best candidates), as a user calls it. Compile time (its first call) is
+  reported apart; run times are the best of several repeats.
 * scipy ``differential_evolution`` on the NumPy model (``benchmarks/numpy_model.py``), the
   whole population evaluated in one vectorised call, the constraints handled by DE's
   feasibility rules (the three margins of ``numpy_model.fuel_and_constraints``); it stops as
-  soon as its best member is feasible at 17.62 m/s or less, or at its time budget.
+  soon as its best member is feasible at the tight target, or at its time budget.
 * scipy SLSQP from many random feasible-gap starts, on ``numpy_model.objective_interior`` and
   ``numpy_model.slsqp_constraints``; the clock runs over the starts until one reaches the
   target, or the budget ends.
@@ -38,12 +38,10 @@ import numpy_model as nm  # noqa: E402
 from bench_grid import RESULTS_DIR, machine_info  # noqa: E402
 
 import glideslope_jax as gs  # noqa: E402
-from glideslope_jax._refine import optimize_times  # noqa: E402
-from glideslope_jax._search import grid_search  # noqa: E402
 
 TARGET = 17.62
-TIGHT = 17.617
-"""A second, tighter target: about the fuel our optimiser ends at (DE keeps running for it)."""
+TIGHT = 17.6165
+"""A second, tighter target (issue #11's bar for plan(); DE keeps running for it)."""
 PAPER = 17.635
 
 
@@ -64,35 +62,28 @@ def exact_check(scn, interior):
     }
 
 
-def run_ours(scn, repeats, steps, starts):
-    def grid():
-        return grid_search(scn, 6)
+def run_ours(scn, repeats):
+    def fn():
+        return gs.plan(scn, 6)
 
     t, c = time.perf_counter(), time.process_time()
-    g = jax.block_until_ready(grid())
-    grid_compile, grid_compile_cpu = time.perf_counter() - t, time.process_time() - c
-    grid_run = min(_wall(grid) for _ in range(repeats))
-    times0 = gs.logmap_times(scn.duration, 6, g.best_a, g.best_n)
-
-    def opt():
-        return optimize_times(scn, times0, steps=steps, starts=starts)
-
-    t, c = time.perf_counter(), time.process_time()
-    r = jax.block_until_ready(opt())
-    opt_compile, opt_compile_cpu = time.perf_counter() - t, time.process_time() - c
-    opt_run = min(_wall(opt) for _ in range(repeats))
-    chk = exact_check(scn, np.asarray(r.plan.times)[1:-1])
+    r = jax.block_until_ready(fn())
+    compile_s, compile_cpu = time.perf_counter() - t, time.process_time() - c
+    run = min(_wall(fn) for _ in range(repeats))
+    chk = exact_check(scn, np.asarray(r.best.times)[1:-1])
+    opt = r.optimized
     return {
-        "method": f"ours: grid_search + optimize_times ({starts} starts x {steps} Adam steps)",
-        "start": {"a": float(g.best_a), "n": float(g.best_n), "fuel_mps": float(g.best_fuel)},
-        "grid_compile_s": grid_compile,
-        "grid_compile_cpu_s": grid_compile_cpu,
-        "grid_run_s": grid_run,
-        "optimize_compile_s": opt_compile,
-        "optimize_compile_cpu_s": opt_compile_cpu,
-        "optimize_run_s": opt_run,
-        "time_to_target_s": grid_run + opt_run if chk["feasible"] and chk["fuel_mps"] <= TARGET else None,
-        "time_to_tight_target_s": grid_run + opt_run if chk["feasible"] and chk["fuel_mps"] <= TIGHT else None,
+        "method": "ours: glideslope_jax.plan(paper_approach(), 6), default configuration",
+        "stage": gs.STAGES[int(r.stage)],
+        "grid_best": {"a": float(r.grid.best_a), "n": float(r.grid.best_n), "fuel_mps": float(r.grid.best_fuel)},
+        "newton_iterations": int(opt.iterations),
+        "kkt_residual": float(opt.kkt_residual),
+        "fov_multiplier_mps_per_deg": float(np.sum(opt.multipliers.fov)),
+        "plan_compile_s": compile_s,
+        "plan_compile_cpu_s": compile_cpu,
+        "plan_run_s": run,
+        "time_to_target_s": run if chk["feasible"] and chk["fuel_mps"] <= TARGET else None,
+        "time_to_tight_target_s": run if chk["feasible"] and chk["fuel_mps"] <= TIGHT else None,
         "model_evaluations": None,
         "reached": bool(chk["feasible"] and chk["fuel_mps"] <= TARGET),
         "exact": chk,
@@ -261,10 +252,8 @@ def run_slsqp(scn, sc, budget, seed, max_starts):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--steps", type=int, default=600, help="Adam steps of optimize_times")
-    p.add_argument("--starts", type=int, default=8, help="starts of optimize_times")
-    p.add_argument("--budget", type=float, default=45.0, help="time budget of each scipy method [s]")
+    p.add_argument("--repeats", type=int, default=10)
+    p.add_argument("--budget", type=float, default=30.0, help="time budget of each scipy method [s]")
     p.add_argument("--max-starts", type=int, default=200, help="most SLSQP starts")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--de-seeds", type=int, default=3, help="DE runs (seeds seed, seed+1, ...)")
@@ -275,14 +264,14 @@ def main(argv=None):
     sc = nm.paper_approach()
     print(f"Table 1 case 3: reach {TARGET} m/s or better (paper's GA: {PAPER} m/s), FOV <= 20 deg, gaps >= 100 s",
           flush=True)  # fmt: skip
-    ours = run_ours(scn, args.repeats, args.steps, args.starts)
+    ours = run_ours(scn, args.repeats)
     print(f"  ours done: {ours['exact']['fuel_mps']:.6f} m/s", flush=True)
     de = run_de_seeds(scn, sc, args.budget, [args.seed + k for k in range(args.de_seeds)])
     print(f"  DE done: {de['exact']['fuel_mps']:.6f} m/s", flush=True)
     sq = run_slsqp(scn, sc, args.budget, args.seed, args.max_starts)
     print("  SLSQP done", flush=True)
 
-    print(f"\n{'method':<52} {'to 17.62 [s]':>13} {'to 17.617 [s]':>13} {'final fuel [m/s]':>16} "
+    print(f"\n{'method':<52} {'to 17.62 [s]':>13} {'to 17.6165 [s]':>14} {'final fuel [m/s]':>16} "
           f"{'exact FOV [deg]':>15} {'feasible':>8}")  # fmt: skip
     for r in (ours, de, sq):
         ex = r["exact"] or {}
@@ -295,12 +284,15 @@ def main(argv=None):
             tts = f"not in {r.get('wall_s', 0):.0f} s"
         t2 = r.get("time_to_tight_target_s")
         t2s = f"{t2:.3f}" if t2 is not None else "no"
-        print(f"{r['method'][:52]:<52} {tts:>13} {t2s:>13} {ex.get('fuel_mps', float('nan')):16.6f} "
+        print(f"{r['method'][:52]:<52} {tts:>13} {t2s:>14} {ex.get('fuel_mps', float('nan')):16.6f} "
               f"{ex.get('max_fov_deg', float('nan')):15.4f} {str(ex.get('feasible')):>8}")  # fmt: skip
     print("  (* the sampled NumPy model said feasible at the target; the exact check says the FOV is exceeded)")
-    print(f"\nours: grid compile {ours['grid_compile_s']:.1f} s ({ours['grid_compile_cpu_s']:.1f} s CPU), run "
-          f"{ours['grid_run_s']:.3f} s; optimize_times compile {ours['optimize_compile_s']:.1f} s "
-          f"({ours['optimize_compile_cpu_s']:.1f} s CPU), run {ours['optimize_run_s']:.3f} s")  # fmt: skip
+    print(f"\nours: plan() first call (compile) {ours['plan_compile_s']:.1f} s ({ours['plan_compile_cpu_s']:.1f} s CPU), "
+          f"then {1e3 * ours['plan_run_s']:.1f} ms a call; {ours['newton_iterations']} Newton steps, KKT residual "
+          f"{ours['kkt_residual']:.1e}; the FOV cone costs {ours['fov_multiplier_mps_per_deg']:.4f} m/s per deg")  # fmt: skip
+    if de["time_to_target_s"] is not None and ours["time_to_tight_target_s"] is not None:
+        print(f"speed-up over DE: {de['time_to_target_s'] / ours['time_to_tight_target_s']:.0f}x (DE to {TARGET}, "
+              f"ours to {TIGHT} m/s)")  # fmt: skip
     each = ", ".join("-" if t is None else f"{t:.2f}" for t in de["time_to_target_each_s"])
     print(f"DE: median {de['generations']} generations, {de['model_evaluations']} model evaluations; time to target "
           f"per seed [s]: {each}; "

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
-from ._pipeline import FAST, STAGES, SolverConfig, _plan_core
+from ._pipeline import STAGES, SolverConfig, _plan_core
 from ._plan import FOV_SAMPLES, Plan, _evaluate, scenario_beta
 from ._results import RESULTS
 from ._scenario import Scenario
@@ -33,8 +33,9 @@ class BatchResult(NamedTuple):
         stage: (B,) int32, which stage gave it (STAGES: equal, grid, refined, optimized).
         stage_dv: (B, 4) total dv of each stage's plan [m/s] (NaN where not feasible).
         grid_an: (B, 2) the grid's best (a, n). refined_an: (B, 2) after refinement.
-        iterations: (B,) optimiser steps of the last stage. final_penalty: (B,).
-        converged: (B,) bool.
+        iterations: (B,) optimiser steps of the last stage. final_penalty: (B,) its smoothed
+            penalty (``times_method="adam"``; NaN for Newton). kkt_residual: (B,) the Newton
+            stage's scaled KKT residual (NaN for Adam). converged: (B,) bool.
     """
 
     status: np.ndarray
@@ -45,6 +46,7 @@ class BatchResult(NamedTuple):
     refined_an: np.ndarray
     iterations: np.ndarray
     final_penalty: np.ndarray
+    kkt_residual: np.ndarray
     converged: np.ndarray
 
     def summary(self) -> str:
@@ -96,9 +98,10 @@ def _batch_rows(r, optimize):
         axis=1,
     )
     last = r.optimized if optimize else r.refined
+    nan = np.full(np.shape(last.iterations), np.nan)
     return (
         r.result, r.best, r.stage, stage_dv, np.stack([r.grid.best_a, r.grid.best_n], axis=1), r.refined.params[:, :2],
-        last.iterations, last.final_penalty, last.converged,
+        last.iterations, getattr(last, "final_penalty", nan), getattr(last, "kkt_residual", nan), last.converged,
     )  # fmt: skip
 
 
@@ -131,7 +134,7 @@ def plan_batch(
     N: int = 6,
     *,
     method: str = "optimize",
-    config: SolverConfig = FAST,
+    config: SolverConfig | None = None,
     seed: int = 0,
     chunk: int = 64,
     devices=None,
@@ -149,7 +152,7 @@ def plan_batch(
     Args:
         scenarios: Scenario with a leading batch axis B (see :func:`stack_scenarios`).
         N: static number of impulses. method: "search" or "optimize".
-        config: static SolverConfig (default :data:`FAST`). seed: optimiser seed.
+        config: static SolverConfig (default ``SolverConfig()``, as :func:`glideslope_jax.plan`). seed: optimiser seed.
         chunk: rows per compiled chunk (rounded down to a multiple of 4 x the device count, at least that).
         progress: show a tqdm bar (default: when stderr is a terminal).
 
@@ -165,6 +168,7 @@ def plan_batch(
     ndev = mesh.devices.size
     B = int(np.shape(scenarios.r0)[0])
     chunk, spans = _chunks(B, chunk, ndev)
+    config = SolverConfig() if config is None else config
     fn, shard = chunk_planner(int(N), config, method == "optimize", mesh)
     key = jax.random.PRNGKey(seed)
     outs = []

@@ -168,12 +168,12 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
     """
     from ._batch import evaluate_batch, plan_batch, stack_scenarios
     from ._io import _f, failed_row, firing_times, plan_to_dict, scenario_from_dict
-    from ._pipeline import FAST, STAGES
+    from ._pipeline import STAGES, SolverConfig
     from ._plan import Plan
     from ._results import RESULTS
     from ._scenario import UnreachableDurationError
 
-    config = FAST if config is None else config
+    config = SolverConfig() if config is None else config
     out = [None] * len(rows)
     groups = {}
     for i, d in enumerate(rows):
@@ -213,6 +213,7 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
             row["grid_a"], row["grid_n"] = (_f(b.grid_an[j, 0]), _f(b.grid_an[j, 1])) if ok else (None, None)
             row["iterations"] = int(b.iterations[j])
             row["final_penalty"] = _f(b.final_penalty[j]) if ok else None
+            row["kkt_residual"] = _f(b.kkt_residual[j]) if ok else None
             row["converged"] = bool(b.converged[j])
             out[i] = row
     return out

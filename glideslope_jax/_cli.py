@@ -131,10 +131,25 @@ def _stage(p):
 
 
 def _opt_info(r):
+    import numpy as np
+
     from ._io import _f
 
-    return {"iterations": int(r.iterations), "final_penalty": _f(r.final_penalty), "converged": bool(r.converged),
-            "improved": bool(r.improved), "stop_reason": r.stop_reason}  # fmt: skip
+    out = {"iterations": int(r.iterations), "converged": bool(r.converged), "improved": bool(r.improved),
+           "stop_reason": r.stop_reason}  # fmt: skip
+    if hasattr(r, "final_penalty"):
+        out["final_penalty"] = _f(r.final_penalty)
+    if hasattr(r, "multipliers"):
+        out["kkt_residual"] = _f(r.kkt_residual)
+        m = r.multipliers
+        vec = lambda x: [_f(v) for v in x]  # noqa: E731
+        out["multipliers"] = {
+            "fov_mps_per_deg": vec(m.fov), "gap_mps_per_s": vec(m.gap), "dv_mps_per_mps": vec(m.dv),
+            "fov_total_mps_per_deg": _f(sum(m.fov)), "active_fov_arcs": [int(i) for i in np.flatnonzero(r.active_fov)],
+            "active_gaps": [int(i) for i in np.flatnonzero(r.active_gap)],
+            "active_impulses": [int(i) for i in np.flatnonzero(r.active_dv)],
+        }  # fmt: skip
+    return out
 
 
 UNITS = {"times": "s", "positions": "m", "dv": "m/s", "dv_norm": "m/s", "total_dv": "m/s", "max_fov_deg": "deg",
@@ -163,7 +178,7 @@ def cmd_reproduce(args):
     import numpy as np
 
     from ._cases import TABLE1, paper_approach
-    from ._pipeline import plan
+    from ._pipeline import PAPER_CONFIG, plan
     from ._plan import evaluate, scenario_beta
     from ._timing import equal_times
 
@@ -176,7 +191,7 @@ def cmd_reproduce(args):
         times = equal_times(scn.duration, 6) if ref["times"] is None else np.asarray(ref["times"])
         printed[col] = evaluate(scn, times, beta)
     print("Table 1 of Liang, Luo & Tang (2009), from the paper's printed firing times", file=sys.stderr)
-    res = plan(scn, 6, method="optimize")
+    res = plan(scn, 6, method="optimize", config=PAPER_CONFIG)
     ours = {"equal": res.equal, "logmap": res.refined.plan, "optimized": res.optimized.plan}
     rows = []
     hdr = f"{'':>9} | {'paper':>9} {'ours@paper t':>12} | {'ours':>9}"
@@ -185,7 +200,7 @@ def cmd_reproduce(args):
     for col, ref in TABLE1.items():
         p, q = printed[col], ours[col]
         lines.append(f"\n{names[col]}  (ours: {'' if col == 'equal' else 'our '}"
-                     f"{'equal spacing' if col == 'equal' else 'grid + optax (a, n)' if col == 'logmap' else 'optax times'})")  # fmt: skip
+                     f"{'equal spacing' if col == 'equal' else 'grid + optax (a, n)' if col == 'logmap' else 'Newton times'})")  # fmt: skip
         lines.append(hdr + f"  {'t paper [s]':>11} {'t ours [s]':>10}")
         t_paper = np.asarray(p.times)
         for m in range(6):

@@ -92,6 +92,85 @@ def _two_humps(q):
     return k1, jnp.where(jnp.isfinite(r2), k2, k1)
 
 
+def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps):
+    """The sampled cosines (M, S) of each arc and its two best local maxima of the angle,
+    polished by Newton steps: [(x, y, z) components of hump 1, of hump 2] (see
+    :func:`arc_fov_max`), and their sample indices (k1, k2)."""
+    px, py, pz = dyn.sample_positions(t_start, dts, r_start, v_plus, samples)
+    re = px * axis[0] + py * axis[1] + pz * axis[2]
+    r2 = px * px + py * py + pz * pz
+    pos = r2 > 0
+    safe = jnp.where(pos, r2, 1.0)
+    cos = jnp.where(pos, re / jnp.sqrt(safe), 1.0)
+    # The search only picks times; it is not differentiated. cos|cos| orders the samples as
+    # cos does, without a square root.
+    q = lax.stop_gradient(jnp.where(pos, re * jnp.abs(re) / safe, 1.0))
+    e = (axis[0], axis[1], axis[2])
+    h = lax.stop_gradient(dts) / (samples - 1)
+    dyn_c = lax.stop_gradient(dyn)
+    t0c = lax.stop_gradient(t_start)
+    r_comp, v_comp = tuple(r_start), tuple(v_plus)
+    rs, vs = lax.stop_gradient(r_comp), lax.stop_gradient(v_comp)
+    ks = _two_humps(q)
+    humps = []
+    for k in ks:
+        # Newton from the bracket's sample, clipped to the bracket: quadratic convergence
+        # from a sample spacing away.
+        x1 = k * h
+        x0, x2 = x1 - h, x1 + h
+        t = x1
+        s_ref, c_ref = dyn_c.phase(t0c, x1)
+        for _ in range(newton_steps):
+            rt, vt = dyn_c.state_near(t0c, t, x1, s_ref, c_ref, rs, vs)
+            _, f1, f2 = _cos_and_slopes(rt, vt, dyn_c.acceleration(t0c + t, rt, vt), e)
+            # Newton on f' = 0 where f is convex (near a maximum of the angle); else stay put.
+            step = jnp.where(f2 > 0, f1 / jnp.where(f2 > 0, f2, 1.0), 0.0)
+            t = jnp.clip(t - step, jnp.maximum(x0, 0.0), jnp.minimum(x2, h * (samples - 1)))
+        # The refined point, differentiable in the arc's start state (t held fixed). The
+        # bracket's sample stands in where the polish went astray (a worse cosine).
+        # The choice is made on the search's (undifferentiated) states, so the point itself
+        # is computed once.
+        r_t = dyn_c.state_near(t0c, t, x1, s_ref, c_ref, rs, vs)[0]
+        r_1 = dyn_c.state_near(t0c, x1, x1, s_ref, c_ref, rs, vs)[0]
+        t = jnp.where(_cos(r_t, e) > _cos(r_1, e), x1, t)
+        s1, c1 = dyn.phase(t_start, x1)
+        humps.append(dyn.state_near(t_start, t, x1, s1, c1, r_comp, v_comp)[0])
+    return cos, ks, humps
+
+
+def _angle_parts(r, e):
+    """(|r x e|, r . e) of a point given as components; zero gradient where r is on the axis."""
+    along = _dot(r, e)
+    cx = r[1] * e[2] - r[2] * e[1]
+    cy = r[2] * e[0] - r[0] * e[2]
+    cz = r[0] * e[1] - r[1] * e[0]
+    sq = cx * cx + cy * cy + cz * cz
+    return jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0), along
+
+
+def point_angle(r, axis):
+    """Line-of-sight angle of points given as (x, y, z) components [rad]; zero (not NaN)
+    gradient on the axis, so a knot that sits on the axis is a constant constraint."""
+    cross, along = _angle_parts(tuple(r), (axis[0], axis[1], axis[2]))
+    return jnp.arctan2(cross, along)
+
+
+def arc_fov_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps=3):
+    """The two refined local maxima of the angle on each arc, as separate constraints [rad].
+
+    Same search as :func:`arc_fov_max` without the final choice: (M, 2) angles, the earlier
+    hump first (the second repeats the first where an arc has one hump), each
+    differentiable by the envelope theorem. With the arc's end points, their largest is the
+    arc's maximum; a constrained optimiser keeps each one inside the cone on its own, so the
+    maximum moving between them is no kink.
+    """
+    _, (k1, k2), humps = _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps)
+    e = (axis[0], axis[1], axis[2])
+    ang = [jnp.arctan2(*_angle_parts(h, e)) for h in humps]
+    early = k1 <= k2
+    return jnp.stack([jnp.where(early, ang[0], ang[1]), jnp.where(early, ang[1], ang[0])], axis=-1)
+
+
 def arc_fov_max(dyn, t_start, dts, r_start, v_plus, r_end, axis, samples, newton_steps=3):
     """Largest line-of-sight angle on each coasting arc, continuous in time [rad].
 
@@ -115,57 +194,18 @@ def arc_fov_max(dyn, t_start, dts, r_start, v_plus, r_end, axis, samples, newton
         (M,) max angle [rad], and (M, samples) the sampled angles [rad] to first order about
         each arc's maximum (exact there, below it elsewhere), for smooth maxima.
     """
-    px, py, pz = dyn.sample_positions(t_start, dts, r_start, v_plus, samples)
-    re = px * axis[0] + py * axis[1] + pz * axis[2]
-    r2 = px * px + py * py + pz * pz
-    pos = r2 > 0
-    safe = jnp.where(pos, r2, 1.0)
-    cos = jnp.where(pos, re / jnp.sqrt(safe), 1.0)
-    # The search only picks times; it is not differentiated. cos|cos| orders the samples as
-    # cos does, without a square root.
-    q = lax.stop_gradient(jnp.where(pos, re * jnp.abs(re) / safe, 1.0))
+    cos, _, cands = _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps)
     e = (axis[0], axis[1], axis[2])
-    h = lax.stop_gradient(dts) / (samples - 1)
-    dyn_c = lax.stop_gradient(dyn)
-    t0c = lax.stop_gradient(t_start)
-    r_comp, v_comp = tuple(r_start), tuple(v_plus)
-    rs, vs = lax.stop_gradient(r_comp), lax.stop_gradient(v_comp)
-    cands = []
-    for k in _two_humps(q):
-        # Newton from the bracket's sample, clipped to the bracket: quadratic convergence
-        # from a sample spacing away.
-        x1 = k * h
-        x0, x2 = x1 - h, x1 + h
-        t = x1
-        s_ref, c_ref = dyn_c.phase(t0c, x1)
-        for _ in range(newton_steps):
-            rt, vt = dyn_c.state_near(t0c, t, x1, s_ref, c_ref, rs, vs)
-            _, f1, f2 = _cos_and_slopes(rt, vt, dyn_c.acceleration(t0c + t, rt, vt), e)
-            # Newton on f' = 0 where f is convex (near a maximum of the angle); else stay put.
-            step = jnp.where(f2 > 0, f1 / jnp.where(f2 > 0, f2, 1.0), 0.0)
-            t = jnp.clip(t - step, jnp.maximum(x0, 0.0), jnp.minimum(x2, h * (samples - 1)))
-        # The refined point, differentiable in the arc's start state (t held fixed). The
-        # bracket's sample stands in where the polish went astray (a worse cosine).
-        s1, c1 = dyn.phase(t_start, x1)
-        r_t = dyn.state_near(t_start, t, x1, s1, c1, r_comp, v_comp)[0]
-        r_1 = dyn.state_near(t_start, x1, x1, s1, c1, r_comp, v_comp)[0]
-        worse = _cos(lax.stop_gradient(r_t), e) > _cos(lax.stop_gradient(r_1), e)
-        cands.append(tuple(jnp.where(worse, b, a) for a, b in zip(r_t, r_1)))
     # Of the refined humps and the two ends, the smallest cosine is the largest angle.
     # Components throughout: arrays with a trailing axis of 3 vectorise poorly.
-    cands += [r_comp, tuple(r_end)]
+    cands += [tuple(r_start), tuple(r_end)]
     r_max, c_max = cands[0], _cos(lax.stop_gradient(cands[0]), e)
     for c in cands[1:]:
         cc = _cos(lax.stop_gradient(c), e)
         take = cc < c_max
         r_max = tuple(jnp.where(take, a, b) for a, b in zip(c, r_max))
         c_max = jnp.where(take, cc, c_max)
-    along = _dot(r_max, e)
-    cx = r_max[1] * e[2] - r_max[2] * e[1]
-    cy = r_max[2] * e[0] - r_max[0] * e[2]
-    cz = r_max[0] * e[1] - r_max[1] * e[0]
-    sq = cx * cx + cy * cy + cz * cz
-    cross = jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
+    cross, along = _angle_parts(r_max, e)
     ang = jnp.arctan2(cross, along)
     # Sampled angles for smooth maxima, to first order in cos about the maximum:
     # theta ~ theta* - (cos - cos*) / sin theta*. arccos is concave there, so this never

@@ -4,38 +4,49 @@ planned alone and inside a batch take exactly the same steps."""
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._interior import NewtonConfig, NewtonResult, _newton_core
+from ._numerics import fcumsum
 from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, plan_table, raise_for, scenario_beta
 from ._refine import RefineResult, _optimize_core, _refine_logmap_core
 from ._results import RESULTS
 from ._scenario import Scenario, input_flags
 from ._search import PAPER_A, PAPER_N, GridResult, _grid_core
-from ._sharding import ROW_GROUP, device_mesh
-from ._timing import equal_times
+from ._timing import MAX_IMPULSES, equal_times, logmap_times
 
 
 class SolverConfig(NamedTuple):
     """Static settings of the planner (hashable: every field is a size, flag or tuple).
 
     Attributes:
-        a_values, n_values: grids of a and n (tuples). enforce_bounds: apply eq. 10/11.
-        refine_steps: Adam steps of the (a, n) refinement (0 skips it).
-        optimize_steps: Adam steps of the time optimisation (0 skips it).
-        starts: starts of the time optimisation. refine_lr, optimize_lr, spread: step sizes
-            and the random starts' spread. fov_samples: field-of-view samples per arc inside
-            the search (the returned plan is always evaluated with the default, FOV_SAMPLES).
+        a_values, n_values: grids of a and n (tuples; default 12 x 9 over the paper's range,
+            the Newton stage's starts; :data:`PAPER_CONFIG` has the paper's 90 x 30).
+            enforce_bounds: apply eq. 10/11.
+        times_method: ``"newton"`` (default: interior-point Newton steps with the exact
+            Hessian, :func:`glideslope_jax.newton_times`) or ``"adam"`` (optax projected Adam
+            under penalty-smoothed constraints, :func:`glideslope_jax.optimize_times`).
+        newton: :class:`NewtonConfig` of the Newton stage (iterations, starts, tolerance).
+        refine_steps: optax Adam steps of the (a, n) refinement (0, the default, skips it:
+            the Newton stage starts from the grid's best candidates).
+        optimize_steps, starts, optimize_lr, spread: the ``"adam"`` time optimisation's steps,
+            starts, step size and random starts' spread. refine_lr: the (a, n) refinement's.
+        fov_samples: field-of-view samples per arc inside the search (the returned plan is
+            always evaluated with the default, FOV_SAMPLES).
         chunk: candidates per vmapped chunk of the grid.
     """
 
-    a_values: tuple = tuple(PAPER_A.tolist())
-    n_values: tuple = tuple(PAPER_N.tolist())
+    a_values: tuple = tuple(np.round(np.linspace(1.5, 10.0, 12), 6).tolist())
+    n_values: tuple = tuple(np.round(np.linspace(0.4, 2.8, 9), 6).tolist())
     enforce_bounds: bool = True
-    refine_steps: int = 300
+    times_method: str = "newton"
+    newton: NewtonConfig = NewtonConfig()
+    refine_steps: int = 0
     optimize_steps: int = 600
     starts: int = 8
     refine_lr: float = 0.02
@@ -45,22 +56,16 @@ class SolverConfig(NamedTuple):
     chunk: int = 4096
 
 
-FAST = SolverConfig(
-    a_values=tuple(np.round(np.linspace(1.5, 10.0, 12), 6).tolist()),
-    n_values=tuple(np.round(np.linspace(0.4, 2.8, 9), 6).tolist()),
-    refine_steps=40,
-    optimize_steps=80,
-    starts=3,
-    refine_lr=0.05,
-    optimize_lr=0.02,
-    fov_samples=16,
-)
-"""A lighter configuration for large batches: a 12 x 9 grid, 40 refinement and 3 x 80
-optimisation steps, 16 field-of-view samples per arc inside the search (the returned plan is
-evaluated with the default sampling). On sampled
-scenarios its fuel is within about 1 % (mean; 0.2 % median) of the default configuration's
-(``benchmarks/bench_batch.py --compare-default``)."""
+PAPER_CONFIG = SolverConfig(a_values=tuple(PAPER_A.tolist()), n_values=tuple(PAPER_N.tolist()), refine_steps=300)
+"""The paper's three methods and ours, for reproducing Table 1: the paper's 90 x 30 grid of
+(a, n) (case 2), optax Adam on (log a, log n) from its best (300 steps), then the Newton
+stage on the times (case 3)."""
 
+ADAM_CONFIG = PAPER_CONFIG._replace(times_method="adam")
+"""The first-order pipeline: optax Adam on (log a, log n) (300 steps), then projected Adam on
+the gap slacks (8 starts x 600 steps) under penalty-smoothed constraints. Slower and less
+optimal than the default Newton stage; kept for comparison and for the design card's
+penalty-smoothed refinement."""
 
 class PlanResult(NamedTuple):
     """Every stage of an end-to-end plan, so a user sees what each stage gained.
@@ -69,8 +74,9 @@ class PlanResult(NamedTuple):
         equal: Plan with equally spaced times (the paper's case 1).
         grid: GridResult over (a, n) (case 2).
         refined: RefineResult of the (a, n) refinement, from the grid's best.
-        optimized: RefineResult of the time optimisation, from the better of the two above
-            (case 3); equal to ``refined`` when the configuration skips it.
+        optimized: NewtonResult (default) or RefineResult (``times_method="adam"``) of the
+            time optimisation from the best of the stages above (case 3); equal to
+            ``refined`` for N = 2 or ``method="search"``.
         best: the best feasible Plan over all stages (the equal plan if none is feasible).
         stage: () int32, which stage gave ``best``: 0 equal, 1 grid, 2 refined, 3 optimized.
         result: () int32 code of ``best`` (see RESULTS).
@@ -79,7 +85,7 @@ class PlanResult(NamedTuple):
     equal: Plan
     grid: GridResult
     refined: RefineResult
-    optimized: RefineResult
+    optimized: NewtonResult | RefineResult
     best: Plan
     stage: jnp.ndarray
     result: jnp.ndarray
@@ -106,13 +112,19 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool) ->
     a_grid = jnp.asarray(cfg.a_values, scn.r0.dtype)
     n_grid = jnp.asarray(cfg.n_values, scn.r0.dtype)
     grid = _grid_core(scn, table, a_grid, n_grid, N, cfg.enforce_bounds, cfg.chunk, fs)
-    refined = _refine_logmap_core(
-        scn, table, grid.best_a, grid.best_n, N, cfg.enforce_bounds, max(cfg.refine_steps, 1), cfg.refine_lr, fs
-    )
-    if not cfg.refine_steps:
-        refined = refined._replace(plan=grid.plan, start_plan=grid.plan, improved=jnp.array(False))
-    if optimize and cfg.optimize_steps and N >= 3:
-        start = _choose(refined.plan.feasible, refined.plan, _choose(grid.plan.feasible, grid.plan, equal))
+    if cfg.refine_steps:
+        refined = _refine_logmap_core(
+            scn, table, grid.best_a, grid.best_n, N, cfg.enforce_bounds, cfg.refine_steps, cfg.refine_lr, fs
+        )
+    else:
+        refined = _skipped_refinement(grid)
+    start = _choose(refined.plan.feasible, refined.plan, _choose(grid.plan.feasible, grid.plan, equal))
+    if optimize and N >= 3 and cfg.times_method == "newton":
+        optimized = _newton_core(
+            scn, table, _newton_starts(scn, grid, start, key, N, cfg), N, cfg.newton.static(),
+            cfg.newton.traced(scn.r0.dtype), fs,
+        )  # fmt: skip
+    elif optimize and N >= 3 and cfg.optimize_steps:
         optimized = _optimize_core(
             scn, table, start.times, key, N, cfg.starts, cfg.optimize_steps, cfg.optimize_lr, cfg.spread, None, 0.0,
             fs,
@@ -133,19 +145,49 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool) ->
     return PlanResult(equal, grid, refined, optimized, best, k.astype(jnp.int32), code.astype(jnp.int32))
 
 
-def _plan_copies(scn, key, N, cfg, optimize):
-    # One scenario is planned as one chunk of the batch planner's compiled program, over the
-    # same devices, so plan() and plan_batch give a row the same answer. XLA's CPU code treats
-    # rows that fill whole vector registers one way and leftover rows another (a few ulps
-    # apart in the gradients, which the optimisers amplify), so every device holds a multiple
-    # of ROW_GROUP rows; here, copies of the one scenario.
-    from ._batch import chunk_planner
+def _skipped_refinement(grid: GridResult) -> RefineResult:
+    """The (a, n) refinement's result when the configuration skips it: the grid's plan, no
+    iterations."""
+    p = grid.plan
+    empty = jnp.zeros(0, p.total_dv.dtype)
+    no = jnp.array(False)
+    return RefineResult(
+        p, p, jnp.stack([grid.best_a, grid.best_n]), no, no, jnp.zeros((), jnp.int32), jnp.full((), jnp.nan, empty.dtype),
+        empty, empty, jnp.array(True), p.result,
+    )  # fmt: skip
 
-    mesh = device_mesh(None)
-    fn, shard = chunk_planner(N, cfg, optimize, mesh)
-    rows = ROW_GROUP * mesh.devices.size
-    copies = jax.device_put(jax.tree_util.tree_map(lambda x: jnp.stack([x] * rows), scn), shard)
-    return jax.tree_util.tree_map(lambda x: x[0], fn(copies, key))
+
+def _newton_starts(scn, grid: GridResult, start: Plan, key, N, cfg: SolverConfig):
+    """(K, N) start times of the Newton stage: the best plan so far, equal spacing, the next
+    best grid candidates (feasible ones first, then the least fuel among the rest: the
+    solver's phase 1 brings a start inside the constraints), then random log-normal
+    perturbations of the best."""
+    K = cfg.newton.starts
+    T = scn.duration
+    rows = [start.times, equal_times(T, N)]
+    score = jnp.where(grid.feasible, grid.fuel, 1e9 + jnp.where(jnp.isfinite(grid.fuel), grid.fuel, 1e9)).ravel()
+    n_grid = max(0, min(K - 3, score.shape[0] - 1))
+    if n_grid:
+        _, idx = jax.lax.top_k(-score, n_grid + 1)
+        aa, nn = jnp.meshgrid(grid.a, grid.n, indexing="ij")
+        for i in idx[1:]:
+            rows.append(logmap_times(T, N, aa.ravel()[i], nn.ravel()[i]))
+    n_rand = K - len(rows)
+    if n_rand > 0:
+        spread = jnp.asarray(cfg.newton.spread, T.dtype)
+        gaps = jnp.diff(start.times) * jnp.exp(spread * jax.random.normal(key, (n_rand, N - 1), T.dtype))
+        t = jnp.concatenate([jnp.zeros((n_rand, 1), T.dtype), fcumsum(gaps)], axis=1)
+        t = t * (T / t[:, -1:])
+        rows += list(t.at[:, -1].set(T))
+    return jnp.stack(rows[:K])
+
+
+@functools.cache
+def _single_planner(N, cfg, optimize):
+    # One scenario is one row of the same traceable core the batch planner vmaps; Newton's
+    # method converges to the same KKT point whatever the vector layout, so plan() and a
+    # batch row agree to the solver's tolerance without planning padding copies.
+    return jax.jit(lambda s, k: _plan_core(s, k, N, cfg, optimize))
 
 
 def plan(
@@ -173,10 +215,14 @@ def plan(
     """
     if method not in ("search", "optimize"):
         raise ValueError(f"method: must be 'search' or 'optimize', got {method!r}")
-    if not isinstance(N, (int, np.integer)) or N < 2:
-        raise ValueError(f"impulses: N = {N!r} must be an integer >= 2")
+    if not isinstance(N, (int, np.integer)) or isinstance(N, bool) or not 2 <= N <= MAX_IMPULSES:
+        raise ValueError(f"impulses: N = {N!r} must be an integer from 2 to {MAX_IMPULSES}")
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
+        raise ValueError(f"seed: must be an integer, got {seed!r}")
     config = SolverConfig() if config is None else config
-    res = _plan_copies(scn, jax.random.PRNGKey(seed), int(N), config, method == "optimize")
+    if not isinstance(config, SolverConfig):
+        raise ValueError(f"config: must be a SolverConfig, got {type(config).__name__}")
+    res = _single_planner(int(N), config, method == "optimize")(scn, jax.random.PRNGKey(seed))
     if throw:
         raise_for(res.result)
     return res

@@ -78,6 +78,24 @@ class Plan(NamedTuple):
     __str__ = __repr__
 
 
+def impulses_on_table(scn: Scenario, times, table: ProfileTable):
+    """The impulse points on the ideal line and the CW-targeted impulses (MODEL.md section 5).
+
+    Returns (x, y, z) component tuples, each (N,): positions [m], v_minus, v_plus, dv [m/s],
+    and (N-1,) bool singular arcs. Components, not (N, 3) arrays: arrays with a trailing
+    axis of 3 vectorise poorly on a CPU.
+    """
+    u, rho_T, _, _ = line(scn)
+    rho = sigma_at_times(table, times) * rho_T
+    pos = tuple((scn.r0[i] + rho * u[i]).at[-1].set(scn.rT[i]) for i in range(3))
+    start, end = tuple(p[:-1] for p in pos), tuple(p[1:] for p in pos)
+    vp_arc, vm_arc, singular = dynamics(scn).target(times[:-1], jnp.diff(times), start, end)
+    v_minus = tuple(jnp.concatenate([scn.v0[i][None], vm_arc[i]]) for i in range(3))
+    v_plus = tuple(jnp.concatenate([vp_arc[i], scn.vT[i][None]]) for i in range(3))
+    dv = tuple(a - b for a, b in zip(v_plus, v_minus))
+    return pos, v_minus, v_plus, dv, singular
+
+
 def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov_samples):
     """Traceable core of :func:`evaluate`: the Plan and the sampled angles (N-1, fov_samples)
     [rad] that the smoothed constraints of the optimisers need. Never raises.
@@ -97,16 +115,9 @@ def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov
     rho_safe = jnp.where(rho_T > 0, rho_T, 1.0)
     # The plan's own T is its last firing time, which need not be scn.duration.
     unreachable = (unreachable | ~reachable(times[-1], rd0, rdT, rho_safe)) & ~invalid
-    rho = sigma_at_times(table, times) * rho_T
-    # Vectors as (x, y, z) components until the Plan is assembled: arrays with a trailing
-    # axis of 3 vectorise poorly on a CPU.
-    pos = tuple((scn.r0[i] + rho * u[i]).at[-1].set(scn.rT[i]) for i in range(3))
-    start, end = tuple(p[:-1] for p in pos), tuple(p[1:] for p in pos)
     dyn = dynamics(scn)
-    vp_arc, vm_arc, singular = dyn.target(times[:-1], dts, start, end)
-    v_minus = tuple(jnp.concatenate([scn.v0[i][None], vm_arc[i]]) for i in range(3))
-    v_plus = tuple(jnp.concatenate([vp_arc[i], scn.vT[i][None]]) for i in range(3))
-    dv = tuple(a - b for a, b in zip(v_plus, v_minus))
+    pos, v_minus, v_plus, dv, singular = impulses_on_table(scn, times, table)
+    start, end, vp_arc = tuple(p[:-1] for p in pos), tuple(p[1:] for p in pos), tuple(v[:-1] for v in v_plus)
     dv_norm = norm3(dv)
     total = fsum(dv_norm)
     fov_arc, theta = arc_fov_max(dyn, times[:-1], dts, start, vp_arc, end, scn.axis, fov_samples)

@@ -99,6 +99,8 @@ class RefineResult(NamedTuple):
     @property
     def stop_reason(self) -> str:
         """Why the run stopped, in words (concrete results only)."""
+        if int(self.iterations) == 0:
+            return "skipped by the configuration (no steps); the start was returned"
         if not bool(self.grads_finite):
             return "a gradient was not finite; the best finite iterate was kept"
         if bool(self.converged):

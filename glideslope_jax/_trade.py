@@ -7,7 +7,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._batch import plan_batch, stack_scenarios
-from ._pipeline import FAST, SolverConfig
+from ._pipeline import SolverConfig
 from ._results import RESULTS
 from ._scenario import Scenario, line
 
@@ -80,7 +80,7 @@ def pareto_front(durations, fuel):
 
 
 def trade_study(
-    scn: Scenario, N: int = 6, *, n_durations: int = 16, impulses=(4, 5, 6, 7, 8), config: SolverConfig = FAST,
+    scn: Scenario, N: int = 6, *, n_durations: int = 16, impulses=(4, 5, 6, 7, 8), config: SolverConfig | None = None,
     method: str = "optimize", progress=None,
 ) -> TradeResult:  # fmt: skip
     """Plan the scenario over a sweep of durations (one batch) and of N (one batch per N).

@@ -159,7 +159,8 @@ def test_four_devices_equal_one_device(planned):
         scns = [gs.paper_approach(3000.0 + 5.0 * i) for i in range(64)]
         times = np.stack([np.asarray(gs.equal_times(s.duration, 6)) for s in scns])
         p = gs.evaluate_batch(gs.stack_scenarios(scns), times, chunk=32)
-        cfg = gs.SolverConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(sys.argv[1]).items()})
+        cfg = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(sys.argv[1]).items()}
+        cfg = gs.SolverConfig(**dict(cfg, newton=gs.NewtonConfig(*cfg["newton"])))
         b = gs.plan_batch(gs.stack_scenarios(scns[:8]), 6, config=cfg, chunk=8, progress=False)
         grid = gs.grid_search(gs.paper_approach(), 6)  # its candidates split over the 4 devices
         print(json.dumps({"dv": p.total_dv.tolist(), "fov": p.max_fov_deg.tolist(), "plan": b.best.total_dv.tolist(),
@@ -183,7 +184,7 @@ def test_four_devices_equal_one_device(planned):
     np.testing.assert_array_equal(np.asarray(four["grid"]), np.asarray(grid.fuel).ravel())
 
 
-SHORT = gs.FAST._replace(a_values=(2.0, 5.0, 8.6), n_values=(0.8, 1.3, 2.0), refine_steps=20, optimize_steps=60)
+SHORT = gs.SolverConfig(a_values=(2.0, 5.0, 8.6), n_values=(0.8, 1.3, 2.0))
 
 
 def test_rows_do_not_depend_on_chunk_size():

@@ -143,11 +143,12 @@ def sampled_batch():
 
 
 def test_every_solver_configuration_reports_exact_fuel(sampled_batch):
-    """Whatever a configuration searches with (FAST, what ``glideslope batch`` uses, samples
-    the field of view at 16 points an arc), the plan it returns carries the exact fuel and
-    field of view of its own times. (The default configuration is checked against Table 1
-    and SLSQP in test_solver.py.)"""
-    cfg = g.FAST._replace(a_values=g.FAST.a_values[::3], n_values=g.FAST.n_values[::3])
+    """Whatever a configuration searches with (here the field of view sampled at 16 points an
+    arc, and a coarse grid), the plan it returns carries the exact fuel and field of view of
+    its own times. (The default configuration is checked against Table 1 and SLSQP in
+    test_solver.py and test_optimality.py.)"""
+    d = g.SolverConfig()
+    cfg = d._replace(a_values=d.a_values[::3], n_values=d.n_values[::3], fov_samples=16)
     b = g.plan_batch(g.stack_scenarios(sampled_batch), 6, config=cfg, chunk=8, progress=False)
     for i, scn in enumerate(sampled_batch):
         if b.status[i] != g.RESULTS.ok:

@@ -252,7 +252,8 @@ def test_case3_fuel_and_exact_constraints():
     best = r.best
     assert STAGES[int(r.stage)] == "optimized"
     assert int(r.result) == RESULTS.ok
-    assert float(best.total_dv) <= 17.62, float(best.total_dv)
+    # The issue's target; SLSQP's best over 50 starts is 17.61601 (tests/reference).
+    assert float(best.total_dv) <= 17.6165, float(best.total_dv)
     assert float(best.total_dv) < g.TABLE1["optimized"]["total"]  # better than the paper's GA
     assert_constraints_exact(scn, best)
     assert float(best.max_fov_deg) <= 20.0
@@ -302,17 +303,26 @@ def test_optimized_within_slsqp(case):
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_gradients_and_histories_finite(case):
-    _, _, r = solved(case)
-    for stage, steps in ((r.refined, 300), (r.optimized, 600)):
-        assert bool(stage.grads_finite)
-        assert stage.history_fuel.shape == stage.history_penalty.shape == (steps,)
-        assert np.all(np.isfinite(np.asarray(stage.history_fuel)))
-        assert np.all(np.isfinite(np.asarray(stage.history_penalty)))
-        assert np.all(np.asarray(stage.history_penalty) >= 0)
-        assert int(stage.iterations) == steps
-        assert np.isfinite(float(stage.final_penalty))
-        assert np.all(np.isfinite(np.asarray(stage.params)))
+def test_newton_stage_converged_with_finite_multipliers(case):
+    """The default pipeline's time stage is the interior-point Newton solver: it stops on the
+    KKT residual, well inside its iteration cap, with finite non-negative multipliers."""
+    _, N, r = solved(case)
+    opt = r.optimized
+    assert isinstance(opt, g.NewtonResult)
+    assert bool(opt.converged), opt.stop_reason
+    assert float(opt.kkt_residual) <= 1e-8
+    assert 0 < int(opt.iterations) < g.NewtonConfig().max_iter
+    for m in opt.multipliers:
+        assert np.all(np.isfinite(np.asarray(m))) and np.all(np.asarray(m) >= 0)
+    assert opt.multipliers.fov.shape == (N - 1,) and opt.multipliers.dv.shape == (N,)
+    # Something binds at a fuel optimum under these constraints, and only active constraints
+    # carry weight: an inactive one's multiplier is below 1e-6 of the largest.
+    lam = np.concatenate([np.asarray(x) for x in opt.multipliers])
+    act = np.concatenate([np.asarray(opt.active_fov), np.asarray(opt.active_gap), np.asarray(opt.active_dv)])
+    assert act.any()
+    assert np.all(lam[~act] <= 1e-6 * lam.max())
+    # The (a, n) refinement is skipped by default (the Newton stage starts from the grid).
+    assert int(r.refined.iterations) == 0 and "skipped" in r.refined.stop_reason
 
 
 # --------------------------------------------------------------------------------------------
@@ -361,7 +371,6 @@ def test_infeasible_start_comes_back(impossible):
         np.testing.assert_allclose(np.asarray(stage.plan.times), np.asarray(stage.start_plan.times), rtol=0, atol=1e-8)
         assert float(stage.plan.total_dv) == pytest.approx(float(stage.start_plan.total_dv), rel=1e-10)
         assert "start was returned" in stage.stop_reason
-        assert bool(stage.grads_finite)
     # The (a, n) refinement started from the grid's (infeasible) best; the time optimisation
     # from the equal plan, as neither log-map plan is feasible.
     np.testing.assert_allclose(np.asarray(r.refined.start_plan.times), np.asarray(r.grid.plan.times), rtol=0, atol=1e-8)

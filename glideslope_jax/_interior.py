@@ -1,0 +1,405 @@
+"""Primal-dual interior-point Newton refinement of the firing times (the paper's case 3).
+
+The time optimisation has N - 2 unknowns and about 5N constraints, so it is solved with
+Newton steps on the perturbed KKT conditions, with the exact Hessian of the Lagrangian
+from JAX (forward over reverse; N - 2 passes), instead of thousands of first-order steps.
+Every iterate is strictly inside every constraint (the line search rejects any step that
+leaves them), so the best iterate is an exactly feasible plan, and the multipliers at the
+optimum say what each constraint costs in fuel.
+
+Constraints c(x) >= 0 (MODEL.md section 6), x = interior times / T:
+
+* field of view: limit - angle [deg] at each arc's two refined local maxima
+  (:func:`glideslope_jax.arc_fov_humps`, differentiable by the envelope theorem) and at each
+  interior firing point, so the maximum moving between a hump and an arc's end is no kink;
+* minimum gap: (t_{m+1} - t_m - min_gap) / T;
+* largest impulse: max_dv - |dv_m| [m/s] (a constant where max_dv is infinite).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from ._fov import arc_fov_humps, norm3, point_angle
+from ._numerics import fsum
+from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, impulses_on_table, plan_table, raise_for, scenario_beta
+from ._profile import ProfileTable
+from ._results import RESULTS
+from ._scenario import Scenario, dynamics
+
+
+class NewtonConfig(NamedTuple):
+    """Settings of the interior-point solver.
+
+    Attributes:
+        max_iter: static cap on Newton iterations (per start).
+        line_search: static number of trial steps 1, 1/2, ..., evaluated at once.
+        starts: static number of starts (see :func:`glideslope_jax.plan`).
+        mu0: first barrier weight (relative to the start's fuel). tol: KKT residual at which
+            a start stops (scaled: fuel relative to the start's, times relative to T).
+        spread: log-normal spread of the random starts.
+    """
+
+    max_iter: int = 40
+    line_search: int = 12
+    starts: int = 4
+    mu0: float = 1e-3
+    tol: float = 1e-8
+    spread: float = 0.3
+
+    def static(self):
+        return self.max_iter, self.line_search, self.starts
+
+    def traced(self, dtype):
+        return tuple(jnp.asarray(v, dtype) for v in (self.mu0, self.tol, self.spread))
+
+
+class Multipliers(NamedTuple):
+    """Lagrange multipliers at an optimum: the fuel each constraint costs.
+
+    Attributes:
+        fov: (N-1,) m/s per degree of field of view, per arc (its humps and its end point).
+        gap: (N-1,) m/s per second of minimum gap, per gap.
+        dv: (N,) m/s per m/s of impulse limit, per impulse.
+
+    Each is d(optimal fuel) / d(bound) for that constraint alone (a tighter bound costs this
+    much more fuel to first order); zero for an inactive constraint. ``fov`` has the sign of
+    tightening the half-angle limit: relaxing the cone by 1 deg saves ``fov.sum()`` m/s.
+    """
+
+    fov: jnp.ndarray
+    gap: jnp.ndarray
+    dv: jnp.ndarray
+
+
+class NewtonResult(NamedTuple):
+    """Result of :func:`newton_times`.
+
+    Attributes:
+        plan: the returned plan (exactly evaluated); never worse than ``start_plan`` when the
+            start was feasible.
+        start_plan: the plan of the first start.
+        params: (N-2,) interior times [s].
+        improved: () bool, the solver found a feasible plan better than its start.
+        converged: () bool, the winning start met the KKT tolerance.
+        iterations: () Newton iterations of the winning start.
+        kkt_residual: () scaled KKT residual there (stationarity and complementarity).
+        multipliers: :class:`Multipliers` at the returned plan (NaN if the start won).
+        active_fov, active_gap, active_dv: bool masks of the active constraints.
+        result: () int32 code (``ok``; ``infeasible_constraints`` without a feasible start).
+    """
+
+    plan: Plan
+    start_plan: Plan
+    params: jnp.ndarray
+    improved: jnp.ndarray
+    converged: jnp.ndarray
+    iterations: jnp.ndarray
+    kkt_residual: jnp.ndarray
+    multipliers: Multipliers
+    active_fov: jnp.ndarray
+    active_gap: jnp.ndarray
+    active_dv: jnp.ndarray
+    result: jnp.ndarray
+
+    def __repr__(self):
+        if isinstance(self.iterations, jax.core.Tracer) or np.ndim(self.iterations) != 0:
+            return f"NewtonResult(<{np.shape(self.params)} interior times>)"
+        m = self.multipliers
+        lines = [repr(self.plan), f"  Newton: {self.stop_reason}"]
+        if np.all(np.isfinite(np.asarray(m.fov))):
+            lines.append("  what the constraints cost (Lagrange multipliers; d fuel / d bound):")
+            lines.append(f"    field of view {float(np.sum(m.fov)):.6g} m/s per deg of half-angle (by arc: "
+                         + " ".join(f"{v:.3g}" for v in np.asarray(m.fov)) + ")")  # fmt: skip
+            lines.append(f"    minimum gap {float(np.sum(m.gap)):.6g} m/s per s (by gap: "
+                         + " ".join(f"{v:.3g}" for v in np.asarray(m.gap)) + ")")  # fmt: skip
+            lines.append(f"    impulse limit {float(np.sum(m.dv)):.6g} m/s per m/s")
+            act = [f"FOV arc {i}" for i in np.flatnonzero(self.active_fov)]
+            act += [f"gap {i}" for i in np.flatnonzero(self.active_gap)]
+            act += [f"impulse {i}" for i in np.flatnonzero(self.active_dv)]
+            lines.append("    active: " + (", ".join(act) if act else "none"))
+        return "\n".join(lines)
+
+    __str__ = __repr__
+
+    @property
+    def stop_reason(self) -> str:
+        """Why the solver stopped, in words (concrete results only)."""
+        if bool(self.converged):
+            return f"converged: KKT residual {float(self.kkt_residual):.1e} after {int(self.iterations)} Newton steps"
+        if not bool(self.improved):
+            return "no start improved on the given plan; the start was returned"
+        return f"iteration cap or line search stall, KKT residual {float(self.kkt_residual):.1e}"
+
+
+def time_constraints(scn: Scenario, times, table: ProfileTable, fov_samples: int):
+    """Fuel and constraint values c >= 0 of firing times, in the solver's units (module
+    docstring). Traceable; the impulses and the hump search are computed once.
+
+    Args:
+        scn: scenario. times: (N,) firing times [s]. table: the profile of times[-1].
+
+    Returns:
+        total dv [m/s], and (fov (3N-4,) [deg]: two humps per arc then the interior points,
+        gap (N-1,) [fraction of T], dv (N,) [m/s]).
+    """
+    T = times[-1]
+    pos, _, v_plus, dv, _ = impulses_on_table(scn, times, table)
+    dv_norm = norm3(dv)
+    first = lambda v: tuple(x[:-1] for x in v)  # noqa: E731
+    humps = arc_fov_humps(dynamics(scn), times[:-1], jnp.diff(times), first(pos), first(v_plus), scn.axis, fov_samples)
+    knots = point_angle(tuple(x[1:-1] for x in pos), scn.axis)
+    # An absent limit (inf) is a constant constraint, as an absent impulse limit below.
+    lim = jnp.degrees(0.5 * scn.fov)
+    has_fov = jnp.isfinite(lim)
+    fov = jnp.where(has_fov, jnp.where(has_fov, lim, 0.0) - jnp.degrees(jnp.concatenate([humps.ravel(), knots])), 1.0)
+    gap = (jnp.diff(times) - scn.min_gap) / T
+    finite = jnp.isfinite(scn.max_dv)
+    dv_c = jnp.where(finite, jnp.where(finite, scn.max_dv, 0.0) - dv_norm, 1.0)
+    return fsum(dv_norm), (fov, gap, dv_c)
+
+
+class _State(NamedTuple):
+    x: jnp.ndarray
+    lam: jnp.ndarray
+    mu: jnp.ndarray
+    scale: jnp.ndarray
+    inside: jnp.ndarray
+    it: jnp.ndarray
+    done: jnp.ndarray
+    converged: jnp.ndarray
+    best_x: jnp.ndarray
+    best_f: jnp.ndarray
+    best_c: jnp.ndarray
+    best_lam: jnp.ndarray
+    best_kkt: jnp.ndarray
+
+
+def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol):
+    """Primal-dual interior-point Newton on min f(x) s.t. c(x) >= 0, from a strictly feasible x0.
+
+    ``fc(x) -> (f, c)`` with c of static size m. Newton steps on grad f - J^T lam = 0,
+    lam c = mu with the exact Hessian of the Lagrangian (made positive definite by its
+    eigenvalues' magnitudes); the barrier merit f - mu sum log c picks the step by a
+    vectorised backtracking search that also keeps c > 0; mu falls superlinearly once the
+    barrier problem is solved to 10 mu (Fiacco-McCormick). mu and the tolerance are relative
+    to f at the first strictly feasible iterate. A start outside the constraints is first
+    brought inside by Gauss-Newton steps on the violations (phase 1: least squares of
+    min(0, c - margin) over the same derivatives and trial steps); one that cannot be stops
+    with best_f = inf. Traceable and vmappable. Only two copies of fc are traced (the
+    Newton derivatives and the trial steps), which keeps the compile small.
+
+    Returns the final _State (best_* is the best iterate; best_kkt its scaled KKT residual).
+    """
+    n = x0.shape[0]
+    dtype = x0.dtype
+    eye = jnp.eye(n, dtype=dtype)
+    alphas = 0.5 ** jnp.arange(line_search, dtype=dtype)
+    eps = jnp.finfo(dtype).eps
+    inf = jnp.asarray(jnp.inf, dtype)
+    margin = 1e-4
+
+    def derivs(x, lam):
+        def lagrangian(y):
+            f, c = fc(y)
+            return f - fsum(lam * c), (f, c)
+
+        def outs(y):
+            g, (f, c) = jax.grad(lagrangian, has_aux=True)(y)
+            return g, f, c
+
+        prim, tang = jax.vmap(lambda v: jax.jvp(outs, (x,), (v,)))(eye)
+        (_, f, c), (H, df, Jt) = jax.tree_util.tree_map(lambda p: p[0], prim), tang
+        return f, c, df, Jt.T, 0.5 * (H + H.T)
+
+    def errors(df, J, lam, c, mu, scale):
+        stat = jnp.max(jnp.abs(df - J.T @ lam)) / scale
+        s_d = jnp.maximum(1.0, fsum(jnp.abs(lam)) / (100.0 * m * scale))
+        return jnp.maximum(stat / s_d, jnp.max(jnp.abs(lam * c - mu)) / scale), jnp.maximum(stat, jnp.max(lam * c) / scale)
+
+    def merit(f, c, mu):
+        ok = jnp.all(c > 0) & jnp.isfinite(f) & jnp.all(jnp.isfinite(c))
+        return jnp.where(ok, f - mu * fsum(jnp.log(jnp.where(c > 0, c, 1.0))), jnp.inf)
+
+    def violation(c):
+        # Phase 1's merit: squared shortfall below a small margin inside each constraint.
+        return jnp.where(jnp.all(jnp.isfinite(c)), 0.5 * fsum(jnp.minimum(c - margin, 0.0) ** 2), jnp.inf)
+
+    def body(s: _State):
+        f, c, df, J, H = derivs(s.x, s.lam)
+        feasible = jnp.all(c > 0) & jnp.isfinite(f) & jnp.all(jnp.isfinite(c))
+        first = feasible & ~s.inside
+        # The first point inside fixes the scale of mu and of the tolerance, and the first
+        # multipliers.
+        scale = jnp.where(first, jnp.where(feasible & (jnp.abs(f) > 0), jnp.abs(f), 1.0), s.scale)
+        mu = jnp.where(first, mu0 * scale, s.mu)
+        lam = jnp.where(first, mu / jnp.where(c > 0, c, 1.0), s.lam)
+        mu_min = 0.1 * tol * scale
+        e_mu, kkt = errors(df, J, lam, c, mu, scale)
+        for _ in range(3):
+            shrink = (e_mu <= 10 * mu / scale) & (mu > mu_min)
+            mu = jnp.where(shrink, jnp.maximum(mu_min, jnp.minimum(0.2 * mu, mu**1.5 / jnp.sqrt(scale))), mu)
+            e_mu = jnp.where(shrink, errors(df, J, lam, c, mu, scale)[0], e_mu)
+        conv = (kkt <= tol) & (mu <= mu_min) & feasible
+        # The current point, judged with its own derivatives (a converged one wins ties).
+        better = feasible & ((f < s.best_f) | (conv & (f <= s.best_f + tol * scale)))
+        best = [jnp.where(better, a, b) for a, b in ((s.x, s.best_x), (f, s.best_f), (c, s.best_c), (lam, s.best_lam), (kkt, s.best_kkt))]
+        sig = lam / c
+        M = H + J.T @ (sig[:, None] * J)
+        w, V = jnp.linalg.eigh(M)
+        w = jnp.maximum(jnp.abs(w), 1e-10 * jnp.maximum(jnp.max(jnp.abs(w)), 1.0))
+        grad_phi = df - mu * (J.T @ (1.0 / c))
+        dx = -(V @ ((V.T @ grad_phi) / w))
+        # Phase 1 (outside): a Gauss-Newton step on the violated constraints.
+        r1 = jnp.where(jnp.isfinite(c), jnp.minimum(c - margin, 0.0), 0.0)
+        J1 = jnp.where(jnp.isfinite(J) & (r1 < 0)[:, None], J, 0.0)
+        G = J1.T @ J1
+        G = G + (1e-10 * jnp.maximum(jnp.max(jnp.diag(G)), 1e-300)) * eye
+        dx1 = -jnp.linalg.solve(G, J1.T @ r1)
+        dx = jnp.where(feasible, dx, jnp.where(jnp.all(jnp.isfinite(dx1)), dx1, 0.0))
+        dlam = mu / c - lam - sig * (J @ dx)
+        # The trial steps at once (one vmapped evaluation); the longest that passes Armijo.
+        fs, cs = jax.vmap(lambda a: fc(s.x + a * dx))(alphas)
+        phis = jax.vmap(lambda f_, c_: merit(f_, c_, mu))(fs, cs)
+        phi0 = merit(f, c, mu)
+        ok = phis <= phi0 + 1e-4 * alphas * (grad_phi @ dx) + 10 * eps * jnp.abs(phi0)
+        k = jnp.argmax(ok)
+        # Phase 1 takes the longest step that reduces the violation (or gets inside).
+        vs = jax.vmap(violation)(cs)
+        in_trial = jax.vmap(lambda f_, c_: jnp.all(c_ > 0) & jnp.isfinite(f_) & jnp.all(jnp.isfinite(c_)))(fs, cs)
+        ok = jnp.where(feasible, ok, (vs < violation(c)) | in_trial)
+        k = jnp.argmax(ok)
+        found = ok[k] & ~conv
+        x_new = jnp.where(found, s.x + alphas[k] * dx, s.x)
+        c_new = jnp.where(found, cs[k], c)
+        # Fraction to the boundary for the multipliers, then IPOPT's safeguard around mu/c.
+        neg = dlam < 0
+        a_lam = jnp.minimum(1.0, jnp.min(jnp.where(neg, -0.995 * lam / jnp.where(neg, dlam, -1.0), 1.0)))
+        c_pos = jnp.where(c_new > 0, c_new, 1.0)
+        lam_new = jnp.clip(lam + a_lam * dlam, mu / (1e10 * c_pos), 1e10 * mu / c_pos)
+        lam_new = jnp.where(found & feasible, lam_new, lam)
+        # The accepted point's fuel is known from the search; at the iteration cap it is
+        # not judged again, so take it here (its KKT residual is unknown).
+        # (a phase-1 step that lands inside is judged at the next iteration)
+        newer = found & feasible & (fs[k] < best[1])
+        best = [jnp.where(newer, a, b) for a, b in zip((x_new, fs[k], c_new, lam_new, inf), best)]
+        done = conv | ~found | (s.it + 1 >= max_iter)
+        return _State(x_new, lam_new, mu, scale, s.inside | feasible, s.it + 1, done, conv, *best)
+
+    zero = jnp.zeros((), dtype)
+    lam0 = jnp.zeros(m, dtype)
+    no = jnp.array(False)
+    s0 = _State(x0, lam0, zero, zero + 1, no, jnp.zeros((), jnp.int32), no, no, x0, inf, lam0, lam0, inf)
+    return lax.while_loop(lambda s: ~s.done, body, s0)
+
+
+def _newton_core(scn, table, starts_times, N, cfg_static, cfg_traced, fov_samples, c_shift=None):
+    """Traceable: the interior-point solver from each row of ``starts_times`` (K, N) [s]
+    (vmapped), the best exactly feasible result. Row 0 is the start the result is judged
+    against. ``c_shift`` (m,) tightens each constraint by that much (sensitivity tests)."""
+    max_iter, line_search, _ = cfg_static
+    mu0, tol, _ = cfg_traced
+    T = scn.duration
+    m_fov = 3 * N - 4
+    m = m_fov + 2 * N - 1
+
+    def times_of(x):
+        return jnp.concatenate([jnp.zeros(1, x.dtype), x * T, T[None]])
+
+    def fc(x):
+        f, c = time_constraints(scn, times_of(x), table, fov_samples)
+        c = jnp.concatenate(c)
+        if c_shift is not None:
+            c = c - c_shift
+        return f, c
+
+    x0s = starts_times[:, 1:-1] / T
+    runs = jax.vmap(lambda x0: _interior_point(fc, x0, m, max_iter, line_search, mu0, tol))(x0s)
+    k = jnp.argmin(runs.best_f)
+    found = jnp.isfinite(runs.best_f[k])
+    # The start and the winner, evaluated exactly (default sampling, the beta root checked)
+    # in one vmapped call.
+    pair = jnp.stack([starts_times[0], jnp.where(found, times_of(runs.best_x[k]), starts_times[0])])
+    both = jax.vmap(lambda t: evaluate_on_table(scn, t, table, True, FOV_SAMPLES)[0])(pair)
+    start_plan = jax.tree_util.tree_map(lambda x: x[0], both)
+    plan = jax.tree_util.tree_map(lambda x: x[1], both)
+    start_fuel = jnp.where(start_plan.feasible, start_plan.total_dv, jnp.inf)
+    improved = found & plan.feasible & (plan.total_dv < start_fuel)
+    keep_start = ~improved & start_plan.feasible
+    plan = jax.tree_util.tree_map(lambda a, b: jnp.where(keep_start, a, b), start_plan, plan)
+    lam, c = runs.best_lam[k], runs.best_c[k]
+    lf, lg, ld = lam[:m_fov], lam[m_fov : m_fov + N - 1], lam[m_fov + N - 1 :]
+    zero1 = jnp.zeros(1, lam.dtype)
+    # Per arc: its two humps and its end point (the last arc ends at rT, a constant).
+    fov = lf[0 : 2 * (N - 1) : 2] + lf[1 : 2 * (N - 1) : 2] + jnp.concatenate([lf[2 * (N - 1) :], zero1])
+    nan = jnp.where(keep_start | ~found, jnp.nan, 1.0)
+    mult = Multipliers(fov * nan, lg / T * nan, ld * nan)
+    # Active: the multiplier outweighs the slack (at a KKT point lam c = mu, so the two
+    # split at sqrt(mu); a constant constraint has no multiplier to speak of).
+    act = (lam > c) & ~keep_start & found
+    af, ag, ad = act[:m_fov], act[m_fov : m_fov + N - 1], act[m_fov + N - 1 :]
+    af = af[0 : 2 * (N - 1) : 2] | af[1 : 2 * (N - 1) : 2] | jnp.concatenate([af[2 * (N - 1) :], zero1 > 0])
+    ok = plan.result == RESULTS.ok
+    code = jnp.where(ok, RESULTS.ok, jnp.where(start_plan.result == RESULTS.ok, RESULTS.infeasible_constraints, start_plan.result))
+    return NewtonResult(
+        plan, start_plan, plan.times[1:-1], improved, runs.converged[k] & improved, runs.it[k],
+        runs.best_kkt[k], mult, af, ag, ad, code.astype(jnp.int32),
+    )  # fmt: skip
+
+
+@functools.partial(jax.jit, static_argnums=(3, 4, 6))
+def _newton_jit(scn, beta, starts_times, N, cfg_static, cfg_traced, fov_samples, c_shift):
+    table = plan_table(scn, beta, scn.duration)
+    return _newton_core(scn, table, starts_times, N, cfg_static, cfg_traced, fov_samples, c_shift)
+
+
+def newton_times(
+    scn: Scenario,
+    times0,
+    *,
+    more_starts=None,
+    config: NewtonConfig | None = None,
+    fov_samples: int = FOV_SAMPLES,
+    throw: bool = True,
+) -> NewtonResult:
+    """Optimise the interior firing times by interior-point Newton steps (exact Hessian).
+
+    Minimises the fuel over the N - 2 interior times at fixed T under the field-of-view,
+    minimum-gap and impulse constraints (module docstring), from ``times0`` and any
+    ``more_starts`` at once (vmap); returns the best exactly feasible plan, never worse than
+    ``times0``, with the Lagrange multipliers of every constraint.
+
+    Args:
+        scn: scenario. times0: (N,) start times [s], 0 first, scn.duration last; it should
+            meet every constraint strictly (starts that do not are skipped).
+        more_starts: optional (K, N) further start times [s].
+        config: :class:`NewtonConfig`. fov_samples: static samples per arc in the search.
+
+    >>> import jax; jax.config.update("jax_enable_x64", True)
+    >>> from glideslope_jax import paper_approach, logmap_times
+    >>> scn = paper_approach()
+    >>> r = newton_times(scn, logmap_times(scn.duration, 6, 8.6, 1.3))
+    >>> round(float(r.plan.total_dv), 4), bool(r.converged)
+    (17.6164, True)
+    """
+    cfg = NewtonConfig() if config is None else config
+    times0 = jnp.asarray(times0, jnp.result_type(float))
+    N = int(times0.shape[0])
+    if throw and N < 3:
+        raise ValueError(f"times0: need N >= 3 firing times to have interior ones, got {N}")
+    starts = times0[None]
+    if more_starts is not None:
+        starts = jnp.concatenate([starts, jnp.asarray(more_starts, times0.dtype).reshape(-1, N)])
+    if throw and not np.all(np.diff(np.asarray(starts), axis=1) > 0):
+        raise ValueError("times0: must be strictly increasing")
+    beta = scenario_beta(scn)
+    res = _newton_jit(scn, beta, starts, N, cfg.static(), cfg.traced(times0.dtype), fov_samples, jnp.zeros(5 * N - 5, times0.dtype))
+    if throw:
+        raise_for(res.result)
+    return res

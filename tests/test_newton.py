@@ -1,0 +1,116 @@
+"""The interior-point Newton stage: KKT conditions at the returned optimum, each active
+multiplier against a finite-difference sensitivity of the optimal fuel to its own bound,
+never worse than its start, and the exact constraint check.
+
+One compiled solver (``_newton_jit``, N = 6) serves every solve here: the scenario, the
+starts and the per-constraint bound shifts are traced arguments.
+"""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import glideslope_jax as g  # noqa: E402
+from glideslope_jax._interior import _newton_jit  # noqa: E402
+
+N = 6
+M_FOV = 3 * N - 4  # two humps per arc, then the interior points
+CFG = g.NewtonConfig()
+
+
+def solve(scn, starts, shift=None):
+    starts = np.asarray(starts, float).reshape(-1, N)
+    # Always K = 3 starts (repeating the last), so that one compilation serves every solve.
+    starts = jnp.asarray(np.concatenate([starts, np.repeat(starts[-1:], 3 - len(starts), axis=0)]))
+    shift = jnp.zeros(5 * N - 5) if shift is None else jnp.asarray(shift)
+    return _newton_jit(scn, g.scenario_beta(scn), starts, N, CFG.static(), CFG.traced(jnp.float64), 32, shift)
+
+
+def starts_of(scn):
+    """Table 1's log-mapping times (a = 8.6, n = 1.3) and equal spacing: both strictly inside
+    every constraint of case 3, and equal spacing inside the 8 m/s impulse limit too."""
+    return np.stack([np.asarray(g.logmap_times(scn.duration, N, 8.6, 1.3)), np.asarray(g.equal_times(scn.duration, N))])
+
+
+@pytest.fixture(scope="module")
+def cases():
+    """Case 3 (FOV and gaps bind) and the same approach with a 8 m/s impulse limit (the first
+    impulse binds too), each solved from the log-mapping and equal-spacing times."""
+    out = {}
+    for name, scn in (("case3", g.paper_approach()), ("max_dv_8", g.paper_approach()._replace(max_dv=jnp.asarray(8.0)))):
+        out[name] = (scn, solve(scn, starts_of(scn)))
+    return out
+
+
+def test_kkt_and_exact_feasibility(cases):
+    for name, (scn, r) in cases.items():
+        assert int(r.result) == g.RESULTS.ok, name
+        assert bool(r.converged) and float(r.kkt_residual) <= 1e-8, (name, r.stop_reason)
+        assert bool(r.improved)
+        again = g.evaluate(scn, r.plan.times)
+        assert bool(again.feasible)
+        assert float(again.total_dv) == pytest.approx(float(r.plan.total_dv), rel=1e-12)
+        assert float(r.plan.total_dv) <= float(r.start_plan.total_dv) or not bool(r.start_plan.feasible)
+    # The impulse limit binds where it should, and costs fuel.
+    _, r = cases["max_dv_8"]
+    assert bool(r.active_dv[0]) and float(r.multipliers.dv[0]) > 1e-3
+    assert float(r.plan.largest_dv) == pytest.approx(8.0, abs=1e-6)
+
+
+def _fd_cases(cases):
+    """(case, kind, index, shift vector per unit bound, multiplier) of every active constraint."""
+    out = []
+    for name, (scn, r) in cases.items():
+        T = float(scn.duration)
+        for i in np.flatnonzero(r.active_fov):
+            v = np.zeros(5 * N - 5)
+            v[2 * i] = v[2 * i + 1] = 1.0  # degrees
+            if i < N - 2:
+                v[2 * (N - 1) + i] = 1.0  # the arc's end point
+            out.append((name, "fov", i, v, float(r.multipliers.fov[i]), 1e-2))
+        for i in np.flatnonzero(r.active_gap):
+            v = np.zeros(5 * N - 5)
+            v[M_FOV + i] = 1.0 / T  # seconds
+            out.append((name, "gap", i, v, float(r.multipliers.gap[i]), 1.0))
+        for i in np.flatnonzero(r.active_dv):
+            v = np.zeros(5 * N - 5)
+            v[M_FOV + N - 1 + i] = 1.0  # m/s
+            out.append((name, "dv", i, v, float(r.multipliers.dv[i]), 1e-2))
+    return out
+
+
+def test_each_active_multiplier_is_the_fuel_sensitivity_of_its_bound(cases):
+    rows = _fd_cases(cases)
+    kinds = {k for _, k, *_ in rows}
+    assert kinds == {"fov", "gap", "dv"}, kinds  # every kind of constraint is exercised
+    for name, kind, i, v, lam, h in rows:
+        scn, r = cases[name]
+        # Re-solve with this one bound tightened and relaxed by h, from the optimum (strictly
+        # feasible only when relaxed) and the starts (strictly feasible both ways).
+        starts = np.concatenate([starts_of(scn), np.asarray(r.plan.times)[None]])  # K = 3
+        fp = solve(scn, starts, v * h)
+        fm = solve(scn, starts, -v * h)
+        assert bool(fp.converged) and bool(fm.converged), (name, kind, i)
+        fd = (float(fp.plan.total_dv) - float(fm.plan.total_dv)) / (2 * h)
+        assert fd == pytest.approx(lam, rel=2e-3, abs=1e-7), (name, kind, i, fd, lam)
+
+
+def test_never_worse_than_its_start_and_infeasible_starts_skipped(cases):
+    scn, r = cases["case3"]
+    # From the optimum itself nothing better exists: the start comes back (or an equal plan).
+    again = solve(scn, r.plan.times)
+    assert float(again.plan.total_dv) <= float(r.plan.total_dv) * (1 + 1e-9)
+    # An infeasible start (a long last coast breaks the cone) is skipped; the others win.
+    eq = np.array([0.0, 100.0, 200.0, 300.0, 400.0, float(scn.duration)])
+    assert not bool(g.evaluate(scn, eq).feasible)
+    both = solve(scn, np.concatenate([eq[None], starts_of(scn)]))
+    assert float(both.plan.total_dv) == pytest.approx(float(r.plan.total_dv), rel=1e-9)
+    only_bad = solve(scn, eq)
+    assert int(only_bad.result) == g.RESULTS.infeasible_constraints
+    assert not bool(only_bad.improved)
+    np.testing.assert_array_equal(np.asarray(only_bad.plan.times), eq)
+    assert np.all(np.isnan(np.asarray(only_bad.multipliers.fov)))
