@@ -68,15 +68,22 @@ def case3_table(d):
             _f(ex.get("fuel_mps"), "{:.4f}"),
             _f(ex.get("max_fov_deg"), "{:.4f}"),
             "yes" if ex.get("feasible") else "no",
-            _f(r.get("optimize_compile_s"), "{:.1f}") if "optimize_compile_s" in r else "-",
+            _f(r.get("plan_compile_s"), "{:.1f}") if "plan_compile_s" in r else "-",
         ])  # fmt: skip
+    ours, de = d["rows"][0], d["rows"][1]
+    speed = ""
+    if ours.get("time_to_tight_target_s") and de.get("time_to_target_s"):
+        speed = (f" `plan()` reaches {d['tight_target_mps']} m/s in {1e3 * ours['time_to_tight_target_s']:.1f} ms, "
+                 f"{de['time_to_target_s'] / ours['time_to_tight_target_s']:.0f}x less time than differential "
+                 f"evolution takes to {d['target_mps']} m/s; {ours['newton_iterations']} Newton steps, KKT residual "
+                 f"{ours['kkt_residual']:.0e}.")  # fmt: skip
     head = (
         f"**Table 1 case 3** (time to a feasible plan of {d['target_mps']} m/s or better; the paper's GA gave "
         f"{d['paper_mps']} m/s; feasibility by the exact continuous FOV check; times exclude compilation)"
     )
     return "\n".join([head, "", _table(
         ["method", f"to {d['target_mps']} m/s [s]", f"to {d.get('tight_target_mps', '-')} m/s [s]",
-         "final fuel [m/s]", "exact max FOV [deg]", "feasible", "compile [s]"], rows), "",
+         "final fuel [m/s]", "exact max FOV [deg]", "feasible", "compile [s]"], rows), speed, "",
         machine_line(d["machine"])])  # fmt: skip
 
 
@@ -121,11 +128,12 @@ def batch_table(d):
             f"devices on {m['cores']} cores; compile {d['compile_s']:.0f} s apart)")  # fmt: skip
     parts = [head, "", _table(["scenarios", "time [s]", "scenarios/s", "ms/scenario", "peak RSS [MB]", "statuses"],
                               rows)]  # fmt: skip
-    q = d.get("fast_vs_default")
+    q = d.get("adam_vs_default")
     if q:
-        parts += ["", f"Fuel of `{d['config']}` against the default configuration on the first {q['rows']} rows: "
-                  f"median ratio {q['ratio_median']:.4f}, mean {q['ratio_mean']:.4f}, worst {q['ratio_max']:.3f} "
-                  f"({q['ok_fast']} feasible rows against {q['ok_default']})."]  # fmt: skip
+        parts += ["", f"Fuel of `ADAM_CONFIG` (the first-order pipeline) over the default's on the first {q['rows']} "
+                  f"rows: median ratio {q['ratio_median']:.4f}, mean {q['ratio_mean']:.4f}, range "
+                  f"{q['ratio_min']:.3f}..{q['ratio_max']:.3f} ({q['ok_adam']} feasible rows against "
+                  f"{q['ok_default']})."]  # fmt: skip
     parts += ["", f"_{m['cpu']}, {m['cores']} cores, {', '.join(m['devices'])}; jax {d['jax']}, numpy {d['numpy']}._"]
     return "\n".join(parts)
 

@@ -25,7 +25,7 @@ def add_parser(sub):
                    help="stages for rows without a 'firing' key (default: optimize)")  # fmt: skip
     b.add_argument("--chunk", type=int, default=64, help="rows per compiled chunk (default 64)")
     b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--full", action="store_true", help="use the full SolverConfig instead of the fast batch one")
+    b.add_argument("--full", action="store_true", help="deprecated, no effect: batches use the default configuration")
     b.set_defaults(func=cmd_batch)
     s = sub.add_parser("sample", help="write random scenarios for trials and benchmarks")
     s.add_argument("--count", type=int, required=True)
@@ -268,12 +268,11 @@ def cmd_batch(args):
 
     _x64()
     from ._batch import summarize
-    from ._pipeline import SolverConfig
     from ._results import RESULTS
 
     rows = read_rows(args.scenarios)
     t0 = time.perf_counter()
-    out = plan_rows(rows, args.method, args.chunk, args.seed, SolverConfig() if args.full else None)
+    out = plan_rows(rows, args.method, args.chunk, args.seed, None)
     dt = time.perf_counter() - t0
     write_rows(args.out, out)
     status = np.array([RESULTS[r["status"]] for r in out])

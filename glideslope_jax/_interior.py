@@ -221,7 +221,9 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol):
     def errors(df, J, lam, c, mu, scale):
         stat = jnp.max(jnp.abs(df - J.T @ lam)) / scale
         s_d = jnp.maximum(1.0, fsum(jnp.abs(lam)) / (100.0 * m * scale))
-        return jnp.maximum(stat / s_d, jnp.max(jnp.abs(lam * c - mu)) / scale), jnp.maximum(stat, jnp.max(lam * c) / scale)
+        return jnp.maximum(stat / s_d, jnp.max(jnp.abs(lam * c - mu)) / scale), jnp.maximum(
+            stat, jnp.max(lam * c) / scale
+        )
 
     def merit(f, c, mu):
         ok = jnp.all(c > 0) & jnp.isfinite(f) & jnp.all(jnp.isfinite(c))
@@ -249,7 +251,10 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol):
         conv = (kkt <= tol) & (mu <= mu_min) & feasible
         # The current point, judged with its own derivatives (a converged one wins ties).
         better = feasible & ((f < s.best_f) | (conv & (f <= s.best_f + tol * scale)))
-        best = [jnp.where(better, a, b) for a, b in ((s.x, s.best_x), (f, s.best_f), (c, s.best_c), (lam, s.best_lam), (kkt, s.best_kkt))]
+        best = [
+            jnp.where(better, a, b)
+            for a, b in ((s.x, s.best_x), (f, s.best_f), (c, s.best_c), (lam, s.best_lam), (kkt, s.best_kkt))
+        ]
         sig = lam / c
         M = H + J.T @ (sig[:, None] * J)
         w, V = jnp.linalg.eigh(M)
@@ -346,7 +351,9 @@ def _newton_core(scn, table, starts_times, N, cfg_static, cfg_traced, fov_sample
     af, ag, ad = act[:m_fov], act[m_fov : m_fov + N - 1], act[m_fov + N - 1 :]
     af = af[0 : 2 * (N - 1) : 2] | af[1 : 2 * (N - 1) : 2] | jnp.concatenate([af[2 * (N - 1) :], zero1 > 0])
     ok = plan.result == RESULTS.ok
-    code = jnp.where(ok, RESULTS.ok, jnp.where(start_plan.result == RESULTS.ok, RESULTS.infeasible_constraints, start_plan.result))
+    code = jnp.where(
+        ok, RESULTS.ok, jnp.where(start_plan.result == RESULTS.ok, RESULTS.infeasible_constraints, start_plan.result)
+    )
     return NewtonResult(
         plan, start_plan, plan.times[1:-1], improved, runs.converged[k] & improved, runs.it[k],
         runs.best_kkt[k], mult, af, ag, ad, code.astype(jnp.int32),
@@ -399,7 +406,9 @@ def newton_times(
     if throw and not np.all(np.diff(np.asarray(starts), axis=1) > 0):
         raise ValueError("times0: must be strictly increasing")
     beta = scenario_beta(scn)
-    res = _newton_jit(scn, beta, starts, N, cfg.static(), cfg.traced(times0.dtype), fov_samples, jnp.zeros(5 * N - 5, times0.dtype))
+    res = _newton_jit(
+        scn, beta, starts, N, cfg.static(), cfg.traced(times0.dtype), fov_samples, jnp.zeros(5 * N - 5, times0.dtype)
+    )
     if throw:
         raise_for(res.result)
     return res

@@ -67,6 +67,7 @@ the gap slacks (8 starts x 600 steps) under penalty-smoothed constraints. Slower
 optimal than the default Newton stage; kept for comparison and for the design card's
 penalty-smoothed refinement."""
 
+
 class PlanResult(NamedTuple):
     """Every stage of an end-to-end plan, so a user sees what each stage gained.
 

@@ -41,7 +41,10 @@ def cases():
     """Case 3 (FOV and gaps bind) and the same approach with a 8 m/s impulse limit (the first
     impulse binds too), each solved from the log-mapping and equal-spacing times."""
     out = {}
-    for name, scn in (("case3", g.paper_approach()), ("max_dv_8", g.paper_approach()._replace(max_dv=jnp.asarray(8.0)))):
+    for name, scn in (
+        ("case3", g.paper_approach()),
+        ("max_dv_8", g.paper_approach()._replace(max_dv=jnp.asarray(8.0, jnp.float64))),
+    ):
         out[name] = (scn, solve(scn, starts_of(scn)))
     return out
 
@@ -89,28 +92,37 @@ def test_each_active_multiplier_is_the_fuel_sensitivity_of_its_bound(cases):
     assert kinds == {"fov", "gap", "dv"}, kinds  # every kind of constraint is exercised
     for name, kind, i, v, lam, h in rows:
         scn, r = cases[name]
-        # Re-solve with this one bound tightened and relaxed by h, from the optimum (strictly
-        # feasible only when relaxed) and the starts (strictly feasible both ways).
+        # Re-solve with this one bound tightened by h and by 2h (a relaxed bound's optimum
+        # would fail the exact check of the true bounds), from the starts and the optimum;
+        # the one-sided second-order difference of the optimal fuel.
         starts = np.concatenate([starts_of(scn), np.asarray(r.plan.times)[None]])  # K = 3
-        fp = solve(scn, starts, v * h)
-        fm = solve(scn, starts, -v * h)
-        assert bool(fp.converged) and bool(fm.converged), (name, kind, i)
-        fd = (float(fp.plan.total_dv) - float(fm.plan.total_dv)) / (2 * h)
+        f1 = solve(scn, starts, v * h)
+        f2 = solve(scn, starts, v * 2 * h)
+        assert bool(f1.converged) and bool(f2.converged), (name, kind, i)
+        f0, f1, f2 = float(r.plan.total_dv), float(f1.plan.total_dv), float(f2.plan.total_dv)
+        fd = (-3 * f0 + 4 * f1 - f2) / (2 * h)
         assert fd == pytest.approx(lam, rel=2e-3, abs=1e-7), (name, kind, i, fd, lam)
 
 
-def test_never_worse_than_its_start_and_infeasible_starts_skipped(cases):
+def test_never_worse_than_its_start_and_infeasible_starts_restored(cases):
     scn, r = cases["case3"]
     # From the optimum itself nothing better exists: the start comes back (or an equal plan).
     again = solve(scn, r.plan.times)
     assert float(again.plan.total_dv) <= float(r.plan.total_dv) * (1 + 1e-9)
-    # An infeasible start (a long last coast breaks the cone) is skipped; the others win.
-    eq = np.array([0.0, 100.0, 200.0, 300.0, 400.0, float(scn.duration)])
-    assert not bool(g.evaluate(scn, eq).feasible)
-    both = solve(scn, np.concatenate([eq[None], starts_of(scn)]))
+    # A start outside the cone (a long last coast) does not hold the others back...
+    bad = np.array([0.0, 100.0, 200.0, 300.0, 400.0, float(scn.duration)])
+    assert not bool(g.evaluate(scn, bad).feasible)
+    both = solve(scn, np.concatenate([bad[None], starts_of(scn)]))
     assert float(both.plan.total_dv) == pytest.approx(float(r.plan.total_dv), rel=1e-9)
-    only_bad = solve(scn, eq)
-    assert int(only_bad.result) == g.RESULTS.infeasible_constraints
-    assert not bool(only_bad.improved)
-    np.testing.assert_array_equal(np.asarray(only_bad.plan.times), eq)
-    assert np.all(np.isnan(np.asarray(only_bad.multipliers.fov)))
+    # ...and alone, phase 1 brings it inside the constraints and Newton converges from there.
+    alone = solve(scn, bad)
+    assert int(alone.result) == g.RESULTS.ok and bool(alone.plan.feasible)
+    assert bool(alone.converged) and float(alone.kkt_residual) <= 1e-8
+    assert bool(g.evaluate(scn, alone.plan.times).feasible)
+    # A problem with no feasible plan at all (a 1 deg cone) returns its start, marked.
+    tiny = scn._replace(fov=jnp.asarray(np.radians(1.0), jnp.float64))
+    none = solve(tiny, starts_of(tiny))
+    assert int(none.result) == g.RESULTS.infeasible_constraints
+    assert not bool(none.improved)
+    np.testing.assert_array_equal(np.asarray(none.plan.times), starts_of(tiny)[0])
+    assert np.all(np.isnan(np.asarray(none.multipliers.fov)))
