@@ -23,7 +23,7 @@ feasible plan (a row none of whose first SCREEN starts ends feasible is dropped 
 Every scenario's fields are stored in the JSON so the test rebuilds it bit for bit even if
 sampling changes.
 
-Run from the repository root (about 11 minutes on 2 loaded cores)::
+Run from the repository root (about 12 minutes on 2 idle cores; 29 on 2 shared ones)::
 
     python tests/reference/make_slsqp_reference.py [--out tests/reference/slsqp_optima.json]
 """
