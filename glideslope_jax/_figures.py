@@ -200,7 +200,7 @@ def _methods(res):
     return (
         ("equal spacing", "equal", res.equal),
         ("log mapping (grid + optax a, n)", "logmap", res.refined.plan),
-        ("optimised times (optax)", "optimized", res.optimized.plan),
+        ("optimised times (Newton)", "optimized", res.optimized.plan),
     )
 
 

@@ -92,10 +92,40 @@ def _two_humps(q):
     return k1, jnp.where(jnp.isfinite(r2), k2, k1)
 
 
-def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps):
+def _two_humps_loop(q):
+    """:func:`_two_humps` as a lax.fori_loop over the columns: the same comparisons in the
+    same order (so the same indices, bit for bit), a program a thirtieth the size. For
+    callers that compile more than they run (the Newton stage), not the grid's hot path."""
+    samples = q.shape[1]
+    inf = jnp.full_like(q[:, 0], jnp.inf)
+    zero = jnp.zeros_like(inf)
+
+    def body(k, carry):
+        r1, k1, r2, k2 = carry
+        qa, qb, qc = (lax.dynamic_index_in_dim(q, k + d, axis=1, keepdims=False) for d in (-1, 0, 1))
+        is_max = (qb <= qa) & (qb <= qc)
+        rank = qb
+        at_first, at_last = k == 1, k == samples - 2
+        is_max |= at_first & (qa < qb)
+        rank = jnp.where(at_first, jnp.minimum(rank, qa), rank)
+        is_max |= at_last & (qc < qb)
+        rank = jnp.where(at_last, jnp.minimum(rank, qc), rank)
+        kf = k.astype(q.dtype)
+        first = is_max & (rank < r1)
+        other = is_max & ~first & (rank < r2)
+        r2, k2 = jnp.where(first, r1, jnp.where(other, rank, r2)), jnp.where(first, k1, jnp.where(other, kf, k2))
+        r1, k1 = jnp.where(first, rank, r1), jnp.where(first, kf, k1)
+        return r1, k1, r2, k2
+
+    r1, k1, r2, k2 = lax.fori_loop(1, samples - 1, body, (inf, zero, inf, zero))
+    return k1, jnp.where(jnp.isfinite(r2), k2, k1)
+
+
+def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact=False):
     """The sampled cosines (M, S) of each arc and its two best local maxima of the angle,
     polished by Newton steps: [(x, y, z) components of hump 1, of hump 2] (see
-    :func:`arc_fov_max`), and their sample indices (k1, k2)."""
+    :func:`arc_fov_max`), and their sample indices (k1, k2). ``compact`` runs the search and
+    the Newton steps as loops (same numbers, a much smaller program)."""
     px, py, pz = dyn.sample_positions(t_start, dts, r_start, v_plus, samples)
     re = px * axis[0] + py * axis[1] + pz * axis[2]
     r2 = px * px + py * py + pz * pz
@@ -111,21 +141,28 @@ def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_ste
     t0c = lax.stop_gradient(t_start)
     r_comp, v_comp = tuple(r_start), tuple(v_plus)
     rs, vs = lax.stop_gradient(r_comp), lax.stop_gradient(v_comp)
-    ks = _two_humps(q)
+    ks = _two_humps_loop(q) if compact else _two_humps(q)
     humps = []
     for k in ks:
         # Newton from the bracket's sample, clipped to the bracket: quadratic convergence
         # from a sample spacing away.
         x1 = k * h
         x0, x2 = x1 - h, x1 + h
-        t = x1
         s_ref, c_ref = dyn_c.phase(t0c, x1)
-        for _ in range(newton_steps):
+
+        def newton(_, t, x0=x0, x1=x1, x2=x2, s_ref=s_ref, c_ref=c_ref):
             rt, vt = dyn_c.state_near(t0c, t, x1, s_ref, c_ref, rs, vs)
             _, f1, f2 = _cos_and_slopes(rt, vt, dyn_c.acceleration(t0c + t, rt, vt), e)
             # Newton on f' = 0 where f is convex (near a maximum of the angle); else stay put.
             step = jnp.where(f2 > 0, f1 / jnp.where(f2 > 0, f2, 1.0), 0.0)
-            t = jnp.clip(t - step, jnp.maximum(x0, 0.0), jnp.minimum(x2, h * (samples - 1)))
+            return jnp.clip(t - step, jnp.maximum(x0, 0.0), jnp.minimum(x2, h * (samples - 1)))
+
+        if compact:
+            t = lax.fori_loop(0, newton_steps, newton, x1)
+        else:
+            t = x1
+            for i in range(newton_steps):
+                t = newton(i, t)
         # The refined point, differentiable in the arc's start state (t held fixed). The
         # bracket's sample stands in where the polish went astray (a worse cosine).
         # The choice is made on the search's (undifferentiated) states, so the point itself
@@ -155,16 +192,17 @@ def point_angle(r, axis):
     return jnp.arctan2(cross, along)
 
 
-def arc_fov_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps=3):
+def arc_fov_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps=3, compact=True):
     """The two refined local maxima of the angle on each arc, as separate constraints [rad].
 
     Same search as :func:`arc_fov_max` without the final choice: (M, 2) angles, the earlier
     hump first (the second repeats the first where an arc has one hump), each
     differentiable by the envelope theorem. With the arc's end points, their largest is the
     arc's maximum; a constrained optimiser keeps each one inside the cone on its own, so the
-    maximum moving between them is no kink.
+    maximum moving between them is no kink. ``compact`` (default) runs the search as loops:
+    the same numbers as :func:`arc_fov_max`'s, a much smaller program to compile.
     """
-    _, (k1, k2), humps = _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps)
+    _, (k1, k2), humps = _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact)
     e = (axis[0], axis[1], axis[2])
     ang = [jnp.arctan2(*_angle_parts(h, e)) for h in humps]
     early = k1 <= k2

@@ -12,7 +12,7 @@ Constraints c(x) >= 0 (MODEL.md section 6), x = interior times / T:
 * field of view: limit - angle [deg] at each arc's two refined local maxima
   (:func:`glideslope_jax.arc_fov_humps`, differentiable by the envelope theorem) and at each
   interior firing point, so the maximum moving between a hump and an arc's end is no kink;
-* minimum gap: (t_{m+1} - t_m - min_gap) / T;
+* minimum gap: (t_{m+1} - t_m - max(min_gap, GAP_FLOOR)) / T;
 * largest impulse: max_dv - |dv_m| [m/s] (a constant where max_dv is infinite).
 """
 
@@ -33,13 +33,18 @@ from ._profile import ProfileTable
 from ._results import RESULTS
 from ._scenario import Scenario, dynamics
 
+GAP_FLOOR = 0.01
+"""Smallest gap between impulses the Newton stage plans [s] (or 1 % of an equal gap, if
+smaller), whatever the scenario's min_gap: closer impulses are one impulse in practice, and
+their arc's CW targeting is ill-conditioned."""
+
 
 class NewtonConfig(NamedTuple):
     """Settings of the interior-point solver.
 
     Attributes:
         max_iter: static cap on Newton iterations (per start).
-        line_search: static number of trial steps 1, 1/2, ..., evaluated at once.
+        line_search: static number of trial steps (1, 1/2, ..., 1/16, then coarser), evaluated at once.
         starts: static number of starts (see :func:`glideslope_jax.plan`).
         mu0: first barrier weight (relative to the start's fuel). tol: KKT residual at which
             a start stops (scaled: fuel relative to the start's, times relative to T).
@@ -47,8 +52,8 @@ class NewtonConfig(NamedTuple):
     """
 
     max_iter: int = 40
-    line_search: int = 12
-    starts: int = 4
+    line_search: int = 10
+    starts: int = 8
     mu0: float = 1e-3
     tol: float = 1e-8
     spread: float = 0.3
@@ -159,7 +164,11 @@ def time_constraints(scn: Scenario, times, table: ProfileTable, fov_samples: int
     lim = jnp.degrees(0.5 * scn.fov)
     has_fov = jnp.isfinite(lim)
     fov = jnp.where(has_fov, jnp.where(has_fov, lim, 0.0) - jnp.degrees(jnp.concatenate([humps.ravel(), knots])), 1.0)
-    gap = (jnp.diff(times) - scn.min_gap) / T
+    # Impulses closer than GAP_FLOOR are one impulse, and the CW targeting of so short an arc
+    # loses digits (its chord is a difference of nearly equal positions): the solver keeps
+    # them at least that far apart even without a minimum gap.
+    floor = jnp.minimum(GAP_FLOOR, 0.01 * T / (times.shape[0] - 1))
+    gap = (jnp.diff(times) - jnp.maximum(scn.min_gap, floor)) / T
     finite = jnp.isfinite(scn.max_dv)
     dv_c = jnp.where(finite, jnp.where(finite, scn.max_dv, 0.0) - dv_norm, 1.0)
     return fsum(dv_norm), (fov, gap, dv_c)
@@ -200,7 +209,10 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol):
     n = x0.shape[0]
     dtype = x0.dtype
     eye = jnp.eye(n, dtype=dtype)
-    alphas = 0.5 ** jnp.arange(line_search, dtype=dtype)
+    # Trial steps 1, 1/2, ..., 1/16, then ever coarser (1/64, 1/256, 1/2048, ...): a short
+    # search that still reaches the small steps an iterate near the boundary can need.
+    k = np.arange(line_search)
+    alphas = jnp.asarray(0.5 ** np.where(k < 5, k, 5 + (k - 5) * (k - 4) // 2 + (k - 5)), dtype)
     eps = jnp.finfo(dtype).eps
     inf = jnp.asarray(jnp.inf, dtype)
     margin = 1e-4

@@ -159,27 +159,39 @@ def _skipped_refinement(grid: GridResult) -> RefineResult:
 
 
 def _newton_starts(scn, grid: GridResult, start: Plan, key, N, cfg: SolverConfig):
-    """(K, N) start times of the Newton stage: the best plan so far, equal spacing, the next
-    best grid candidates (feasible ones first, then the least fuel among the rest: the
-    solver's phase 1 brings a start inside the constraints), then random log-normal
-    perturbations of the best."""
+    """(K, N) start times of the Newton stage: the best plan so far and equal spacing, then
+    about a third each of the next best grid candidates (feasible ones first, then the least
+    fuel among the rest: the solver's phase 1 brings a start inside the constraints), random
+    log-normal perturbations of the best, and uniform random gap fractions above the minimum
+    gap (other basins: with loose constraints the optimum often merges impulses)."""
     K = cfg.newton.starts
     T = scn.duration
+    dtype = T.dtype
     rows = [start.times, equal_times(T, N)]
+    rest = max(K - 2, 0)
+    n_uniform = max(1, rest // 3) if rest else 0
+    n_grid = min(rest // 3, grid.fuel.size - 1)
+    n_pert = rest - n_uniform - n_grid
     score = jnp.where(grid.feasible, grid.fuel, 1e9 + jnp.where(jnp.isfinite(grid.fuel), grid.fuel, 1e9)).ravel()
-    n_grid = max(0, min(K - 3, score.shape[0] - 1))
-    if n_grid:
+    if n_grid > 0:
         _, idx = jax.lax.top_k(-score, n_grid + 1)
         aa, nn = jnp.meshgrid(grid.a, grid.n, indexing="ij")
         for i in idx[1:]:
             rows.append(logmap_times(T, N, aa.ravel()[i], nn.ravel()[i]))
-    n_rand = K - len(rows)
-    if n_rand > 0:
-        spread = jnp.asarray(cfg.newton.spread, T.dtype)
-        gaps = jnp.diff(start.times) * jnp.exp(spread * jax.random.normal(key, (n_rand, N - 1), T.dtype))
-        t = jnp.concatenate([jnp.zeros((n_rand, 1), T.dtype), fcumsum(gaps)], axis=1)
-        t = t * (T / t[:, -1:])
-        rows += list(t.at[:, -1].set(T))
+
+    def from_gaps(gaps):
+        t = jnp.concatenate([jnp.zeros((gaps.shape[0], 1), dtype), fcumsum(gaps)], axis=1)
+        return list((t * (T / t[:, -1:])).at[:, -1].set(T))
+
+    k_pert, k_uni = jax.random.split(key)
+    if n_pert > 0:
+        spread = jnp.asarray(cfg.newton.spread, dtype)
+        rows += from_gaps(jnp.diff(start.times) * jnp.exp(spread * jax.random.normal(k_pert, (n_pert, N - 1), dtype)))
+    if n_uniform > 0:
+        w = jax.random.exponential(k_uni, (n_uniform, N - 1), dtype)
+        w = w / fcumsum(w)[:, -1:]
+        slack = jnp.maximum(T - (N - 1) * scn.min_gap, 0.0)
+        rows += from_gaps(jnp.where(slack > 0, scn.min_gap + slack * w, T * w))
     return jnp.stack(rows[:K])
 
 

@@ -18,9 +18,9 @@ from glideslope_jax._io import scenario_from_dict
 
 jax.config.update("jax_enable_x64", True)
 
-TINY = gs.SolverConfig(
-    a_values=(2.0, 5.0, 8.6), n_values=(0.8, 1.3), refine_steps=5, optimize_steps=5, starts=2, fov_samples=8,
-)  # fmt: skip
+# The default configuration: the program test_solver and test_optimality compile too (shared
+# through the persistent compilation cache), and what plan() and `glideslope batch` run.
+TINY = gs.SolverConfig()
 
 PERIOD = 2 * np.pi / float(gs.mean_motion(400e3))
 
@@ -184,15 +184,15 @@ def test_four_devices_equal_one_device(planned):
     np.testing.assert_array_equal(np.asarray(four["grid"]), np.asarray(grid.fuel).ravel())
 
 
-SHORT = gs.SolverConfig(a_values=(2.0, 5.0, 8.6), n_values=(0.8, 1.3, 2.0))
+SHORT = gs.SolverConfig()
 
 
 def test_rows_do_not_depend_on_chunk_size():
     """Sampled scenarios (every geometry and constraint level) planned in chunks of 32 and of 4
-    rows, and alone with plan(), come out the same plans (to a few ulps; XLA's own reduce_sum in the gradients
-    made these rows differ by ~1e-13 m/s after 60 steps, and by up to 0.6 m/s after FAST's). The optimiser amplifies a single ulp
-    of difference in a gradient into visibly different plans, so this only holds because every
-    sum on the gradient path runs in a fixed order whatever the chunk's shape."""
+    rows come out the same plans to a few ulps, and alone with plan() to 1e-10. A row's
+    arithmetic does not depend on its neighbours: every sum runs in a fixed order whatever the
+    chunk's shape, and the Newton stage's iterations (line-search choices included) follow
+    the same path, so ulps are not amplified into other local optima."""
     rows = [r for r in sample_scenarios(300, seed=2) if r["impulses"] == 6][:32]
     scns = [scenario_from_dict(r, validate=False)[0] for r in rows]
     batch = gs.stack_scenarios(scns)

@@ -1,6 +1,7 @@
 """The solver: the (a, n) grid (Table 1 case 2), the optax time optimisation (case 3) against an
-independent scipy SLSQP on the same model, departure and other cases, gradients, refinement
-guarantees, reproducibility and a free transfer time.
+the Newton stage's convergence on departure and other cases, refinement guarantees,
+reproducibility and a free transfer time. (Optimality against a 50-start SLSQP on the exact
+model is tests/test_optimality.py, against cached references.)
 
 Every plan is computed once per module (the pipeline compiles once per (N, config), and the
 scenario is a traced argument, so every N = 6 case shares one compilation).
@@ -15,32 +16,22 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-from scipy.optimize import minimize  # noqa: E402
 
 import glideslope_jax as g  # noqa: E402
 from glideslope_jax._pipeline import STAGES, plan  # noqa: E402
-from glideslope_jax._plan import _evaluate  # noqa: E402
 from glideslope_jax._refine import optimize_times  # noqa: E402
 from glideslope_jax._results import RESULTS, GlideslopeError  # noqa: E402
 from glideslope_jax._search import PAPER_A, PAPER_N, grid_search  # noqa: E402
 
 T_PAPER = 4581.91
 FOV_DENSE_SAMPLES = 20000
-# Scenarios compared against SLSQP: (builder, N).
+# Scenarios planned once each: (builder, N).
 CASES = {
     "case3": (lambda: g.paper_approach(), 6),
     "approach_T6000": (lambda: g.paper_approach(6000.0), 6),
     "departure_T6000": (lambda: g.paper_departure(6000.0), 6),
     "approach_N8": (lambda: g.paper_approach(), 8),
 }
-SLSQP_RANDOM_STARTS = 18
-SLSQP_SCALE = 1000.0  # SLSQP's variables are the interior times in units of 1000 s
-# SLSQP's constraints are met with these tiny margins, so that its converged points pass the
-# exact check of _evaluate (a point sitting on 20 deg to 1e-12 may come out 1e-12 above it).
-# Their cost in fuel is ~1e-8 m/s, far below the 1e-4 relative tolerance of the comparison.
-SLSQP_FOV_MARGIN_DEG = 1e-7
-SLSQP_GAP_MARGIN_S = 1e-7
-SLSQP_DV_MARGIN = 1e-9
 
 
 # --------------------------------------------------------------------------------------------
@@ -64,93 +55,6 @@ def scn():
 @pytest.fixture(scope="module")
 def grid(scn):
     return grid_search(scn, 6)
-
-
-# --------------------------------------------------------------------------------------------
-# Independent test-only optimiser: scipy SLSQP on the same model, with jax derivatives
-# --------------------------------------------------------------------------------------------
-
-
-def _times_from_x(x, scn):
-    return jnp.concatenate([jnp.zeros(1, x.dtype), x * SLSQP_SCALE, scn.duration[None]])
-
-
-def _slsqp_objective(x, scn, beta):
-    return _evaluate(scn, _times_from_x(x, scn), beta, False, 32).total_dv
-
-
-def _slsqp_constraints(x, scn, beta):
-    """Inequalities c(x) >= 0: per-arc FOV maximum, every impulse, every gap."""
-    times = _times_from_x(x, scn)
-    p = _evaluate(scn, times, beta, False, 32)
-    lim = jnp.degrees(0.5 * scn.fov)
-    return jnp.concatenate(
-        [
-            lim - SLSQP_FOV_MARGIN_DEG - p.fov_arc_deg,
-            scn.max_dv - SLSQP_DV_MARGIN - p.dv_norm,
-            (jnp.diff(times) - scn.min_gap - SLSQP_GAP_MARGIN_S) / SLSQP_SCALE,
-        ]
-    )
-
-
-@jax.jit
-def _slsqp_derivatives(x, scn, beta):
-    """Objective, its gradient, the constraints and their Jacobian, in one compilation per N."""
-    f, df = jax.value_and_grad(_slsqp_objective)(x, scn, beta)
-    return f, df, _slsqp_constraints(x, scn, beta), jax.jacfwd(_slsqp_constraints)(x, scn, beta)
-
-
-_eval_jit = jax.jit(_evaluate, static_argnums=(3, 4))
-
-
-def slsqp_starts(scn, N, grid_times, seed=0):
-    """The grid's best plan, equal spacing, and random starts: uniform on the simplex of gap
-    slacks (sorted uniform points), so every gap is above the minimum."""
-    T, tau = float(scn.duration), float(scn.min_gap)
-    starts = [np.asarray(grid_times)[1:-1], np.asarray(g.equal_times(T, N))[1:-1]]
-    rng = np.random.default_rng(seed)
-    for _ in range(SLSQP_RANDOM_STARTS):
-        w = rng.dirichlet(np.ones(N - 1))
-        gaps = tau + (T - (N - 1) * tau) * w
-        starts.append(np.cumsum(gaps)[:-1])
-    return starts
-
-
-def slsqp_best(scn, N, starts):
-    """Best total dv over the starts whose SLSQP result is exactly feasible per _evaluate."""
-    beta = g.scenario_beta(scn)
-    memo = {}
-
-    def at(x, k):
-        key = np.asarray(x, dtype=float).tobytes()
-        if key not in memo:
-            memo.clear()
-            memo[key] = [np.asarray(v) for v in _slsqp_derivatives(jnp.asarray(x), scn, beta)]
-        return memo[key][k]
-
-    cons = {"type": "ineq", "fun": lambda x: at(x, 2), "jac": lambda x: at(x, 3)}
-    best, best_times, n_feasible = np.inf, None, 0
-    for s in starts:
-        res = minimize(
-            lambda x: float(at(x, 0)),
-            np.asarray(s) / SLSQP_SCALE,
-            jac=lambda x: at(x, 1),
-            method="SLSQP",
-            constraints=[cons],
-            options={"maxiter": 300, "ftol": 1e-12},
-        )
-        p = _eval_jit(scn, _times_from_x(jnp.asarray(res.x), scn), beta, False, 32)
-        if bool(p.feasible) and int(p.result) == RESULTS.ok:
-            n_feasible += 1
-            if float(p.total_dv) < best:
-                best, best_times = float(p.total_dv), np.asarray(p.times)
-    return best, best_times, n_feasible
-
-
-@functools.cache
-def slsqp_solved(case):
-    scn, N, r = solved(case)
-    return slsqp_best(scn, N, slsqp_starts(scn, N, r.grid.plan.times))
 
 
 # --------------------------------------------------------------------------------------------
@@ -266,7 +170,7 @@ def test_case3_fuel_and_exact_constraints():
 
 
 # --------------------------------------------------------------------------------------------
-# 3. Never worse than the grid, and within 0.01 % of SLSQP
+# 3. Never worse than the grid
 # --------------------------------------------------------------------------------------------
 
 
@@ -283,18 +187,6 @@ def test_optimized_never_worse_than_grid(case):
     assert float(r.best.total_dv) == min(fuels)
     assert_constraints_exact(scn, r.best)
     assert_constraints_exact(scn, r.optimized.plan)
-
-
-@pytest.mark.parametrize("case", list(CASES))
-def test_optimized_within_slsqp(case):
-    scn, N, r = solved(case)
-    ref, ref_times, n_feasible = slsqp_solved(case)
-    ours = float(r.best.total_dv)
-    assert n_feasible >= 5, n_feasible
-    assert np.isfinite(ref)
-    # SLSQP's best is itself a genuine plan of the model.
-    assert_constraints_exact(scn, _eval_jit(scn, jnp.asarray(ref_times), g.scenario_beta(scn), False, 32))
-    assert ours <= ref * (1 + 1e-4), f"{case}: ours {ours:.7f} m/s vs SLSQP {ref:.7f} m/s ({ours / ref - 1:.2e})"
 
 
 # --------------------------------------------------------------------------------------------
