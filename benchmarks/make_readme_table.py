@@ -73,7 +73,7 @@ def case3_table(d):
     ours, de = d["rows"][0], d["rows"][1]
     speed = ""
     if ours.get("time_to_tight_target_s") and de.get("time_to_target_s"):
-        speed = (f" `plan()` reaches {d['tight_target_mps']} m/s in {1e3 * ours['time_to_tight_target_s']:.1f} ms, "
+        speed = (f"`plan()` reaches {d['tight_target_mps']} m/s in {1e3 * ours['time_to_tight_target_s']:.1f} ms, "
                  f"{de['time_to_target_s'] / ours['time_to_tight_target_s']:.0f}x less time than differential "
                  f"evolution takes to {d['target_mps']} m/s; {ours['newton_iterations']} Newton steps, KKT residual "
                  f"{ours['kkt_residual']:.0e}.")  # fmt: skip
@@ -83,7 +83,7 @@ def case3_table(d):
     )
     return "\n".join([head, "", _table(
         ["method", f"to {d['target_mps']} m/s [s]", f"to {d.get('tight_target_mps', '-')} m/s [s]",
-         "final fuel [m/s]", "exact max FOV [deg]", "feasible", "compile [s]"], rows), speed, "",
+         "final fuel [m/s]", "exact max FOV [deg]", "feasible", "compile [s]"], rows), "", speed.strip(), "",
         machine_line(d["machine"])])  # fmt: skip
 
 

@@ -21,6 +21,7 @@ from ._plan import FOV_SAMPLES, Plan, _evaluate, scenario_beta
 from ._results import RESULTS
 from ._scenario import Scenario
 from ._sharding import ROW_GROUP, device_mesh
+from ._timing import MAX_IMPULSES
 
 
 class BatchResult(NamedTuple):
@@ -164,6 +165,12 @@ def plan_batch(
     """
     if method not in ("search", "optimize"):
         raise ValueError(f"method: must be 'search' or 'optimize', got {method!r}")
+    if not isinstance(N, (int, np.integer)) or isinstance(N, bool) or not 2 <= N <= MAX_IMPULSES:
+        raise ValueError(f"impulses: N = {N!r} must be an integer from 2 to {MAX_IMPULSES}")
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
+        raise ValueError(f"seed: must be an integer, got {seed!r}")
+    if np.ndim(scenarios.r0) != 2:
+        raise ValueError("scenarios: need a batch axis (build it with stack_scenarios)")
     mesh = device_mesh(devices)
     ndev = mesh.devices.size
     B = int(np.shape(scenarios.r0)[0])
@@ -203,9 +210,18 @@ def evaluate_batch(
 
     Never raises: each row's ``result`` says what, if anything, was wrong with it.
     """
+    if np.ndim(scenarios.r0) != 2:
+        raise ValueError("scenarios: need a batch axis (build it with stack_scenarios)")
+    try:
+        times = np.asarray(times, dtype=np.asarray(scenarios.r0).dtype)
+    except (TypeError, ValueError):
+        raise ValueError("times: must be a (B, N) array of numbers") from None
+    if times.ndim != 2 or not 2 <= times.shape[1] <= MAX_IMPULSES:
+        raise ValueError(f"times: need shape (B, N) with 2 <= N <= {MAX_IMPULSES}, got {times.shape}")
+    if times.shape[0] != np.shape(scenarios.r0)[0]:
+        raise ValueError(f"times: {times.shape[0]} rows for {np.shape(scenarios.r0)[0]} scenarios")
     mesh = device_mesh(devices)
     ndev = mesh.devices.size
-    times = np.asarray(times, dtype=np.asarray(scenarios.r0).dtype)
     B = times.shape[0]
     chunk, spans = _chunks(B, chunk, ndev)
     fn, shard = _eval_fn(mesh, fov_samples)

@@ -585,3 +585,30 @@ def test_sample_output_is_strict(tmp_path, capsys):
     assert main(["sample", "--count", "3", "--out", str(dst)]) == 0
     rows = [strict_loads(s) for s in dst.read_text().splitlines()]
     assert len(rows) == 3 and all(set(r) >= {"r0", "v0", "rT", "vT", "duration"} for r in rows)
+
+
+# --------------------------------------------------------------------------------------------
+# Python batch entry points: bad sizes and shapes name the field before any work
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [({"N": 10**12}, "impulses"), ({"N": 1}, "impulses"), ({"N": True}, "impulses"), ({"seed": "x"}, "seed")],
+)
+def test_plan_batch_rejects_bad_arguments(kwargs, field):
+    batch = g.stack_scenarios([g.paper_approach(), g.paper_approach(5000.0)])
+    args = {"N": 6, **kwargs}
+    with pytest.raises(ValueError, match=f"^{field}:"):
+        g.plan_batch(batch, args.pop("N"), progress=False, **args)
+    with pytest.raises(ValueError, match=f"^{field}:"):
+        g.plan(g.paper_approach(), kwargs.get("N", 6), seed=kwargs.get("seed", 0))
+
+
+@pytest.mark.parametrize(
+    "times", [np.zeros((2, 1)), np.zeros((3, 6)), np.zeros((2, 10**3)), np.zeros(6), [["a", "b"], ["c", "d"]]]
+)
+def test_evaluate_batch_rejects_bad_times(times):
+    batch = g.stack_scenarios([g.paper_approach(), g.paper_approach(5000.0)])
+    with pytest.raises(ValueError, match="^times:"):
+        g.evaluate_batch(batch, times, progress=False)
