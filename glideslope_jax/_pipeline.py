@@ -229,7 +229,7 @@ def plan(
     if method not in ("search", "optimize"):
         raise ValueError(f"method: must be 'search' or 'optimize', got {method!r}")
     if not isinstance(N, (int, np.integer)) or isinstance(N, bool) or not 2 <= N <= MAX_IMPULSES:
-        raise ValueError(f"impulses: N = {N!r} must be an integer from 2 to {MAX_IMPULSES}")
+        raise ValueError(f"impulses: N = {N!r} must be an integer >= 2 and at most {MAX_IMPULSES}")
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
         raise ValueError(f"seed: must be an integer, got {seed!r}")
     config = SolverConfig() if config is None else config

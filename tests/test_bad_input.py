@@ -408,7 +408,7 @@ def _fake_planner(plans_holder):
         nan = np.full(B, np.nan)
         return g.BatchResult(
             np.asarray(plans.result), plans, np.zeros(B, np.int32), np.full((B, 4), np.nan),
-            np.stack([nan, nan], 1), np.stack([nan, nan], 1), np.zeros(B, np.int32), nan, np.zeros(B, bool),
+            np.stack([nan, nan], 1), np.stack([nan, nan], 1), np.zeros(B, np.int32), nan, nan, np.zeros(B, bool),
         )  # fmt: skip
 
     def fake_plan(scn, N, *, method="optimize", seed=0, throw=True, config=None):
