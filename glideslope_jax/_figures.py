@@ -196,11 +196,15 @@ def fig_departure_rhodot():
     return fig
 
 
+_HOW = {"equal": ("", ""), "logmap": (" (grid + optax a, n)", " (grid)"), "optimized": (" (Newton)", " (GA)")}
+"""How each Table 1 column was solved: (ours, the paper's)."""
+
+
 def _methods(res):
     return (
         ("equal spacing", "equal", res.equal),
-        ("log mapping (grid + optax a, n)", "logmap", res.refined.plan),
-        ("optimised times (Newton)", "optimized", res.optimized.plan),
+        ("log mapping", "logmap", res.refined.plan),
+        ("optimised times", "optimized", res.optimized.plan),
     )
 
 
@@ -212,10 +216,10 @@ def fig_fov(res, scn=None):
     scn = paper_approach() if scn is None else scn
     fig = _figure((8.5, 5.0))
     ax = fig.add_subplot()
-    for (name, _, p), c, ls in zip(_methods(res), _COLORS, ("-", "-", "--")):
+    for (name, col, p), c, ls in zip(_methods(res), _COLORS, ("-", "-", "--")):
         t, r = trajectory(scn, p, 400)
         ang = np.degrees(np.asarray(los_angle(jnp.asarray(r), scn.axis)))
-        ax.plot(t, ang, color=c, ls=ls, lw=1.6, label=f"{name}: max {float(p.max_fov_deg):.4f} deg")
+        ax.plot(t, ang, color=c, ls=ls, lw=1.6, label=f"{name}{_HOW[col][0]}: max {float(p.max_fov_deg):.4f} deg")
         ax.plot(np.asarray(p.times), np.zeros(len(p.times)), "|", color=c, ms=12, mew=2)
     lim = float(np.degrees(0.5 * scn.fov))
     ax.axhline(lim, color="k", ls="--", lw=1.2, label=f"limit theta_FOV / 2 = {lim:g} deg")
@@ -244,8 +248,9 @@ def fig_impulses(res):
         ours = np.asarray(p.dv_norm)
         paper = np.asarray(TABLE1[col]["dv"], dtype=float)
         for vals, who, total, kw in (
-            (ours, "ours", float(p.total_dv), dict(color=c)),
-            (paper, "paper", TABLE1[col]["total"], dict(color=c, alpha=0.45, hatch="//", edgecolor="k", lw=0.5)),
+            (ours, "ours" + _HOW[col][0], float(p.total_dv), dict(color=c)),
+            (paper, "paper" + _HOW[col][1], TABLE1[col]["total"],
+             dict(color=c, alpha=0.45, hatch="//", edgecolor="k", lw=0.5)),  # fmt: skip
         ):
             off = (k - (2 * len(methods) - 1) / 2) * width
             ax.bar(idx[: len(vals)] + off, vals, width, label=f"{name}, {who}: total {total:.4f} m/s", **kw)
