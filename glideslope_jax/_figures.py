@@ -196,6 +196,7 @@ def fig_departure_rhodot():
     return fig
 
 
+_HATCHED = dict(alpha=0.45, hatch="//", edgecolor="k", lw=0.5)
 _HOW = {"equal": ("", ""), "logmap": (" (grid + optax a, n)", " (grid)"), "optimized": (" (Newton)", " (GA)")}
 """How each Table 1 column was solved: (ours, the paper's)."""
 
@@ -249,8 +250,7 @@ def fig_impulses(res):
         paper = np.asarray(TABLE1[col]["dv"], dtype=float)
         for vals, who, total, kw in (
             (ours, "ours" + _HOW[col][0], float(p.total_dv), dict(color=c)),
-            (paper, "paper" + _HOW[col][1], TABLE1[col]["total"],
-             dict(color=c, alpha=0.45, hatch="//", edgecolor="k", lw=0.5)),  # fmt: skip
+            (paper, "paper" + _HOW[col][1], TABLE1[col]["total"], _HATCHED | dict(color=c)),
         ):
             off = (k - (2 * len(methods) - 1) / 2) * width
             ax.bar(idx[: len(vals)] + off, vals, width, label=f"{name}, {who}: total {total:.4f} m/s", **kw)
