@@ -80,9 +80,8 @@ def stack_scenarios(scenarios) -> Scenario:
 def chunk_planner(N, cfg, optimize, mesh):
     """The compiled planner of one chunk: jit(vmap(_plan_core)) with rows sharded over ``mesh``.
 
-    :func:`glideslope_jax.plan` runs it on a chunk of ROW_GROUP copies of one scenario, so a
-    scenario planned alone and inside a batch go through one compiled program (with a
-    multiple of ROW_GROUP rows per device, a row's result does not depend on the chunk).
+    With a multiple of ROW_GROUP rows per device, a row's result does not depend on the
+    chunk it is planned in.
     """
     shard = NamedSharding(mesh, PartitionSpec("batch"))
     fn = jax.vmap(lambda s, k: _plan_core(s, k, N, cfg, optimize), in_axes=(0, None))
@@ -148,7 +147,8 @@ def plan_batch(
     jitted, vmapped chunks of ``chunk`` (memory stays bounded whatever the batch size), each
     chunk laid out over ``devices`` (default: all JAX devices) with a NamedSharding, so a
     multi-GPU machine is used whole. Every row uses the same random key, so a row's answer
-    equals :func:`glideslope_jax.plan` of that scenario with the same seed and config.
+    equals :func:`glideslope_jax.plan` of that scenario with the same seed and config (to
+    the Newton stage's tolerance: plan() runs the same core on one row).
 
     Args:
         scenarios: Scenario with a leading batch axis B (see :func:`stack_scenarios`).

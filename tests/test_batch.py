@@ -20,7 +20,7 @@ jax.config.update("jax_enable_x64", True)
 
 # The default configuration: the program test_solver and test_optimality compile too (shared
 # through the persistent compilation cache), and what plan() and `glideslope batch` run.
-TINY = gs.SolverConfig()
+CFG = gs.SolverConfig()
 
 PERIOD = 2 * np.pi / float(gs.mean_motion(400e3))
 
@@ -100,8 +100,8 @@ def planned():
     mixed[3] = bad["invalid_input"][0]
     mixed[9] = bad["unreachable_duration"][0]
     mixed[12] = bad["invalid_input"][1]
-    b_mixed = gs.plan_batch(gs.stack_scenarios(mixed), 6, config=TINY, chunk=2, progress=False)
-    b_clean = gs.plan_batch(gs.stack_scenarios(good), 6, config=TINY, chunk=2, progress=False)
+    b_mixed = gs.plan_batch(gs.stack_scenarios(mixed), 6, config=CFG, chunk=2, progress=False)
+    b_clean = gs.plan_batch(gs.stack_scenarios(good), 6, config=CFG, chunk=2, progress=False)
     return good, b_mixed, b_clean
 
 
@@ -124,7 +124,7 @@ def test_planned_rows_equal_single_plan(planned):
     shows that another chunk layout does not change a row either."""
     good, b, _ = planned
     for i in (0, 7, 15):
-        r = gs.plan(good[i], 6, config=TINY, throw=False)
+        r = gs.plan(good[i], 6, config=CFG, throw=False)
         np.testing.assert_allclose(b.best.total_dv[i], float(r.best.total_dv), rtol=1e-10)
         np.testing.assert_allclose(b.best.times[i], np.asarray(r.best.times), rtol=1e-10, atol=1e-9)
         np.testing.assert_allclose(b.best.dv[i], np.asarray(r.best.dv), rtol=1e-10, atol=1e-12)
@@ -168,7 +168,7 @@ def test_four_devices_equal_one_device(planned):
         """
     )
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
-    cfg = json.dumps(TINY._asdict())
+    cfg = json.dumps(CFG._asdict())
     out = subprocess.run([sys.executable, "-c", code, cfg], env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     four = json.loads(out.stdout.strip().splitlines()[-1])
@@ -184,9 +184,6 @@ def test_four_devices_equal_one_device(planned):
     np.testing.assert_array_equal(np.asarray(four["grid"]), np.asarray(grid.fuel).ravel())
 
 
-SHORT = gs.SolverConfig()
-
-
 def test_rows_do_not_depend_on_chunk_size():
     """Sampled scenarios (every geometry and constraint level) planned in chunks of 32 and of 4
     rows come out the same plans to a few ulps, and alone with plan() to 1e-10. A row's
@@ -196,8 +193,8 @@ def test_rows_do_not_depend_on_chunk_size():
     rows = [r for r in sample_scenarios(300, seed=2) if r["impulses"] == 6][:32]
     scns = [scenario_from_dict(r, validate=False)[0] for r in rows]
     batch = gs.stack_scenarios(scns)
-    b32 = gs.plan_batch(batch, 6, config=SHORT, chunk=32, progress=False)
-    b4 = gs.plan_batch(batch, 6, config=SHORT, chunk=4, progress=False)
+    b32 = gs.plan_batch(batch, 6, config=CFG, chunk=32, progress=False)
+    b4 = gs.plan_batch(batch, 6, config=CFG, chunk=4, progress=False)
     assert np.sum(b32.status == gs.RESULTS.ok) >= 16
     # Known regression of the component-vector kernel: XLA's CPU code computes some values of
     # the last rows of a 32-row chunk an ulp apart from a 4-row chunk (seen: an arrival
@@ -208,6 +205,6 @@ def test_rows_do_not_depend_on_chunk_size():
         np.testing.assert_allclose(getattr(b32.best, f), getattr(b4.best, f), rtol=1e-14, atol=1e-15)
     np.testing.assert_allclose(b32.stage_dv, b4.stage_dv, rtol=1e-14)
     for i in (0, 5, 11):
-        r = gs.plan(scns[i], 6, config=SHORT, throw=False)
+        r = gs.plan(scns[i], 6, config=CFG, throw=False)
         np.testing.assert_allclose(b32.best.total_dv[i], float(r.best.total_dv), rtol=1e-10)
         np.testing.assert_allclose(b32.best.times[i], np.asarray(r.best.times), rtol=1e-10, atol=1e-9)

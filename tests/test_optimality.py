@@ -58,6 +58,10 @@ def reference():
 
 @pytest.fixture(scope="module")
 def solved(reference):
+    return solve_all(reference)
+
+
+def solve_all(reference):
     """name -> dict(scn, N, ref, fuel, ratio, feasible, ...) for every reference scenario."""
     out = {}
     entries = [("named", e) for e in reference["named"].values()]
@@ -129,3 +133,10 @@ def test_random_within_reference(solved):
     ex = np.array([r["ratio"] - 1 for r in rows])
     assert np.mean(ex <= RANDOM_TOL) >= RANDOM_FRACTION, msg
     assert ex.max() <= RANDOM_WORST_TOL, msg
+
+
+if __name__ == "__main__":
+    # The README's optimality numbers: python tests/test_optimality.py
+    rows = solve_all(json.loads(REFERENCE.read_text()))
+    for group in ("named", "random"):
+        print(group, summary([dict(r, name=n) for n, r in rows.items() if r["group"] == group]))
