@@ -382,5 +382,5 @@ def cmd_trade(args):
     files = plot_trade(res, out)
     (out / "trade.json").write_text(dumps(res.to_dict(), indent=2))
     print(res.table())
-    print(f"wrote {', '.join(files + ['trade.json'])} to {out}/", file=sys.stderr)
+    print(f"wrote {', '.join(files + ['trade.json'])} to {out}/")
     return 0

@@ -173,6 +173,48 @@ def cmd_plan(args):
 # ------------------------------------------------------------------------------------- reproduce
 
 
+TABLE1_TITLE = "Table 1 of Liang, Luo & Tang (2009), from the paper's printed firing times"
+_NAMES = {"equal": "equal spacing", "logmap": "log mapping", "optimized": "optimised times"}
+_HOW = {"equal": "equal spacing", "logmap": "our grid + optax (a, n)", "optimized": "our Newton times"}
+
+
+def _row(label, paper, at_paper, ours, digits, tail):
+    """One row of the reproduce table: every row has the same label width, so the '|' line up."""
+    return f"  {label:<9} | {paper:9.6g} {at_paper:12.{digits}f} | {ours:9.{digits}f}  {tail}"
+
+
+def table1_lines(table1, printed, ours, grid_best, refined):
+    """The lines ``glideslope reproduce`` prints and its CSV rows.
+
+    table1: the paper's columns (:data:`TABLE1`); printed, ours: column -> Plan (ours at the
+    paper's times, and our own plans); grid_best: (a, n, fuel) of the grid; refined: (a, n).
+    """
+    import numpy as np
+
+    hdr = f"  {'':<9} | {'paper':>9} {'ours@paper t':>12} | {'ours':>9}  {'t paper [s]':>11} {'t ours [s]':>10}"
+    lines, rows = [], []
+    for col, ref in table1.items():
+        p, q = printed[col], ours[col]
+        lines.append(f"\n{_NAMES[col]}  (ours: {_HOW[col]})")
+        lines.append(hdr)
+        t_paper = np.asarray(p.times)
+        for m in range(len(ref["dv"])):
+            lines.append(_row(f"dv{m + 1} m/s", ref["dv"][m], float(p.dv_norm[m]), float(q.dv_norm[m]), 6,
+                              f"{t_paper[m]:11.2f} {float(q.times[m]):10.2f}"))  # fmt: skip
+            rows.append({"column": col, "impulse": m + 1, "t_paper_s": float(t_paper[m]), "dv_paper_mps": ref["dv"][m],
+                         "dv_ours_at_paper_times_mps": float(p.dv_norm[m]), "t_ours_s": float(q.times[m]),
+                         "dv_ours_mps": float(q.dv_norm[m])})  # fmt: skip
+        saved = ref["total"] - float(q.total_dv)
+        lines.append(_row("total m/s", ref["total"], float(p.total_dv), float(q.total_dv), 6,
+                          f"saved vs paper: {saved:+.4f} m/s ({100 * saved / ref['total']:+.3f}%)"))  # fmt: skip
+        lines.append(_row("max FOV °", ref["max_fov_deg"], float(p.max_fov_deg), float(q.max_fov_deg), 4,
+                          f"(limit 20°; ours feasible: {bool(q.feasible)})"))  # fmt: skip
+    (ga, gn, gfuel), (a, n) = grid_best, refined
+    lines.append(f"\nour log mapping: grid best a = {ga:.1f}, n = {gn:.1f} "
+                 f"({gfuel:.6f} m/s; paper a = 8.6, n = 1.3), refined a = {a:.4f}, n = {n:.4f}")  # fmt: skip
+    return lines, rows
+
+
 def cmd_reproduce(args):
     _x64()
     import numpy as np
@@ -190,33 +232,12 @@ def cmd_reproduce(args):
     for col, ref in TABLE1.items():
         times = equal_times(scn.duration, 6) if ref["times"] is None else np.asarray(ref["times"])
         printed[col] = evaluate(scn, times, beta)
-    print("Table 1 of Liang, Luo & Tang (2009), from the paper's printed firing times", file=sys.stderr)
+    print(TABLE1_TITLE, flush=True)
     res = plan(scn, 6, method="optimize", config=PAPER_CONFIG)
     ours = {"equal": res.equal, "logmap": res.refined.plan, "optimized": res.optimized.plan}
-    rows = []
-    hdr = f"{'':>9} | {'paper':>9} {'ours@paper t':>12} | {'ours':>9}"
-    names = {"equal": "equal spacing", "logmap": "log mapping", "optimized": "optimised times"}
-    lines = []
-    for col, ref in TABLE1.items():
-        p, q = printed[col], ours[col]
-        lines.append(f"\n{names[col]}  (ours: {'' if col == 'equal' else 'our '}"
-                     f"{'equal spacing' if col == 'equal' else 'grid + optax (a, n)' if col == 'logmap' else 'Newton times'})")  # fmt: skip
-        lines.append(hdr + f"  {'t paper [s]':>11} {'t ours [s]':>10}")
-        t_paper = np.asarray(p.times)
-        for m in range(6):
-            lines.append(f"  dv{m + 1} m/s | {ref['dv'][m]:9.6g} {float(p.dv_norm[m]):12.6f} | {float(q.dv_norm[m]):9.6f}"
-                         f"  {t_paper[m]:11.2f} {float(q.times[m]):10.2f}")  # fmt: skip
-            rows.append({"column": col, "impulse": m + 1, "t_paper_s": float(t_paper[m]), "dv_paper_mps": ref["dv"][m],
-                         "dv_ours_at_paper_times_mps": float(p.dv_norm[m]), "t_ours_s": float(q.times[m]),
-                         "dv_ours_mps": float(q.dv_norm[m])})  # fmt: skip
-        saved = ref["total"] - float(q.total_dv)
-        lines.append(f"  total m/s | {ref['total']:9.6g} {float(p.total_dv):12.6f} | {float(q.total_dv):9.6f}"
-                     f"  saved vs paper: {saved:+.4f} m/s ({100 * saved / ref['total']:+.3f}%)")  # fmt: skip
-        lines.append(f"  max FOV ° | {ref['max_fov_deg']:9.6g} {float(p.max_fov_deg):12.4f} | {float(q.max_fov_deg):9.4f}"
-                     f"  (limit 20°; ours feasible: {bool(q.feasible)})")  # fmt: skip
     a, n = float(res.refined.params[0]), float(res.refined.params[1])
-    lines.append(f"\nour log mapping: grid best a = {float(res.grid.best_a):.1f}, n = {float(res.grid.best_n):.1f} "
-                 f"({float(res.grid.best_fuel):.6f} m/s; paper a = 8.6, n = 1.3), refined a = {a:.4f}, n = {n:.4f}")  # fmt: skip
+    lines, rows = table1_lines(TABLE1, printed, ours, (float(res.grid.best_a), float(res.grid.best_n),
+                                                      float(res.grid.best_fuel)), (a, n))  # fmt: skip
     print("\n".join(lines))
     summary = {
         "paper": TABLE1,
@@ -240,7 +261,7 @@ def cmd_reproduce(args):
         write_figures = None
     if write_figures is not None and not args.no_figures:
         written += write_figures(out, res)
-    print(f"\nwrote {', '.join(written)} to {out}/", file=sys.stderr)
+    print(f"\nwrote {', '.join(written)} to {out}/")
     return 0
 
 
