@@ -17,26 +17,112 @@ MAX_TRADE_DURATIONS = 1000
 AXES = ("x", "y", "z")
 
 
+_BATCH_DESCRIPTION = """\
+Plan many scenarios: one output row per input row, in input order, each with its id and
+status (ok, unreachable_duration, infeasible_constraints, invalid_input, singular_arc,
+not_converged). A row that cannot be read or fails the input checks gets invalid_input
+(or unreachable_duration), null numbers and an error message; it never stops the batch
+or changes another row. Counts per status and fuel quantiles go to stderr at the end.
+
+Input: .jsonl, one scenario object per line as for "glideslope plan" plus an "id"; or
+.csv with columns id, r0_x, r0_y, r0_z, v0_x, ..., vT_z (m, m/s), duration (s), altitude
+(m), mean_motion (rad/s), impulses, fov_deg (deg), min_gap (s), max_dv (m/s),
+axis_angle_deg and firing (a word or a JSON object); leave optional cells empty.
+Output: CSV if --out ends in .csv, else JSON lines: the plan (times [s], impulses [m/s],
+total_dv [m/s], max_fov_deg [deg]), each stage's total dv, the grid's (a, n) and the
+optimiser's iterations and KKT residual."""
+
+_BATCH_EPILOG = """\
+examples:
+  glideslope sample --count 1000 --seed 1 --out scenarios.jsonl
+  glideslope batch scenarios.jsonl --out results.jsonl
+  glideslope batch scenarios.csv --out results.csv --method search --chunk 128
+"""
+
+_SAMPLE_DESCRIPTION = """\
+Write COUNT random scenarios (ids s000000, s000001, ...) for trials and benchmarks,
+deterministic for a seed. Each one is drawn as follows (LVLH frame, x V-bar, z R-bar):
+  direction  any in-plane direction: angle uniform over the full circle in the x-z plane
+  far end    1-20 km along it, plus an out-of-plane (y) offset of 1-sigma 20 m
+  near end   50-500 m along it, plus a y offset of 1-sigma 10 m
+  kind       approach (far end to near end) with probability 60 %, else departure
+  speeds     along the line: the fast end at the distance / (300-2000 s), the slow end
+             at 0.02-0.3 m/s (the approach starts fast, the departure ends fast)
+  duration   uniform from 0.6 to 1.6 (approach) or 1.4 (departure) times the linear
+             profile's (b = 1) transfer time, kept within the reachable durations
+  impulses   N uniform from 4 to 10
+  constraints  none with probability 25 %; otherwise fov_deg 30-90 deg (45 %) or
+             20-40 deg (30 %), together with min_gap 0-0.5 x the equal spacing T/(N-1)
+             and max_dv 1-3 x the fast end's speed
+Altitude is left at its default (400 km) and firing unset (batch --method decides).
+Output: JSON lines, or CSV if --out ends in .csv (columns as batch reads them)."""
+
+_SAMPLE_EPILOG = """\
+examples:
+  glideslope sample --count 100 --out scenarios.jsonl
+  glideslope sample --count 10000 --seed 7 --out scenarios.csv
+"""
+
+_TRADE_DESCRIPTION = """\
+Fuel against transfer time and against the number of impulses for one scenario, every
+point planned with every stage (grid, refinement, Newton optimisation of the times):
+  against T  --durations transfer times evenly spaced from 0.5 to 2 times the scenario's
+             duration (clipped to the durations its range-rate profile can reach), with
+             the scenario's own N; the fuel-time Pareto front is marked
+  against N  each N of --impulses, at the scenario's own duration
+The table goes to stdout; trade_T.png, trade_N.png and trade.json go to --out. The
+scenario file is the one "glideslope plan" reads (its firing key is not used)."""
+
+_TRADE_EPILOG = """\
+example:
+  glideslope trade approach.json --out trade --durations 24 --impulses 3,4,5,6,8,10
+"""
+
+
 def add_parser(sub):
-    b = sub.add_parser("batch", help="plan many scenarios (JSON lines or CSV) into one output row each")
-    b.add_argument("scenarios", help="input .jsonl (one scenario object per line, with an id) or .csv")
-    b.add_argument("--out", required=True, help="output .jsonl or .csv (format from the extension)")
+    """Add the ``batch``, ``sample`` and ``trade`` subcommands to an argparse subparsers object."""
+    import argparse
+
+    from ._timing import MAX_IMPULSES
+
+    fmt = argparse.RawDescriptionHelpFormatter
+    b = sub.add_parser("batch", help="plan many scenarios (JSON lines or CSV) into one output row each",
+                       formatter_class=fmt, description=_BATCH_DESCRIPTION, epilog=_BATCH_EPILOG)  # fmt: skip
+    b.add_argument("scenarios", help="input .jsonl (one scenario object per line, with an id) or .csv (format above)")
+    b.add_argument("--out", required=True, help="output file, .csv or .jsonl (format from the extension; required)")
     b.add_argument("--method", choices=("search", "optimize"), default="optimize",
-                   help="stages for rows without a 'firing' key (default: optimize)")  # fmt: skip
-    b.add_argument("--chunk", type=int, default=64, help="rows per compiled chunk (default 64)")
-    b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--full", action="store_true", help="deprecated, no effect: batches use the default configuration")
+                   help="stages for rows without a firing key: search = (a, n) grid and its refinement, "
+                        "optimize = those and the Newton optimisation of the times (default: %(default)s)")  # fmt: skip
+    b.add_argument("--chunk", type=int, default=64,
+                   help="rows planned per compiled chunk, rounded down to a multiple of 4 x the XLA device count; "
+                        "bounds memory, and each size compiles once (default: %(default)s)")  # fmt: skip
+    b.add_argument("--seed", type=int, default=0,
+                   help="seed of the random starts of the firing-time optimisation (method optimize), any integer "
+                        "(default: %(default)s)")  # fmt: skip
+    b.add_argument("--full", action="store_true",
+                   help="no effect, kept so that old command lines still work: the default configuration "
+                        "already plans every stage at full quality")  # fmt: skip
     b.set_defaults(func=cmd_batch)
-    s = sub.add_parser("sample", help="write random scenarios for trials and benchmarks")
-    s.add_argument("--count", type=int, required=True)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--out", required=True, help="output .jsonl or .csv")
+    s = sub.add_parser("sample", help="write random scenarios for trials and benchmarks", formatter_class=fmt,
+                       description=_SAMPLE_DESCRIPTION, epilog=_SAMPLE_EPILOG)  # fmt: skip
+    s.add_argument("--count", type=int, required=True, help="number of scenarios to write, >= 1 (required)")
+    s.add_argument("--seed", type=int, default=0,
+                   help="seed of NumPy's random generator, any integer >= 0; the same seed and count give "
+                        "the same file (default: %(default)s)")  # fmt: skip
+    s.add_argument("--out", required=True, help="output file, .jsonl or .csv (format from the extension; required)")
     s.set_defaults(func=cmd_sample)
-    t = sub.add_parser("trade", help="fuel against T and against N for one scenario, with Pareto plots")
-    t.add_argument("scenario")
-    t.add_argument("--out", required=True, help="output folder")
-    t.add_argument("--durations", type=int, default=16, help="number of durations to try (default 16)")
-    t.add_argument("--impulses", default="4,5,6,7,8", help="comma-separated N values (default 4,5,6,7,8)")
+    t = sub.add_parser("trade", help="fuel against T and against N for one scenario, with Pareto plots",
+                       formatter_class=fmt, description=_TRADE_DESCRIPTION, epilog=_TRADE_EPILOG)  # fmt: skip
+    t.add_argument("scenario", help='scenario JSON file, as for "glideslope plan"')
+    t.add_argument(
+        "--out", required=True, help="output folder for the PNGs and trade.json, created if missing (required)"
+    )
+    t.add_argument("--durations", type=int, default=16,
+                   help=f"number of transfer times T to plan, 2 to {MAX_TRADE_DURATIONS}, evenly spaced from 0.5 to "
+                        "2 times the scenario's duration (default: %(default)s)")  # fmt: skip
+    t.add_argument("--impulses", default="4,5,6,7,8",
+                   help=f"comma-separated numbers of impulses N to plan at the scenario's duration, each 2 to "
+                        f"{MAX_IMPULSES}, at most {MAX_TRADE_DURATIONS} values (default: %(default)s)")  # fmt: skip
     t.set_defaults(func=cmd_trade)
 
 

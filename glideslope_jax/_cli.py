@@ -268,23 +268,108 @@ def cmd_reproduce(args):
 # ------------------------------------------------------------------------------------------ main
 
 
+_COMMAND_MODULES = ("._batch_cli", "._montecarlo_cli")
+"""Modules that add subcommands, each through ``add_parser(subparsers)``. An import error in one
+propagates: a broken module must not make its commands silently disappear."""
+
+COMMANDS = ("reproduce", "plan", "batch", "sample", "trade", "montecarlo")
+"""Every subcommand :func:`build_parser` registers."""
+
+_HELP = argparse.RawDescriptionHelpFormatter  # descriptions and epilogs keep their lines
+
+_MAIN_EPILOG = """\
+examples:
+  glideslope reproduce --out out               Table 1 of the paper, CSV, JSON and figures
+  glideslope sample --count 100 --out s.jsonl  100 random scenarios
+  glideslope batch s.jsonl --out res.jsonl     plan each of them
+  glideslope COMMAND --help                    what COMMAND does, its options, an example
+
+Every command runs in float64. reproduce, plan, batch and trade keep compiled programs in
+~/.cache/glideslope_jax/xla, so a second run skips compilation (JAX_COMPILATION_CACHE_DIR
+overrides the folder; rm -rf ~/.cache/glideslope_jax/xla clears it). On a CPU the tool
+makes one XLA host device per core, at most 8 (GLIDESLOPE_HOST_DEVICES=1 turns this off;
+a device count already in XLA_FLAGS wins).
+Exit codes: 0 done, 2 bad input or argument (the message names the field).
+"""
+
+_REPRODUCE_DESCRIPTION = """\
+Reproduce Table 1 of Liang, Luo & Tang (2009) on the paper's approach: 10 km to 150 m on
+V-bar at 400 km altitude, range rate 10 m/s to 0.1 m/s, T = 4581.91 s, 6 impulses, FOV cone
+40 deg, gap at least 100 s, impulses at most 15 m/s. For each column of the table (equal
+spacing, log mapping, optimised times) it prints the paper's impulses [m/s], ours at the
+paper's printed firing times, and our own plan (the paper's (a, n) grid, refinement and
+Newton optimisation of the times), with totals and the largest FOV angle [deg].
+
+The table goes to stdout; table1.csv, table1.json and the figures (PNG) go to --out.
+A first run compiles the planner for about 1-2 minutes; later runs reuse the cache."""
+
+_REPRODUCE_EPILOG = """\
+examples:
+  glideslope reproduce --out out    table on stdout; table1.csv, table1.json, PNGs in out/
+  glideslope reproduce --no-figures > table1.txt   table in table1.txt, no figures
+"""
+
+SCENARIO_FORMAT = """\
+Scenario file (one JSON object): r0, v0, rT, vT (m, m/s; LVLH frame: x V-bar, z R-bar
+toward the Earth); altitude (m, default 400000) or mean_motion (rad/s); duration (s,
+default the b = 1 linear-profile time); impulses (N from 2 to 100, default 6);
+constraints {fov_deg (full cone angle, deg), min_gap (s), max_dv (m/s), axis_angle_deg};
+firing: "equal" (default), "search", "optimize", {"logmap": {"a": .., "n": ..}} or
+{"times": [0, ..., T]} (s)."""
+
+_PLAN_DESCRIPTION = f"""\
+Plan one scenario and print the result as JSON on stdout: status, firing times [s],
+impulses [m/s], total dv [m/s], largest FOV angle [deg], and with firing "search" or
+"optimize" each stage's plan (equal, grid, refined, optimized) and the optimiser's
+multipliers. Units are listed in the result's "units".
+
+{SCENARIO_FORMAT}
+"search" plans the (a, n) grid and its refinement; "optimize" adds the Newton
+optimisation of the firing times."""
+
+_PLAN_EPILOG = """\
+example (the paper's approach, every stage):
+  echo '{"r0": [10000, 0, 0], "v0": [-10, 0, 0], "rT": [150, 0, 0], "vT": [-0.1, 0, 0],
+         "duration": 4581.91, "impulses": 6, "firing": "optimize",
+         "constraints": {"fov_deg": 40, "min_gap": 100, "max_dv": 15}}' > approach.json
+  glideslope plan approach.json > result.json
+"""
+
+
 def build_parser():
-    p = argparse.ArgumentParser(prog="glideslope", description="Multi-impulse glideslope rendezvous guidance (JAX).")
-    sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("reproduce", help="reproduce Table 1 of the paper (and its figures)")
-    r.add_argument("--out", default="out", help="output folder for CSV, JSON and PNG files (default: out)")
-    r.add_argument("--no-figures", action="store_true", help="skip the figures")
+    """The ``glideslope`` argument parser with every subcommand of :data:`COMMANDS`.
+
+    Builds parsers only: it imports the subcommand modules but runs nothing heavy."""
+    p = argparse.ArgumentParser(
+        prog="glideslope", formatter_class=_HELP, epilog=_MAIN_EPILOG,
+        description="Multi-impulse glideslope rendezvous guidance (JAX), after Liang, Luo & Tang (2009).",
+    )  # fmt: skip
+    sub = p.add_subparsers(
+        dest="command",
+        required=True,
+        metavar="COMMAND",
+        help="the command to run; glideslope COMMAND --help tells more",
+    )
+    r = sub.add_parser("reproduce", help="reproduce Table 1 of the paper (and its figures)", formatter_class=_HELP,
+                       description=_REPRODUCE_DESCRIPTION, epilog=_REPRODUCE_EPILOG)  # fmt: skip
+    r.add_argument("--out", default="out", metavar="DIR",
+                   help="output folder for table1.csv, table1.json and the PNG figures, created if missing "
+                        "(default: %(default)s)")  # fmt: skip
+    r.add_argument(
+        "--no-figures",
+        action="store_true",
+        help="write only table1.csv and table1.json, not the figures (default: figures are written)",
+    )
     r.set_defaults(func=cmd_reproduce)
-    q = sub.add_parser("plan", help="plan one scenario from a JSON file; prints the JSON result")
-    q.add_argument("scenario", help="scenario JSON file")
-    q.add_argument("--seed", type=int, default=0, help="seed of the optimiser's random starts")
+    q = sub.add_parser("plan", help="plan one scenario from a JSON file; prints the JSON result", formatter_class=_HELP,
+                       description=_PLAN_DESCRIPTION, epilog=_PLAN_EPILOG)  # fmt: skip
+    q.add_argument("scenario", help="scenario JSON file (format above)")
+    q.add_argument("--seed", type=int, default=0,
+                   help='seed of the random starts of the firing-time optimisation, any integer; used with '
+                        'firing "optimize" only (default: %(default)s)')  # fmt: skip
     q.set_defaults(func=cmd_plan)
-    for mod in ("._batch_cli", "._montecarlo_cli"):
-        try:
-            m = _import(mod)
-        except ImportError:
-            continue
-        m.add_parser(sub)
+    for mod in _COMMAND_MODULES:
+        _import(mod).add_parser(sub)
     return p
 
 

@@ -33,37 +33,79 @@ class InputError(ValueError):
     """A scenario-file or option error; the message starts with the offending field."""
 
 
+_EPILOG = """\
+examples:
+  glideslope montecarlo approach.json --runs 10000 --seed 0 --out mc
+  glideslope montecarlo approach.json --runs 2000 --truth cw --nav-pos-sigma 5 \\
+      --burn-point-sigma-deg 0.5 --out mc_cw
+"""
+
+
 def add_parser(subparsers):
     """Add the ``montecarlo`` subcommand to an argparse subparsers object; returns its parser.
 
     The parser's ``func`` default is :func:`run`, which takes the parsed args and returns an
     exit code.
     """
+    from ._closedloop import DEFAULT_CHUNK, DEFAULT_ERRORS, DEFAULT_FOV_SAMPLES, DEFAULT_STEPS_PER_ARC
+
+    e = DEFAULT_ERRORS
     p = subparsers.add_parser(
         "montecarlo",
         help="closed- vs open-loop Monte Carlo with navigation and burn errors",
-        description=(
-            "Fly the scenario's nominal glideslope plan thousands of times with navigation and burn-execution "
-            "errors, re-targeting each burn from the measured state (closed loop) and flying the nominal "
-            "impulses blind (open loop); print terminal-error, fuel and field-of-view statistics and write "
-            "PNGs and summary.json."
-        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=_EPILOG,
+        description=f"""\
+Fly the scenario's nominal glideslope plan many times with navigation and burn-execution
+errors: re-targeting each burn from the measured state (closed loop) and flying the
+nominal impulses blind (open loop). Prints terminal-error, fuel and field-of-view
+statistics to stdout and writes PNGs and summary.json to --out.
+
+Scenario file (JSON): as for "glideslope plan" (r0, v0, rT, vT in m, m/s; altitude or
+mean_motion; duration; impulses; constraints; firing, default "equal"), and optionally
+errors {{nav_pos_sigma, nav_vel_sigma, burn_scale_sigma, burn_point_sigma_deg}}.
+Each error level is the command-line option if given, else the file's errors entry,
+else the default: {e.nav_pos_sigma:g} m and {e.nav_vel_sigma:g} m/s navigation per axis, \
+{100 * e.burn_scale_sigma:g} % burn scale, {e.burn_point_sigma_deg:g} deg
+burn pointing (all 1-sigma, Gaussian). Exit codes: 0 done, 2 bad input.""",
     )
-    p.add_argument("scenario", help="scenario JSON file")
-    p.add_argument("--runs", type=int, default=10000, help="number of Monte Carlo runs (default 10000)")
-    p.add_argument("--seed", type=int, default=0, help="PRNG seed (default 0)")
-    p.add_argument("--out", default="montecarlo_out", help="output directory for PNGs and summary.json")
-    p.add_argument("--nav-pos-sigma", type=float, help="navigation position error, 1-sigma per axis [m]")
-    p.add_argument("--nav-vel-sigma", type=float, help="navigation velocity error, 1-sigma per axis [m/s]")
-    p.add_argument("--burn-scale-sigma", type=float, help="burn magnitude scale error, 1-sigma [fraction]")
-    p.add_argument("--burn-point-sigma-deg", type=float, help="burn pointing error, 1-sigma [deg]")
+    p.add_argument("scenario", help="scenario JSON file (format above)")
+    p.add_argument("--runs", type=int, default=10000, help="number of Monte Carlo runs, >= 1 (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the PRNG that draws the errors, any integer (default: %(default)s)")  # fmt: skip
+    p.add_argument("--out", default="montecarlo_out", metavar="DIR",
+                   help="output folder for the PNGs and summary.json, created if missing (default: %(default)s)")  # fmt: skip
+    p.add_argument("--nav-pos-sigma", type=float, metavar="M",
+                   help=f"navigation position error, 1-sigma per axis [m] (default: the file's errors, "
+                        f"else {e.nav_pos_sigma:g} m)")  # fmt: skip
+    p.add_argument("--nav-vel-sigma", type=float, metavar="M_PER_S",
+                   help=f"navigation velocity error, 1-sigma per axis [m/s] (default: the file's errors, "
+                        f"else {e.nav_vel_sigma:g} m/s)")  # fmt: skip
+    p.add_argument("--burn-scale-sigma", type=float, metavar="FRACTION",
+                   help=f"burn magnitude scale error, 1-sigma, as a fraction of each impulse (default: the "
+                        f"file's errors, else {e.burn_scale_sigma:g}, that is {100 * e.burn_scale_sigma:g} %%)")  # fmt: skip
+    p.add_argument("--burn-point-sigma-deg", type=float, metavar="DEG",
+                   help=f"burn pointing error, 1-sigma [deg] (default: the file's errors, "
+                        f"else {e.burn_point_sigma_deg:g} deg)")  # fmt: skip
+    p.add_argument("--truth", choices=("cw", "nonlinear"), default="nonlinear",
+                   help="truth dynamics the runs fly on: nonlinear = the exact relative motion of two "
+                        "bodies (RK4), cw = Clohessy-Wiltshire (default: %(default)s)")  # fmt: skip
+    p.add_argument("--steps-per-arc", type=int, default=None, metavar="STEPS",
+                   help=f"RK4 steps per arc of the nonlinear truth, a positive multiple of --fov-samples "
+                        f"(default: {DEFAULT_STEPS_PER_ARC})")  # fmt: skip
+    p.add_argument("--fov-samples", type=int, default=None, metavar="SAMPLES",
+                   help=f"position samples per arc for the largest line-of-sight angle, >= 1 "
+                        f"(default: {DEFAULT_FOV_SAMPLES})")  # fmt: skip
+    p.add_argument("--chunk-size", type=int, default=None, metavar="RUNS",
+                   help=f"most runs per vmapped call; bounds memory, each size compiles once "
+                        f"(default: {DEFAULT_CHUNK})")  # fmt: skip
     p.add_argument(
-        "--truth", choices=("cw", "nonlinear"), default="nonlinear", help="truth dynamics (default nonlinear)"
+        "--plot-runs",
+        type=int,
+        default=50,
+        metavar="RUNS",
+        help="runs drawn in the trajectory plot, 0 for none (default: %(default)s)",
     )
-    p.add_argument("--steps-per-arc", type=int, default=None, help="RK4 steps per arc, nonlinear truth (default 256)")
-    p.add_argument("--fov-samples", type=int, default=None, help="position samples per arc for the FOV (default 32)")
-    p.add_argument("--chunk-size", type=int, default=None, help="largest runs per vmapped call (default 5000)")
-    p.add_argument("--plot-runs", type=int, default=50, help="runs drawn in the trajectory plot (default 50)")
     p.set_defaults(func=run)
     return p
 
