@@ -1,12 +1,14 @@
 """Shared fixtures. float64 is switched on here, at import, before any test builds an array."""
 
 import os
-import tempfile
 
 # One persistent compilation cache for the whole run: the pytest workers, the notebook kernels
 # and the subprocesses (which inherit the environment) compile the same planners, and XLA's
-# cache key is the program itself, so a changed program never hits a stale entry.
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(tempfile.gettempdir(), "glideslope_jax_xla_cache"))
+# cache key is the program itself, so a changed program never hits a stale entry. It lives in
+# the checkout (<repo>/.cache/xla, git-ignored; rm -rf .cache/xla clears it), so it goes away
+# with the checkout; JAX_COMPILATION_CACHE_DIR in the environment still chooses another folder.
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(REPO_ROOT, ".cache", "xla"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
 
 import jax  # noqa: E402
