@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
+from ._jit import jit
 from ._pipeline import STAGES, SolverConfig, _plan_core
 from ._plan import FOV_SAMPLES, Plan, _evaluate, scenario_beta
 from ._results import RESULTS
@@ -85,7 +86,7 @@ def chunk_planner(N, cfg, optimize, mesh):
     """
     shard = NamedSharding(mesh, PartitionSpec("batch"))
     fn = jax.vmap(lambda s, k: _plan_core(s, k, N, cfg, optimize), in_axes=(0, None))
-    return jax.jit(fn, in_shardings=(shard, None), out_shardings=shard), shard
+    return jit(fn, in_shardings=(shard, None), out_shardings=shard), shard
 
 
 def _batch_rows(r, optimize):
@@ -200,7 +201,7 @@ def _eval_fn(mesh, fov_samples):
         beta = scenario_beta(scn, times[-1])
         return _evaluate(scn, times, jnp.where(jnp.isfinite(beta), beta, 0.0), True, fov_samples)
 
-    return jax.jit(jax.vmap(one), in_shardings=(shard, shard), out_shardings=shard), shard
+    return jit(jax.vmap(one), in_shardings=(shard, shard), out_shardings=shard), shard
 
 
 def evaluate_batch(

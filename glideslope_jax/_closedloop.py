@@ -34,6 +34,7 @@ from jax import lax
 
 from ._cw import cw_position, cw_target
 from ._fov import los_angle, safe_norm
+from ._jit import jit
 from ._plan import Plan, evaluate
 from ._scenario import Scenario
 from ._truth import _check_truth, truth_arc
@@ -261,7 +262,7 @@ def _simulate(scn, plan, errors, draws, radius, closed, truth, steps, samples):
     )  # fmt: skip
 
 
-@functools.partial(jax.jit, static_argnames=("closed", "truth", "steps", "samples"))
+@functools.partial(jit, static_argnames=("closed", "truth", "steps", "samples"))
 def _simulate_key(scn, plan, errors, key, radius, closed, truth, steps, samples):
     draws = draw_errors(key, plan.times.shape[0], scn.r0.dtype)
     return _simulate(scn, plan, errors, draws, radius, closed, truth, steps, samples)
@@ -488,7 +489,7 @@ def terminal_statistics(pos_error, vel_error, fuel, max_fov_deg, singular, nomin
 _PER_RUN = ("pos_error", "vel_error", "fuel", "max_fov_deg", "singular")
 
 
-@functools.partial(jax.jit, static_argnames=("truth", "steps", "samples", "keep"))
+@functools.partial(jit, static_argnames=("truth", "steps", "samples", "keep"))
 def _mc_chunk(scn, plan, errors, keys, radius, truth, steps, samples, keep):
     N = plan.times.shape[0]
 

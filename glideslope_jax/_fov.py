@@ -142,36 +142,42 @@ def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_ste
     r_comp, v_comp = tuple(r_start), tuple(v_plus)
     rs, vs = lax.stop_gradient(r_comp), lax.stop_gradient(v_comp)
     ks = _two_humps_loop(q) if compact else _two_humps(q)
-    humps = []
-    for k in ks:
-        # Newton from the bracket's sample, clipped to the bracket: quadratic convergence
-        # from a sample spacing away.
-        x1 = k * h
-        x0, x2 = x1 - h, x1 + h
-        s_ref, c_ref = dyn_c.phase(t0c, x1)
+    # Both humps at once, as a trailing axis of 2: one copy of the polish in the program.
+    col = lambda v: v[:, None]  # noqa: E731
+    k = jnp.stack(ks, axis=-1)
+    h2, t0c2 = col(h), col(t0c)
+    rs2, vs2 = tuple(map(col, rs)), tuple(map(col, vs))
+    # Newton from the bracket's sample, clipped to the bracket: quadratic convergence from a
+    # sample spacing away.
+    x1 = k * h2
+    lo, hi = jnp.maximum(x1 - h2, 0.0), jnp.minimum(x1 + h2, h2 * (samples - 1))
+    s_ref, c_ref = dyn_c.phase(t0c2, x1)
 
-        def newton(_, t, x0=x0, x1=x1, x2=x2, s_ref=s_ref, c_ref=c_ref):
-            rt, vt = dyn_c.state_near(t0c, t, x1, s_ref, c_ref, rs, vs)
-            _, f1, f2 = _cos_and_slopes(rt, vt, dyn_c.acceleration(t0c + t, rt, vt), e)
-            # Newton on f' = 0 where f is convex (near a maximum of the angle); else stay put.
-            step = jnp.where(f2 > 0, f1 / jnp.where(f2 > 0, f2, 1.0), 0.0)
-            return jnp.clip(t - step, jnp.maximum(x0, 0.0), jnp.minimum(x2, h * (samples - 1)))
+    def newton(_, t):
+        rt, vt = dyn_c.state_near(t0c2, t, x1, s_ref, c_ref, rs2, vs2)
+        _, f1, f2 = _cos_and_slopes(rt, vt, dyn_c.acceleration(t0c2 + t, rt, vt), e)
+        # Newton on f' = 0 where f is convex (near a maximum of the angle); else stay put.
+        step = jnp.where(f2 > 0, f1 / jnp.where(f2 > 0, f2, 1.0), 0.0)
+        return jnp.clip(t - step, lo, hi)
 
-        if compact:
-            t = lax.fori_loop(0, newton_steps, newton, x1)
-        else:
-            t = x1
-            for i in range(newton_steps):
-                t = newton(i, t)
-        # The refined point, differentiable in the arc's start state (t held fixed). The
-        # bracket's sample stands in where the polish went astray (a worse cosine).
-        # The choice is made on the search's (undifferentiated) states, so the point itself
-        # is computed once.
-        r_t = dyn_c.state_near(t0c, t, x1, s_ref, c_ref, rs, vs)[0]
-        r_1 = dyn_c.state_near(t0c, x1, x1, s_ref, c_ref, rs, vs)[0]
-        t = jnp.where(_cos(r_t, e) > _cos(r_1, e), x1, t)
-        s1, c1 = dyn.phase(t_start, x1)
-        humps.append(dyn.state_near(t_start, t, x1, s1, c1, r_comp, v_comp)[0])
+    if compact:
+        t = lax.fori_loop(0, newton_steps, newton, x1)
+    else:
+        t = x1
+        for i in range(newton_steps):
+            t = newton(i, t)
+    # The refined point, differentiable in the arc's start state (t held fixed). The
+    # bracket's sample stands in where the polish went astray (a worse cosine). The choice
+    # is made on the search's (undifferentiated) states, so the point itself is computed once.
+    r_t = dyn_c.state_near(t0c2, t, x1, s_ref, c_ref, rs2, vs2)[0]
+    r_1 = dyn_c.state_near(t0c2, x1, x1, s_ref, c_ref, rs2, vs2)[0]
+    t = jnp.where(_cos(r_t, e) > _cos(r_1, e), x1, t)
+    # fbroadcast: reverse mode sums the two humps' cotangents in a fixed order (a plain
+    # broadcast's transpose is a reduction whose rounding follows the batch shape).
+    spread = lambda v: fbroadcast(v, 2, 1)  # noqa: E731
+    s1, c1 = dyn.phase(spread(t_start), x1)
+    pts = dyn.state_near(spread(t_start), t, x1, s1, c1, tuple(map(spread, r_comp)), tuple(map(spread, v_comp)))[0]
+    humps = [tuple(c[:, j] for c in pts) for j in range(2)]
     return cos, ks, humps
 
 
@@ -209,7 +215,7 @@ def arc_fov_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_step
     return jnp.stack([jnp.where(early, ang[0], ang[1]), jnp.where(early, ang[1], ang[0])], axis=-1)
 
 
-def arc_fov_max(dyn, t_start, dts, r_start, v_plus, r_end, axis, samples, newton_steps=3):
+def arc_fov_max(dyn, t_start, dts, r_start, v_plus, r_end, axis, samples, newton_steps=3, compact=False):
     """Largest line-of-sight angle on each coasting arc, continuous in time [rad].
 
     Samples each arc at ``samples`` equal steps (both ends included) in one elementwise pass
@@ -227,12 +233,14 @@ def arc_fov_max(dyn, t_start, dts, r_start, v_plus, r_end, axis, samples, newton
         components, each (M,). r_end: the arcs' end points, components [m]. axis: (3,) unit
         vector.
         samples: static samples per arc (>= 3). newton_steps: static Newton steps.
+        compact: run the search and the polish as loops: the same numbers, a much smaller
+            program, somewhat slower (for evaluations that compile more than they run).
 
     Returns:
         (M,) max angle [rad], and (M, samples) the sampled angles [rad] to first order about
         each arc's maximum (exact there, below it elsewhere), for smooth maxima.
     """
-    cos, _, cands = _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps)
+    cos, _, cands = _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact)
     e = (axis[0], axis[1], axis[2])
     # Of the refined humps and the two ends, the smallest cosine is the largest angle.
     # Components throughout: arrays with a trailing axis of 3 vectorise poorly.

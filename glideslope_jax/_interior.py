@@ -27,6 +27,7 @@ import numpy as np
 from jax import lax
 
 from ._fov import arc_fov_humps, norm3, point_angle
+from ._jit import jit
 from ._numerics import fsum
 from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, impulses_on_table, plan_table, raise_for, scenario_beta
 from ._profile import ProfileTable
@@ -309,17 +310,22 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol):
         done = conv | ~found | (s.it + 1 >= max_iter)
         return _State(x_new, lam_new, mu, scale, s.inside | feasible, s.it + 1, done, conv, *best)
 
-    zero = jnp.zeros((), dtype)
-    lam0 = jnp.zeros(m, dtype)
-    no = jnp.array(False)
-    s0 = _State(x0, lam0, zero, zero + 1, no, jnp.zeros((), jnp.int32), no, no, x0, inf, lam0, lam0, inf)
+    # Every field of the start state derives from x0: under vmap the whole carry is then
+    # batched from the start, and the while loop's batching rule traces its (large) body
+    # once instead of once per field it would promote.
+    zero = 0.0 * x0[0]
+    lam0 = jnp.zeros(m, dtype) + zero
+    no = zero != 0
+    inf0 = inf + zero
+    s0 = _State(x0, lam0, zero, zero + 1, no, zero.astype(jnp.int32), no, no, x0, inf0, lam0, lam0, inf0)
     return lax.while_loop(lambda s: ~s.done, body, s0)
 
 
-def _newton_core(scn, table, starts_times, N, cfg_static, cfg_traced, fov_samples, c_shift=None):
+def _newton_core(scn, table, starts_times, N, cfg_static, cfg_traced, fov_samples, c_shift=None, start_plan=None):
     """Traceable: the interior-point solver from each row of ``starts_times`` (K, N) [s]
     (vmapped), the best exactly feasible result. Row 0 is the start the result is judged
-    against. ``c_shift`` (m,) tightens each constraint by that much (sensitivity tests)."""
+    against; ``start_plan`` is its exact Plan if the caller has it (else it is evaluated
+    here). ``c_shift`` (m,) tightens each constraint by that much (sensitivity tests)."""
     max_iter, line_search, _ = cfg_static
     mu0, tol, _ = cfg_traced
     T = scn.duration
@@ -340,12 +346,16 @@ def _newton_core(scn, table, starts_times, N, cfg_static, cfg_traced, fov_sample
     runs = jax.vmap(lambda x0: _interior_point(fc, x0, m, max_iter, line_search, mu0, tol))(x0s)
     k = jnp.argmin(runs.best_f)
     found = jnp.isfinite(runs.best_f[k])
-    # The start and the winner, evaluated exactly (default sampling, the beta root checked)
-    # in one vmapped call.
-    pair = jnp.stack([starts_times[0], jnp.where(found, times_of(runs.best_x[k]), starts_times[0])])
-    both = jax.vmap(lambda t: evaluate_on_table(scn, t, table, True, FOV_SAMPLES)[0])(pair)
-    start_plan = jax.tree_util.tree_map(lambda x: x[0], both)
-    plan = jax.tree_util.tree_map(lambda x: x[1], both)
+    # The winner (and the start, unless given), evaluated exactly: default sampling, the
+    # beta root checked; compact, since it runs once.
+    win = jnp.where(found, times_of(runs.best_x[k]), starts_times[0])
+    exact = jax.vmap(lambda t: evaluate_on_table(scn, t, table, True, FOV_SAMPLES, compact=True)[0])
+    if start_plan is None:
+        both = exact(jnp.stack([starts_times[0], win]))
+        start_plan = jax.tree_util.tree_map(lambda x: x[0], both)
+        plan = jax.tree_util.tree_map(lambda x: x[1], both)
+    else:
+        plan = jax.tree_util.tree_map(lambda x: x[0], exact(win[None]))
     start_fuel = jnp.where(start_plan.feasible, start_plan.total_dv, jnp.inf)
     improved = found & plan.feasible & (plan.total_dv < start_fuel)
     keep_start = ~improved & start_plan.feasible
@@ -372,7 +382,7 @@ def _newton_core(scn, table, starts_times, N, cfg_static, cfg_traced, fov_sample
     )  # fmt: skip
 
 
-@functools.partial(jax.jit, static_argnums=(3, 4, 6))
+@functools.partial(jit, static_argnums=(3, 4, 6))
 def _newton_jit(scn, beta, starts_times, N, cfg_static, cfg_traced, fov_samples, c_shift):
     table = plan_table(scn, beta, scn.duration)
     return _newton_core(scn, table, starts_times, N, cfg_static, cfg_traced, fov_samples, c_shift)

@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._interior import NewtonConfig, NewtonResult, _newton_core
+from ._jit import jit
 from ._numerics import fcumsum
 from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, plan_table, raise_for, scenario_beta
 from ._refine import RefineResult, _optimize_core, _refine_logmap_core
@@ -109,10 +110,12 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool) ->
     # One profile table serves every stage and candidate: all share beta and T.
     table = plan_table(scn, beta, scn.duration)
     fs = cfg.fov_samples
-    equal = evaluate_on_table(scn, equal_times(scn.duration, N), table, True, fs)[0]
     a_grid = jnp.asarray(cfg.a_values, scn.r0.dtype)
     n_grid = jnp.asarray(cfg.n_values, scn.r0.dtype)
-    grid = _grid_core(scn, table, a_grid, n_grid, N, cfg.enforce_bounds, cfg.chunk, fs)
+    # Equal spacing is one more candidate of the grid's vmapped evaluation (one compiled copy).
+    eq_times = equal_times(scn.duration, N)[None]
+    grid, extra = _grid_core(scn, table, a_grid, n_grid, N, cfg.enforce_bounds, cfg.chunk, fs, eq_times)
+    equal = jax.tree_util.tree_map(lambda x: x[0], extra)
     if cfg.refine_steps:
         refined = _refine_logmap_core(
             scn, table, grid.best_a, grid.best_n, N, cfg.enforce_bounds, cfg.refine_steps, cfg.refine_lr, fs
@@ -123,7 +126,7 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool) ->
     if optimize and N >= 3 and cfg.times_method == "newton":
         optimized = _newton_core(
             scn, table, _newton_starts(scn, grid, start, key, N, cfg), N, cfg.newton.static(),
-            cfg.newton.traced(scn.r0.dtype), fs,
+            cfg.newton.traced(scn.r0.dtype), fs, start_plan=start if fs == FOV_SAMPLES else None,
         )  # fmt: skip
     elif optimize and N >= 3 and cfg.optimize_steps:
         optimized = _optimize_core(
@@ -136,7 +139,9 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool) ->
     if fs != FOV_SAMPLES:
         # A lighter search still reports exact numbers: every stage's plan is evaluated again
         # with the default field-of-view sampling, and the best is chosen from those.
-        cands = [evaluate_on_table(scn, p.times, table, True, FOV_SAMPLES)[0] for p in cands]
+        times = jnp.stack([p.times for p in cands])
+        again = jax.vmap(lambda t: evaluate_on_table(scn, t, table, True, FOV_SAMPLES, compact=True)[0])(times)
+        cands = [jax.tree_util.tree_map(lambda x, i=i: x[i], again) for i in range(len(cands))]
     fuels = jnp.stack([jnp.where(p.result == RESULTS.ok, p.total_dv, jnp.inf) for p in cands])
     k = jnp.argmin(fuels)
     best = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs)[k], *cands)
@@ -200,7 +205,7 @@ def _single_planner(N, cfg, optimize):
     # One scenario is one row of the same traceable core the batch planner vmaps; Newton's
     # method converges to the same KKT point whatever the vector layout, so plan() and a
     # batch row agree to the solver's tolerance without planning padding copies.
-    return jax.jit(lambda s, k: _plan_core(s, k, N, cfg, optimize))
+    return jit(lambda s, k: _plan_core(s, k, N, cfg, optimize))
 
 
 def plan(

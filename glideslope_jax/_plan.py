@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._fov import arc_fov_max, norm3
+from ._jit import jit
 from ._numerics import fsum
 from ._profile import ProfileTable, beta_residual, profile_table, reachable, sigma_at_times, solve_beta
 from ._results import RESULTS, GlideslopeError, code_from_flags
@@ -96,13 +97,15 @@ def impulses_on_table(scn: Scenario, times, table: ProfileTable):
     return pos, v_minus, v_plus, dv, singular
 
 
-def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov_samples):
+def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov_samples, compact=False):
     """Traceable core of :func:`evaluate`: the Plan and the sampled angles (N-1, fov_samples)
     [rad] that the smoothed constraints of the optimisers need. Never raises.
 
     ``table`` is the profile of the plan's duration (built once and shared by every candidate
-    of a grid or an optimiser run); ``check_root`` checks the table's beta against the plan's
-    last firing time.
+    of a grid or an optimiser run); ``check_root`` (static) checks the table's beta against
+    the plan's last firing time (:func:`root_checked`: candidates that share a duration
+    share the check). ``compact`` (static) runs the field-of-view search as loops: the same
+    numbers from a much smaller program, for evaluations that compile more than they run.
     """
     dtype = jnp.result_type(times, scn.r0)
     times = jnp.asarray(times, dtype)
@@ -120,7 +123,7 @@ def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov
     start, end, vp_arc = tuple(p[:-1] for p in pos), tuple(p[1:] for p in pos), tuple(v[:-1] for v in v_plus)
     dv_norm = norm3(dv)
     total = fsum(dv_norm)
-    fov_arc, theta = arc_fov_max(dyn, times[:-1], dts, start, vp_arc, end, scn.axis, fov_samples)
+    fov_arc, theta = arc_fov_max(dyn, times[:-1], dts, start, vp_arc, end, scn.axis, fov_samples, compact=compact)
     max_fov = jnp.max(fov_arc)
     min_gap = jnp.min(dts)
     largest = jnp.max(dv_norm)
@@ -129,13 +132,11 @@ def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov
     dv_ok = largest <= scn.max_dv
     # An overflowing input shows as a non-finite impulse: an input error, never zero fuel.
     invalid |= ~jnp.isfinite(total) | ~jnp.isfinite(max_fov)
-    tol = 1e-8 if dtype == jnp.float64 else 1e-4
-    not_conv = check_root & ~(beta_residual(table.beta, times[-1], rd0, rdT, rho_safe) <= tol)
     code = code_from_flags(
         invalid=invalid,
         unreachable=unreachable,
         singular=jnp.any(singular),
-        not_converged=not_conv,
+        not_converged=False,
         infeasible=~(fov_ok & gap_ok & dv_ok),
     )
     # feasible means a plan that can be flown: every constraint met and nothing else wrong.
@@ -146,7 +147,29 @@ def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov
         times, vec(pos), vec(v_minus), vec(v_plus), vec(dv), dv_norm, total, jnp.degrees(fov_arc),
         jnp.degrees(max_fov), min_gap, largest, fov_ok, gap_ok, dv_ok, feasible, table.beta, b, code,
     )  # fmt: skip
+    if check_root:
+        plan = root_checked(plan, scn, table)
     return plan, theta
+
+
+def root_converged(scn: Scenario, table: ProfileTable, T):
+    """() bool: the table's beta gives transfer time T (relative residual 1e-8 in float64,
+    1e-4 in float32). One check serves every plan of that duration."""
+    _, rho_T, rd0, rdT = line(scn)
+    rho_safe = jnp.where(rho_T > 0, rho_T, 1.0)
+    tol = 1e-8 if table.beta.dtype == jnp.float64 else 1e-4
+    return beta_residual(table.beta, T, rd0, rdT, rho_safe) <= tol
+
+
+def root_checked(plan: Plan, scn: Scenario, table: ProfileTable, converged=None) -> Plan:
+    """The plan with its status ``not_converged`` where the table's beta is not the root for
+    its last firing time (``converged``: that check, if already made). A cause nearer the
+    input (invalid, unreachable, singular) keeps its code."""
+    if converged is None:
+        converged = root_converged(scn, table, plan.times[-1])
+    soft = (plan.result == RESULTS.ok) | (plan.result == RESULTS.infeasible_constraints)
+    code = jnp.where(soft & ~converged, RESULTS.not_converged, plan.result).astype(jnp.int32)
+    return plan._replace(result=code, feasible=code == RESULTS.ok)
 
 
 def plan_table(scn: Scenario, beta, T):
@@ -165,7 +188,7 @@ def _evaluate(scn: Scenario, times, beta, check_root, fov_samples):
     return evaluate_on_table(scn, times, plan_table(scn, beta, times[-1]), check_root, fov_samples)[0]
 
 
-_evaluate_jit = jax.jit(_evaluate, static_argnums=(3, 4))
+_evaluate_jit = jit(_evaluate, static_argnums=(3, 4))
 
 
 def scenario_beta(scn: Scenario, T=None):

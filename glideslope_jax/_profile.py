@@ -15,6 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from ._jit import jit
+
 # Composite Gauss-Legendre on [0, 1], without adaptivity (which would not vmap). The
 # integrand 1/rhodot is smooth but can be sharp in two places: for a long approach it peaks
 # where rhodot nearly touches zero, and near sigma = 1 it changes by the ratio of the rates
@@ -233,7 +235,7 @@ def solve_beta(T, rhodot_0, rhodot_T, rho_T, *, max_iter=100):
     return _solve_beta_jit(T, rhodot_0, rhodot_T, rho_T, max_iter)
 
 
-@functools.partial(jax.jit, static_argnums=(4,))
+@functools.partial(jit, static_argnums=(4,))
 def _solve_beta_jit(T, rhodot_0, rhodot_T, rho_T, max_iter):
     root = _beta_root
     for _ in range(T.ndim):

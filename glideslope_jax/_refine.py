@@ -18,6 +18,7 @@ import numpy as np
 import optax
 from jax import lax
 
+from ._jit import jit
 from ._numerics import fcumsum, fsum, project_simplex
 from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, plan_table, raise_for, scenario_beta
 from ._results import RESULTS
@@ -205,7 +206,7 @@ def _result(plan, start_plan, params, improved, conv, it, pen, fh, ph, finite, b
     return RefineResult(plan, start_plan, params, improved, conv, it, pen, fh, ph, finite, code.astype(jnp.int32))
 
 
-@functools.partial(jax.jit, static_argnums=(4, 5, 6, 8))
+@functools.partial(jit, static_argnums=(4, 5, 6, 8))
 def _refine_logmap_jit(scn, beta, a0, n0, N, enforce_bounds, steps, lr, fov_samples):
     table = plan_table(scn, beta, scn.duration)
     return _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, steps, lr, fov_samples)
@@ -335,7 +336,7 @@ def _optimize_core(scn, table0, times0, key, N, starts, steps, lr, spread, t_bou
     return _result(plan, start_plan, params, improved, conv[k], it[k], pen[k], fh[k], ph[k], jnp.all(finite), best_f[k])
 
 
-@functools.partial(jax.jit, static_argnums=(4, 5, 6, 9, 11))
+@functools.partial(jit, static_argnums=(4, 5, 6, 9, 11))
 def _optimize_jit(scn, beta0, times0, key, N, starts, steps, lr, spread, t_bounds, time_weight, fs):
     table = plan_table(scn, beta0, scn.duration)
     return _optimize_core(scn, table, times0, key, N, starts, steps, lr, spread, t_bounds, time_weight, fs)

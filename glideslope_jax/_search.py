@@ -11,7 +11,17 @@ import numpy as np
 from jax import lax
 from jax.sharding import PartitionSpec
 
-from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, plan_table, raise_for, scenario_beta
+from ._jit import jit
+from ._plan import (
+    FOV_SAMPLES,
+    Plan,
+    evaluate_on_table,
+    plan_table,
+    raise_for,
+    root_checked,
+    root_converged,
+    scenario_beta,
+)  # fmt: skip
 from ._results import RESULTS
 from ._scenario import Scenario, input_flags, line
 from ._sharding import ROW_GROUP, device_mesh, padded_size
@@ -49,49 +59,69 @@ class GridResult(NamedTuple):
     plan: Plan
 
 
-def _grid_candidates(scn, table, flat_a, flat_n, N, chunk, fov_samples):
-    """Fuel and feasibility of log-mapping candidates (C,) on one shared profile table."""
-    T = scn.duration
+def _candidate_plans(scn, table, times, chunk, fov_samples):
+    """Exactly evaluated Plans (C,) of candidate firing times (C, N) [s] on one shared profile
+    table. The beta root is not checked here: every candidate of a grid ends at the
+    scenario's duration, so one check (:func:`root_converged`) serves them all."""
 
-    def one(an):
-        a, n = an
-        p, _ = evaluate_on_table(scn, logmap_times(T, N, a, n), table, False, fov_samples)
-        ok_code = (p.result == RESULTS.ok) | (p.result == RESULTS.infeasible_constraints)
-        return jnp.where(ok_code & jnp.isfinite(p.total_dv), p.total_dv, jnp.inf), p.feasible
+    def one(t):
+        return evaluate_on_table(scn, t, table, False, fov_samples)[0]
 
     # lax.map with batch_size evaluates vmapped chunks in sequence, so memory is bounded by
     # the chunk whatever the grid's size; chunks of ROW_GROUP multiples keep rows bit-stable.
-    size = flat_a.shape[0]
+    size = times.shape[0]
     batch = max(ROW_GROUP, chunk // ROW_GROUP * ROW_GROUP)
     if size <= batch:
-        return jax.vmap(one)((flat_a, flat_n))
-    return lax.map(one, (flat_a, flat_n), batch_size=batch)
+        return jax.vmap(one)(times)
+    return lax.map(one, times, batch_size=batch)
 
 
-def _grid_select(scn, table, a_grid, n_grid, fuel, feas, N, enforce_bounds, fov_samples):
-    """The best candidate of a grid and its exactly evaluated plan (check_root on)."""
+def _grid_times(T, N, a_grid, n_grid):
+    """(A * B, N) log-mapping firing times of every (a, n) of a grid, a major [s]."""
+    aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
+    return jax.vmap(lambda a, n: logmap_times(T, N, a, n))(aa.ravel(), nn.ravel())
+
+
+def _grid_select(scn, table, a_grid, n_grid, plans, N, enforce_bounds, converged):
+    """The best candidate of a grid, from its candidates' Plans (C,); ``converged`` is the
+    beta root's check for the scenario's duration."""
     _, _, rd0, rdT = line(scn)
     aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
     flat_a, flat_n = aa.ravel(), nn.ravel()
+    ok_code = (plans.result == RESULTS.ok) | (plans.result == RESULTS.infeasible_constraints)
+    fuel = jnp.where(ok_code & jnp.isfinite(plans.total_dv), plans.total_dv, jnp.inf)
     bound_ok = logmap_valid(flat_a, flat_n, N, rdT < rd0)
+    feas = plans.feasible & converged
     if enforce_bounds:
         feas = feas & bound_ok
     score = jnp.where(feas, fuel, jnp.inf)
     k = jnp.argmin(score)
-    best_a, best_n = flat_a[k], flat_n[k]
-    plan, _ = evaluate_on_table(scn, logmap_times(scn.duration, N, best_a, best_n), table, True, fov_samples)
+    plan = root_checked(jax.tree_util.tree_map(lambda x: x[k], plans), scn, table, converged)
     shape = aa.shape
     return GridResult(
         a_grid, n_grid, fuel.reshape(shape), feas.reshape(shape), bound_ok.reshape(shape),
-        best_a, best_n, score[k], jnp.isfinite(score[k]), plan,
+        flat_a[k], flat_n[k], score[k], jnp.isfinite(score[k]), plan,
     )  # fmt: skip
 
 
-def _grid_core(scn, table, a_grid, n_grid, N, enforce_bounds, chunk, fov_samples):
-    """Traceable grid search for one scenario (vmappable over scenarios)."""
-    aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
-    fuel, feas = _grid_candidates(scn, table, aa.ravel(), nn.ravel(), N, chunk, fov_samples)
-    return _grid_select(scn, table, a_grid, n_grid, fuel, feas, N, enforce_bounds, fov_samples)
+def _grid_core(scn, table, a_grid, n_grid, N, enforce_bounds, chunk, fov_samples, extra_times=None):
+    """Traceable grid search for one scenario (vmappable over scenarios).
+
+    ``extra_times`` (E, N) [s], optional: more firing times of the same duration, evaluated in
+    the same vmapped call (one compiled copy of the evaluation); their Plans (E,) are
+    returned beside the GridResult.
+    """
+    times = _grid_times(scn.duration, N, a_grid, n_grid)
+    E = 0 if extra_times is None else extra_times.shape[0]
+    if E:
+        times = jnp.concatenate([extra_times.astype(times.dtype), times])
+    plans = _candidate_plans(scn, table, times, chunk, fov_samples)
+    converged = root_converged(scn, table, scn.duration)
+    rows = lambda lo, hi: jax.tree_util.tree_map(lambda x: x[lo:hi], plans)  # noqa: E731
+    grid = _grid_select(scn, table, a_grid, n_grid, rows(E, None), N, enforce_bounds, converged)
+    if extra_times is None:
+        return grid
+    return grid, jax.vmap(lambda p: root_checked(p, scn, table, converged))(rows(0, E))
 
 
 @functools.cache
@@ -99,8 +129,8 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
     """jit program of one scenario's grid with the candidate axis split over ``mesh``.
 
     Each device evaluates its share of the candidates (shard_map); the selection of the best
-    runs on the gathered (C,) fuel and feasibility. Candidates are padded with copies of the
-    last one to a multiple of ROW_GROUP per device.
+    runs on the gathered Plans. Candidates are padded with copies of the last one to a
+    multiple of ROW_GROUP per device.
     """
     ndev = mesh.devices.size
     spec = PartitionSpec("batch")
@@ -109,22 +139,21 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
         # The beta root in the same program: one dispatch for the whole search.
         beta = scenario_beta(scn)
         table = plan_table(scn, jnp.where(jnp.isfinite(beta), beta, 0.0), scn.duration)
-        aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
-        flat_a, flat_n = aa.ravel(), nn.ravel()
-        C = flat_a.shape[0]
+        times = _grid_times(scn.duration, N, a_grid, n_grid)
+        C = times.shape[0]
         pad = padded_size(C, ndev) - C
-        fa = jnp.concatenate([flat_a, jnp.full(pad, flat_a[-1])])
-        fn = jnp.concatenate([flat_n, jnp.full(pad, flat_n[-1])])
+        times = jnp.concatenate([times, jnp.broadcast_to(times[-1:], (pad, N))])
         cands = jax.shard_map(
-            lambda s, tab, x, y: _grid_candidates(s, tab, x, y, N, chunk, fov_samples),
+            lambda s, tab, t: _candidate_plans(s, tab, t, chunk, fov_samples),
             mesh=mesh,
-            in_specs=(PartitionSpec(), PartitionSpec(), spec, spec),
-            out_specs=(spec, spec),
+            in_specs=(PartitionSpec(), PartitionSpec(), spec),
+            out_specs=spec,
         )
-        fuel, feas = cands(scn, table, fa, fn)
-        return _grid_select(scn, table, a_grid, n_grid, fuel[:C], feas[:C], N, enforce_bounds, fov_samples)
+        plans = jax.tree_util.tree_map(lambda x: x[:C], cands(scn, table, times))
+        converged = root_converged(scn, table, scn.duration)
+        return _grid_select(scn, table, a_grid, n_grid, plans, N, enforce_bounds, converged)
 
-    return jax.jit(run)
+    return jit(run)
 
 
 def grid_search(
@@ -175,7 +204,7 @@ def grid_search(
     return res
 
 
-_input_flags_jit = jax.jit(input_flags)
+_input_flags_jit = jit(input_flags)
 
 
 def _check_search_inputs(scn, N, a_grid, n_grid):

@@ -1,0 +1,40 @@
+"""One set of XLA settings for every program the library compiles."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+from jax._src import core as _core
+
+COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+"""XLA options of every jitted program of the library, set per program (nothing global is
+changed). XLA's newer CPU fusion emitters compile the planning programs about a quarter
+slower and run the vectorised field-of-view search about half as fast as the classic
+emitters, which give the same numbers (``benchmarks/bench_compile.py``). Other backends
+ignore CPU options."""
+
+
+class _Jitted:
+    # jax.jit accepts compiler options only on an outermost program: called inside another
+    # trace, the plain jit runs (the outer program's options then apply).
+    def __init__(self, fun, kwargs):
+        self._outer = jax.jit(fun, compiler_options=COMPILER_OPTIONS, **kwargs)
+        self._inner = jax.jit(fun, **kwargs)
+        functools.update_wrapper(self, fun)
+
+    def __call__(self, *args, **kwargs):
+        return (self._outer if _core.trace_state_clean() else self._inner)(*args, **kwargs)
+
+    def lower(self, *args, **kwargs):
+        return self._outer.lower(*args, **kwargs)
+
+    def trace(self, *args, **kwargs):
+        return self._outer.trace(*args, **kwargs)
+
+
+def jit(fun=None, **kwargs):
+    """``jax.jit`` with :data:`COMPILER_OPTIONS`; usable as ``functools.partial(jit, ...)``."""
+    if fun is None:
+        return functools.partial(jit, **kwargs)
+    return _Jitted(fun, kwargs)
