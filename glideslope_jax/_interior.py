@@ -28,7 +28,7 @@ from jax import lax
 
 from ._fov import arc_fov_humps, norm3, point_angle
 from ._jit import jit
-from ._numerics import fsum
+from ._numerics import fsum, psum
 from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, impulses_on_table, plan_table, raise_for, scenario_beta
 from ._profile import ProfileTable
 from ._results import RESULTS
@@ -221,7 +221,7 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol):
     def derivs(x, lam):
         def lagrangian(y):
             f, c = fc(y)
-            return f - fsum(lam * c), (f, c)
+            return f - psum(lam * c), (f, c)
 
         def outs(y):
             g, (f, c) = jax.grad(lagrangian, has_aux=True)(y)
@@ -231,20 +231,20 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol):
         (_, f, c), (H, df, Jt) = jax.tree_util.tree_map(lambda p: p[0], prim), tang
         return f, c, df, Jt.T, 0.5 * (H + H.T)
 
-    def errors(df, J, lam, c, mu, scale):
+    def errors(df, J, lam, c, scale):
+        """The KKT residual and the barrier problem's error as a function of mu."""
         stat = jnp.max(jnp.abs(df - J.T @ lam)) / scale
-        s_d = jnp.maximum(1.0, fsum(jnp.abs(lam)) / (100.0 * m * scale))
-        return jnp.maximum(stat / s_d, jnp.max(jnp.abs(lam * c - mu)) / scale), jnp.maximum(
-            stat, jnp.max(lam * c) / scale
-        )
+        s_d = jnp.maximum(1.0, psum(jnp.abs(lam)) / (100.0 * m * scale))
+        kkt = jnp.maximum(stat, jnp.max(lam * c) / scale)
+        return kkt, lambda mu: jnp.maximum(stat / s_d, jnp.max(jnp.abs(lam * c - mu)) / scale)
 
     def merit(f, c, mu):
         ok = jnp.all(c > 0) & jnp.isfinite(f) & jnp.all(jnp.isfinite(c))
-        return jnp.where(ok, f - mu * fsum(jnp.log(jnp.where(c > 0, c, 1.0))), jnp.inf)
+        return jnp.where(ok, f - mu * psum(jnp.log(jnp.where(c > 0, c, 1.0))), jnp.inf)
 
     def violation(c):
         # Phase 1's merit: squared shortfall below a small margin inside each constraint.
-        return jnp.where(jnp.all(jnp.isfinite(c)), 0.5 * fsum(jnp.minimum(c - margin, 0.0) ** 2), jnp.inf)
+        return jnp.where(jnp.all(jnp.isfinite(c)), 0.5 * psum(jnp.minimum(c - margin, 0.0) ** 2), jnp.inf)
 
     def body(s: _State):
         f, c, df, J, H = derivs(s.x, s.lam)
@@ -256,11 +256,12 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol):
         mu = jnp.where(first, mu0 * scale, s.mu)
         lam = jnp.where(first, mu / jnp.where(c > 0, c, 1.0), s.lam)
         mu_min = 0.1 * tol * scale
-        e_mu, kkt = errors(df, J, lam, c, mu, scale)
+        kkt, e_of = errors(df, J, lam, c, scale)
+        e_mu = e_of(mu)
         for _ in range(3):
             shrink = (e_mu <= 10 * mu / scale) & (mu > mu_min)
             mu = jnp.where(shrink, jnp.maximum(mu_min, jnp.minimum(0.2 * mu, mu**1.5 / jnp.sqrt(scale))), mu)
-            e_mu = jnp.where(shrink, errors(df, J, lam, c, mu, scale)[0], e_mu)
+            e_mu = jnp.where(shrink, e_of(mu), e_mu)
         conv = (kkt <= tol) & (mu <= mu_min) & feasible
         # The current point, judged with its own derivatives (a converged one wins ties).
         better = feasible & ((f < s.best_f) | (conv & (f <= s.best_f + tol * scale)))

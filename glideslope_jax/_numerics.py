@@ -24,6 +24,17 @@ def fsum(x, axis=-1):
     return acc
 
 
+def psum(x):
+    """Sum over the last (static) axis by pairs, in one fixed order: a program about a
+    third the size of :func:`fsum`'s for long axes (the solver's constraint sums)."""
+    while x.shape[-1] > 1:
+        n = x.shape[-1]
+        half = n // 2
+        head = x[..., :half] + x[..., half : 2 * half]
+        x = jnp.concatenate([head, x[..., 2 * half :]], axis=-1) if n % 2 else head
+    return x[..., 0]
+
+
 @functools.partial(jax.custom_jvp, nondiff_argnums=(1, 2))
 def fbroadcast(x, size, axis):
     """Insert a new axis of ``size`` at ``axis``, with a fixed-order transpose.

@@ -114,7 +114,8 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool) ->
     n_grid = jnp.asarray(cfg.n_values, scn.r0.dtype)
     # Equal spacing is one more candidate of the grid's vmapped evaluation (one compiled copy).
     eq_times = equal_times(scn.duration, N)[None]
-    grid, extra = _grid_core(scn, table, a_grid, n_grid, N, cfg.enforce_bounds, cfg.chunk, fs, eq_times)
+    # A planner's grid is small (its job is the Newton stage's starts): compact evaluation.
+    grid, extra = _grid_core(scn, table, a_grid, n_grid, N, cfg.enforce_bounds, cfg.chunk, fs, eq_times, compact=True)
     equal = jax.tree_util.tree_map(lambda x: x[0], extra)
     if cfg.refine_steps:
         refined = _refine_logmap_core(

@@ -59,13 +59,13 @@ class GridResult(NamedTuple):
     plan: Plan
 
 
-def _candidate_plans(scn, table, times, chunk, fov_samples):
+def _candidate_plans(scn, table, times, chunk, fov_samples, compact=False):
     """Exactly evaluated Plans (C,) of candidate firing times (C, N) [s] on one shared profile
     table. The beta root is not checked here: every candidate of a grid ends at the
     scenario's duration, so one check (:func:`root_converged`) serves them all."""
 
     def one(t):
-        return evaluate_on_table(scn, t, table, False, fov_samples)[0]
+        return evaluate_on_table(scn, t, table, False, fov_samples, compact)[0]
 
     # lax.map with batch_size evaluates vmapped chunks in sequence, so memory is bounded by
     # the chunk whatever the grid's size; chunks of ROW_GROUP multiples keep rows bit-stable.
@@ -104,18 +104,19 @@ def _grid_select(scn, table, a_grid, n_grid, plans, N, enforce_bounds, converged
     )  # fmt: skip
 
 
-def _grid_core(scn, table, a_grid, n_grid, N, enforce_bounds, chunk, fov_samples, extra_times=None):
+def _grid_core(scn, table, a_grid, n_grid, N, enforce_bounds, chunk, fov_samples, extra_times=None, compact=False):
     """Traceable grid search for one scenario (vmappable over scenarios).
 
     ``extra_times`` (E, N) [s], optional: more firing times of the same duration, evaluated in
     the same vmapped call (one compiled copy of the evaluation); their Plans (E,) are
-    returned beside the GridResult.
+    returned beside the GridResult. ``compact``: the field-of-view search as loops (the same
+    numbers, a much smaller program; for small grids that compile more than they run).
     """
     times = _grid_times(scn.duration, N, a_grid, n_grid)
     E = 0 if extra_times is None else extra_times.shape[0]
     if E:
         times = jnp.concatenate([extra_times.astype(times.dtype), times])
-    plans = _candidate_plans(scn, table, times, chunk, fov_samples)
+    plans = _candidate_plans(scn, table, times, chunk, fov_samples, compact)
     converged = root_converged(scn, table, scn.duration)
     rows = lambda lo, hi: jax.tree_util.tree_map(lambda x: x[lo:hi], plans)  # noqa: E731
     grid = _grid_select(scn, table, a_grid, n_grid, rows(E, None), N, enforce_bounds, converged)
