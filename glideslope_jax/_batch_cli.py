@@ -15,6 +15,8 @@ VEC_KEYS = ("r0", "v0", "rT", "vT")
 MAX_TRADE_DURATIONS = 1000
 """Most durations (and N values) ``glideslope trade`` sweeps."""
 AXES = ("x", "y", "z")
+CSV_CONSTRAINTS = ("fov_deg", "fov_margin_deg", "min_gap", "max_dv", "axis_angle_deg")
+"""The constraint columns of a batch CSV file."""
 
 
 _BATCH_DESCRIPTION = """\
@@ -26,11 +28,14 @@ or changes another row. Counts per status and fuel quantiles go to stderr at the
 
 Input: .jsonl, one scenario object per line as for "glideslope plan" plus an "id"; or
 .csv with columns id, r0_x, r0_y, r0_z, v0_x, ..., vT_z (m, m/s), duration (s), altitude
-(m), mean_motion (rad/s), impulses, fov_deg (deg), min_gap (s), max_dv (m/s),
-axis_angle_deg and firing (a word or a JSON object); leave optional cells empty.
+(m), mean_motion (rad/s), impulses, fov_deg (deg), fov_margin_deg (deg), min_gap (s),
+max_dv (m/s), axis_angle_deg and firing (a word or a JSON object); leave optional cells
+empty. A row with fov_margin_deg is planned inside the cone of half-angle fov_deg / 2 -
+fov_margin_deg and checked against the real one.
 Output: CSV if --out ends in .csv, else JSON lines: the plan (times [s], impulses [m/s],
-total_dv [m/s], max_fov_deg [deg]), each stage's total dv, the grid's (a, n) and the
-optimiser's iterations and KKT residual."""
+total_dv [m/s], max_fov_deg [deg], fov_margin_deg = the real half-angle less max_fov_deg
+[deg]), each stage's total dv, the grid's (a, n) and the optimiser's iterations and KKT
+residual. Before each group of rows with one N it says on stderr which group it plans."""
 
 _BATCH_EPILOG = """\
 examples:
@@ -71,7 +76,8 @@ point planned with every stage (grid, refinement, Newton optimisation of the tim
              the scenario's own N; the fuel-time Pareto front is marked
   against N  each N of --impulses, at the scenario's own duration
 The table goes to stdout; trade_T.png, trade_N.png and trade.json go to --out. The
-scenario file is the one "glideslope plan" reads (its firing key is not used)."""
+scenario file is the one "glideslope plan" reads (its firing key is not used; a
+constraints.fov_margin_deg plans every point inside the tightened cone)."""
 
 _TRADE_EPILOG = """\
 example:
@@ -225,7 +231,7 @@ def _row_from_csv(r):
             d[k] = _num(r[k])
     if r.get("impulses") not in (None, ""):
         d["impulses"] = _int("impulses", r["impulses"])
-    cons = {k: _num(r[k]) for k in ("fov_deg", "min_gap", "max_dv", "axis_angle_deg") if r.get(k) not in (None, "")}
+    cons = {k: _num(r[k]) for k in CSV_CONSTRAINTS if r.get(k) not in (None, "")}
     if cons:
         d["constraints"] = cons
     if r.get("firing"):
@@ -242,7 +248,7 @@ def _row_from_csv(r):
 # -------------------------------------------------------------------------------------- batch
 
 
-def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=None):
+def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=None, log=None):
     """Plan scenario dicts; returns one result dict per row, in order, each with id and status.
 
     Rows are grouped by (N, kind): search/optimize rows go through :func:`plan_batch`, rows
@@ -250,10 +256,16 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
     fails the input checks (as ``glideslope plan`` would reject it) never reaches the solver:
     it gets status ``invalid_input`` (or ``unreachable_duration``), null numbers and the
     check's message in ``error``, so it cannot change any other row. Every row whose status
-    is not ok has null numbers and an ``error``.
+    is not ok has null numbers and an ``error``. A row with ``constraints.fov_margin_deg`` is
+    planned inside the tightened cone; its ``fov_ok`` and ``fov_margin_deg`` are judged
+    against the real one (:func:`glideslope_jax._io.plan_to_dict`).
+
+    ``log``: optional callable(message) told, before any group is planned, which N the
+    planner compiles for (when any row is planned, not only evaluated), and before each
+    group its N, size and place (the CLI prints these to stderr).
     """
     from ._batch import evaluate_batch, plan_batch, stack_scenarios
-    from ._io import _f, failed_row, firing_times, plan_to_dict, scenario_from_dict
+    from ._io import _f, failed_row, firing_times, parse_scenario, plan_to_dict
     from ._pipeline import STAGES, SolverConfig
     from ._plan import Plan
     from ._results import RESULTS
@@ -269,7 +281,8 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
                 raise ValueError(d.error)
             if isinstance(d, dict) and "firing" not in d:
                 d = {**d, "firing": method}
-            scn, N, (kind, payload) = scenario_from_dict(d)
+            parsed = parse_scenario(d)
+            scn, N, (kind, payload) = parsed.scenario, parsed.N, parsed.firing
             times = None if kind in ("search", "optimize") else firing_times(scn, N, kind, payload)
         except UnreachableDurationError as e:
             out[i] = {"id": rid, **failed_row(RESULTS.unreachable_duration.name, _line(e))}
@@ -278,19 +291,28 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
             out[i] = {"id": rid, **failed_row(RESULTS.invalid_input.name, _line(e))}
             continue
         key = (N, "plan:" + kind) if kind in ("search", "optimize") else (N, "eval")
-        groups.setdefault(key, []).append((i, rid, scn, times))
-    for (N, kind), items in groups.items():
-        scns = stack_scenarios([s for _, _, s, _ in items])
+        groups.setdefault(key, []).append((i, rid, scn, times, {"sensor": parsed.sensor,
+                                                                 "fov_margin_deg": parsed.fov_margin_deg}))  # fmt: skip
+    planned = [N for N, kind in groups if kind != "eval"]
+    if log is not None and planned:
+        from ._cli import compile_message
+
+        log(compile_message(planned))
+    for g, ((N, kind), items) in enumerate(groups.items(), 1):
+        if log is not None:
+            how = "explicit firing, evaluated" if kind == "eval" else kind[5:]
+            log(f"N={N}: {len(items)} row{'s' * (len(items) != 1)} ({how}; group {g} of {len(groups)})")
+        scns = stack_scenarios([s for _, _, s, _, _ in items])
         if kind == "eval":
-            plans = evaluate_batch(scns, np.stack([t for *_, t in items]), progress=progress)
-            for j, (i, rid, scn, _) in enumerate(items):
+            plans = evaluate_batch(scns, np.stack([t for _, _, _, t, _ in items]), progress=progress)
+            for j, (i, rid, scn, _, fov) in enumerate(items):
                 p = Plan(*(np.asarray(x)[j] for x in plans))
-                out[i] = {"id": rid, **plan_to_dict(p, scn), "method": "evaluate"}
+                out[i] = {"id": rid, **plan_to_dict(p, scn, **fov), "method": "evaluate"}
             continue
         b = plan_batch(scns, N, method=kind[5:], config=config, seed=seed, chunk=chunk, progress=progress)
-        for j, (i, rid, scn, _) in enumerate(items):
+        for j, (i, rid, scn, _, fov) in enumerate(items):
             p = Plan(*(np.asarray(x)[j] for x in b.best))
-            row = {"id": rid, **plan_to_dict(p, scn, status=int(b.status[j]))}
+            row = {"id": rid, **plan_to_dict(p, scn, status=int(b.status[j]), **fov)}
             ok = row["status"] == RESULTS.ok.name
             row["method"] = kind[5:]
             row["best_stage"] = STAGES[int(b.stage[j])] if ok else None
@@ -358,7 +380,7 @@ def cmd_batch(args):
 
     rows = read_rows(args.scenarios)
     t0 = time.perf_counter()
-    out = plan_rows(rows, args.method, args.chunk, args.seed, None)
+    out = plan_rows(rows, args.method, args.chunk, args.seed, None, log=_stderr)
     dt = time.perf_counter() - t0
     write_rows(args.out, out)
     status = np.array([RESULTS[r["status"]] for r in out])
@@ -367,6 +389,10 @@ def cmd_batch(args):
     print(f"  {len(out)} rows in {dt:.1f} s ({len(out) / max(dt, 1e-9):.1f} scenarios/s, compilation included); "
           f"wrote {args.out}", file=sys.stderr)  # fmt: skip
     return 0
+
+
+def _stderr(message):
+    print(message, file=sys.stderr, flush=True)
 
 
 # ------------------------------------------------------------------------------------- sample
@@ -462,6 +488,9 @@ def cmd_trade(args):
             raise ValueError(f"--impulses: each N must be from 2 to {MAX_IMPULSES}, got {bad[0]}")
     except ValueError as e:
         raise UsageError(str(e)) from None
+    from ._cli import compile_note
+
+    compile_note([N, *ns])
     res = trade_study(scn, N, n_durations=args.durations, impulses=ns)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

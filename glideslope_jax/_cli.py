@@ -33,7 +33,8 @@ def _host_devices():
 
 def _x64():
     """float64 for every command, and a persistent XLA cache so that the planners compile once
-    per machine rather than once per run (override with JAX_COMPILATION_CACHE_DIR)."""
+    per machine rather than once per run (override with JAX_COMPILATION_CACHE_DIR). Returns
+    the cache folder in use."""
     import os
 
     import jax
@@ -43,6 +44,29 @@ def _x64():
         cache = os.path.join(os.path.expanduser("~"), ".cache", "glideslope_jax", "xla")
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    return cache_dir()
+
+
+def cache_dir():
+    """The folder of XLA's persistent compilation cache as JAX uses it now (None if off)."""
+    import jax
+
+    return jax.config.jax_compilation_cache_dir or None
+
+
+def compile_message(Ns) -> str:
+    """The line that tells the user the next call compiles the planner for the impulse counts
+    ``Ns`` (an int or a list), and where the compiled program is cached."""
+    Ns = sorted({int(n) for n in ([Ns] if isinstance(Ns, int) else Ns)})
+    each = " each" if len(Ns) > 1 else ""
+    where = cache_dir()
+    cached = f"cached in {where} afterwards" if where else "not cached: no JAX_COMPILATION_CACHE_DIR"
+    return f"compiling the planner for N={', '.join(map(str, Ns))} (about 20-40 s{each} the first time; {cached})"
+
+
+def compile_note(Ns):
+    """Print :func:`compile_message` to stderr, before the first call of the planner."""
+    print(compile_message(Ns), file=sys.stderr, flush=True)
 
 
 class UsageError(Exception):
@@ -77,16 +101,23 @@ def _parse_json(data: bytes, where: str):
 # ------------------------------------------------------------------------------------------ plan
 
 
-def _plan_one(d, validate=True, seed=0):
-    """Plan one scenario dict; returns a JSON-ready dict. Raises ValueError on bad input."""
+def _plan_one(d, validate=True, seed=0, note=None):
+    """Plan one scenario dict; returns a JSON-ready dict. Raises ValueError on bad input.
+
+    ``note``: optional callable(N) called after the input checks and before the planner
+    (firing "search" or "optimize") is first called (the CLI's :func:`compile_note`). An
+    explicit firing is only evaluated: a few seconds to compile, and no note, so that an
+    input error it finds stays the only line on stderr."""
     import jax.numpy as jnp
 
-    from ._io import firing_times, plan_to_dict, scenario_from_dict
+    from ._io import firing_times, parse_scenario, plan_to_dict
     from ._pipeline import STAGES, plan
     from ._plan import describe_failure, evaluate
     from ._results import RESULTS
 
-    scn, N, (kind, payload) = scenario_from_dict(d, validate=validate)
+    parsed = parse_scenario(d, validate=validate)
+    scn, N, (kind, payload) = parsed.scenario, parsed.N, parsed.firing
+    fov = {"sensor": parsed.sensor, "fov_margin_deg": parsed.fov_margin_deg}
     out = {}
     if kind in ("equal", "logmap", "times"):
         times = firing_times(scn, N, kind, payload)
@@ -95,11 +126,13 @@ def _plan_one(d, validate=True, seed=0):
         if validate and code in (RESULTS.singular_arc, RESULTS.invalid_input, RESULTS.unreachable_duration):
             # Input the checks above let through but the plan cannot be flown: an input error.
             raise ValueError(describe_failure(p, scn, code))
-        out.update(plan_to_dict(p, scn))
+        out.update(plan_to_dict(p, scn, **fov))
         out["method"] = kind
         return out
+    if note is not None:
+        note(N)
     res = plan(scn, N, method=kind, seed=seed, throw=False)
-    out.update(plan_to_dict(res.best, scn, status=res.result))
+    out.update(plan_to_dict(res.best, scn, status=res.result, **fov))
     out["method"] = kind
     out["best_stage"] = STAGES[int(res.stage)]
     out["stages"] = {
@@ -153,14 +186,15 @@ def _opt_info(r):
 
 
 UNITS = {"times": "s", "positions": "m", "dv": "m/s", "dv_norm": "m/s", "total_dv": "m/s", "max_fov_deg": "deg",
-         "fov_arc_deg": "deg", "min_gap": "s", "largest_dv": "m/s", "beta": "1 (rho_T ln b)", "b": "1"}  # fmt: skip
+         "fov_arc_deg": "deg", "min_gap": "s", "largest_dv": "m/s", "beta": "1 (rho_T ln b)", "b": "1",
+         "fov_margin_deg": "deg", "fov_margin_planned_deg": "deg"}  # fmt: skip
 
 
 def cmd_plan(args):
     _x64()
     d = _load_json(args.scenario)
     try:
-        out = _plan_one(d, seed=args.seed)
+        out = _plan_one(d, seed=args.seed, note=compile_note)
     except ValueError as e:
         raise UsageError(str(e)) from None
     from ._io import dumps
@@ -284,9 +318,10 @@ examples:
   glideslope batch s.jsonl --out res.jsonl     plan each of them
   glideslope COMMAND --help                    what COMMAND does, its options, an example
 
-Every command runs in float64. reproduce, plan, batch and trade keep compiled programs in
-~/.cache/glideslope_jax/xla, so a second run skips compilation (JAX_COMPILATION_CACHE_DIR
-overrides the folder; rm -rf ~/.cache/glideslope_jax/xla clears it). On a CPU the tool
+Every command runs in float64. reproduce, plan, batch, trade and montecarlo keep compiled
+programs in ~/.cache/glideslope_jax/xla, so a second run skips most of the compilation
+(JAX_COMPILATION_CACHE_DIR overrides the folder; rm -rf ~/.cache/glideslope_jax/xla clears
+it); each says on stderr when it starts compiling. On a CPU the tool
 makes one XLA host device per core, at most 8 (GLIDESLOPE_HOST_DEVICES=1 turns this off;
 a device count already in XLA_FLAGS wins).
 Exit codes: 0 done, 2 bad input or argument (the message names the field).
@@ -313,9 +348,12 @@ SCENARIO_FORMAT = """\
 Scenario file (one JSON object): r0, v0, rT, vT (m, m/s; LVLH frame: x V-bar, z R-bar
 toward the Earth); altitude (m, default 400000) or mean_motion (rad/s); duration (s,
 default the b = 1 linear-profile time); impulses (N from 2 to 100, default 6);
-constraints {fov_deg (full cone angle, deg), min_gap (s), max_dv (m/s), axis_angle_deg};
+constraints {fov_deg (full cone angle, deg), fov_margin_deg (planning margin on the
+half-angle, deg, default 0), min_gap (s), max_dv (m/s), axis_angle_deg};
 firing: "equal" (default), "search", "optimize", {"logmap": {"a": .., "n": ..}} or
-{"times": [0, ..., T]} (s)."""
+{"times": [0, ..., T]} (s). With fov_margin_deg the planner plans inside the cone of
+half-angle fov_deg / 2 - fov_margin_deg; fov_ok and the reported fov_margin_deg (the real
+half-angle less the plan's largest FOV angle, deg) are judged against the real cone."""
 
 _PLAN_DESCRIPTION = f"""\
 Plan one scenario and print the result as JSON on stdout: status, firing times [s],

@@ -1,9 +1,14 @@
 """Scenario files (JSON objects) to Scenario objects and results to JSON-ready dicts.
 
 The keys are those of ``glideslope plan`` (README): r0, v0, rT, vT [m, m/s]; altitude [m] or
-mean_motion [rad/s]; duration [s]; impulses (N); constraints {fov_deg, min_gap, max_dv,
-axis_angle_deg}; firing: "equal" | "search" | "optimize" | {"logmap": {"a", "n"}} |
+mean_motion [rad/s]; duration [s]; impulses (N); constraints {fov_deg, fov_margin_deg, min_gap,
+max_dv, axis_angle_deg}; firing: "equal" | "search" | "optimize" | {"logmap": {"a", "n"}} |
 {"times": [...]}. Every error is a ValueError whose message starts with the field's name.
+
+``constraints.fov_margin_deg`` (deg of half-angle, default 0) is a planning margin on the
+field of view: the planner plans against the cone of half-angle fov_deg / 2 - margin
+(:attr:`ParsedScenario.scenario`), while every check of a flown or reported trajectory against
+the sensor uses the real cone (:attr:`ParsedScenario.sensor`).
 Limits (README, "Input limits and errors"): N and the number of explicit times at most
 :data:`MAX_IMPULSES`, checked before anything is allocated.
 """
@@ -12,7 +17,9 @@ from __future__ import annotations
 
 import json
 import math
+from typing import NamedTuple
 
+import jax.numpy as jnp
 import numpy as np
 
 from ._plan import Plan, describe_failure
@@ -22,7 +29,9 @@ from ._timing import MAX_IMPULSES
 
 SCENARIO_KEYS = {"id", "r0", "v0", "rT", "vT", "altitude", "mean_motion", "duration", "impulses", "constraints",
                  "firing"}  # fmt: skip
-CONSTRAINT_KEYS = {"fov_deg", "min_gap", "max_dv", "axis_angle_deg"}
+CONSTRAINT_KEYS = {"fov_deg", "fov_margin_deg", "min_gap", "max_dv", "axis_angle_deg"}
+_SCENARIO_CONSTRAINTS = ("fov_deg", "min_gap", "max_dv", "axis_angle_deg")
+"""The constraint keys that are :meth:`Scenario.create` arguments (the margin is applied here)."""
 FIRING_WORDS = ("equal", "search", "optimize")
 
 
@@ -83,13 +92,48 @@ def _vec(name, v):
     return [_number(f"{name}[{i}]", x) for i, x in enumerate(v)]
 
 
+class ParsedScenario(NamedTuple):
+    """A parsed scenario file (:func:`parse_scenario`).
+
+    Attributes:
+        scenario: the :class:`Scenario` the planner plans against: its cone is the real one
+            tightened by the margin, fov = fov_deg - 2 fov_margin_deg [rad].
+        N: number of impulses.
+        firing: (kind, payload) of :func:`parse_firing`.
+        sensor: the same scenario with the real cone, fov = fov_deg: the one every check of a
+            flown or reported trajectory against the sensor uses. ``scenario`` itself when
+            there is no margin.
+        fov_margin_deg: the planning margin on the half-angle [deg] (0 when not given).
+    """
+
+    scenario: Scenario
+    N: int
+    firing: tuple
+    sensor: Scenario
+    fov_margin_deg: float
+
+
 def scenario_from_dict(d, validate=True, extra_keys=()):
     """Parse a scenario object. Returns (Scenario, N, (firing kind, payload)).
 
-    With ``validate=False`` physical errors (unreachable T, r0 = rT, ...) do not raise: they
+    The Scenario is the one to plan against: with ``constraints.fov_margin_deg`` its cone is
+    tightened by the margin (:func:`parse_scenario` also gives the real cone). With
+    ``validate=False`` physical errors (unreachable T, r0 = rT, ...) do not raise: they
     come back as the row's status. Malformed structure (wrong types, unknown keys, N out of
     range) always raises. ``extra_keys``: further top-level keys a caller reads itself (the
     Monte Carlo command's ``errors``); any other unknown key is an error.
+    """
+    p = parse_scenario(d, validate=validate, extra_keys=extra_keys)
+    return p.scenario, p.N, p.firing
+
+
+def parse_scenario(d, validate=True, extra_keys=()) -> ParsedScenario:
+    """Parse a scenario object into a :class:`ParsedScenario`: the scenario to plan against,
+    N, the firing, the scenario with the sensor's real cone and the FOV margin [deg].
+
+    ``validate`` and ``extra_keys`` as for :func:`scenario_from_dict`. A bad
+    ``constraints.fov_margin_deg`` (not a number, not finite, negative, given without
+    ``fov_deg``, or not less than the half-angle fov_deg / 2) is an error naming it.
     """
     if not isinstance(d, dict):
         raise ValueError(f"scenario: must be a JSON object, got {type(d).__name__}")
@@ -110,9 +154,10 @@ def scenario_from_dict(d, validate=True, extra_keys=()):
     if unknown:
         raise ValueError(f"constraints.{sorted(unknown)[0]}: unknown key (known: {', '.join(sorted(CONSTRAINT_KEYS))})")
     kw = {}
-    for k in CONSTRAINT_KEYS:
+    for k in _SCENARIO_CONSTRAINTS:
         if cons.get(k) is not None:
             kw[k] = _number(f"constraints.{k}", cons[k]) if validate else _loose(cons[k])
+    margin = _fov_margin(cons, kw.get("fov_deg"), validate)
     N = d.get("impulses", 6)
     if isinstance(N, bool) or not isinstance(N, int) or not 2 <= N <= MAX_IMPULSES:
         raise ValueError(f"impulses: must be an integer from 2 to {MAX_IMPULSES}, got {brief(N)}")
@@ -132,8 +177,38 @@ def scenario_from_dict(d, validate=True, extra_keys=()):
     for k in ("altitude", "mean_motion"):
         if d.get(k) is not None:
             kw[k] = _number(k, d[k]) if validate else _loose(d[k])
-    scn = Scenario.create(vec["r0"], vec["v0"], vec["rT"], vec["vT"], duration, validate=validate, **kw)
-    return scn, N, (kind, payload)
+    sensor = Scenario.create(vec["r0"], vec["v0"], vec["rT"], vec["vT"], duration, validate=validate, **kw)
+    scn = sensor
+    if margin != 0:
+        # The planner's cone: the real half-angle less the margin (checked to stay > 0 above;
+        # with validate=False a bad margin is NaN, an invalid_input row).
+        fov = math.radians(kw.get("fov_deg", math.nan) - 2 * margin)
+        scn = sensor._replace(fov=jnp.asarray(fov, sensor.fov.dtype))
+    return ParsedScenario(scn, N, (kind, payload), sensor, margin)
+
+
+def _fov_margin(cons, fov_deg, validate):
+    """The planning margin [deg] of ``constraints.fov_margin_deg`` (0 when absent), checked
+    against the full cone angle ``fov_deg`` [deg] (None without a field-of-view constraint)."""
+    name = "constraints.fov_margin_deg"
+    v = cons.get("fov_margin_deg")
+    if v is None:
+        return 0.0
+    if not validate:
+        m = _loose(v)
+        ok = fov_deg is not None and m >= 0 and m < 0.5 * fov_deg
+        return m if ok else math.nan
+    m = _number(name, v)
+    if not m >= 0:
+        raise ValueError(f"{name}: must be >= 0 deg, got {m}")
+    if fov_deg is None:
+        raise ValueError(f"{name}: a margin on the field of view needs constraints.fov_deg")
+    if fov_deg > 0 and not m < 0.5 * fov_deg:
+        raise ValueError(
+            f"{name}: {m} deg leaves no cone to plan in: must be less than the half-angle fov_deg / 2 = "
+            f"{0.5 * fov_deg:g} deg"
+        )
+    return m
 
 
 def _loose(v):
@@ -189,24 +264,51 @@ PLAN_NUMBERS = ("times", "positions", "dv", "dv_norm", "total_dv", "max_fov_deg"
                 "largest_dv", "beta", "b")  # fmt: skip
 """The numeric fields of :func:`plan_to_dict`; null in a row whose status is not ``ok``."""
 PLAN_FLAGS = ("fov_ok", "gap_ok", "dv_ok")
+FOV_MARGIN_FIELDS = ("fov_margin_deg", "fov_margin_planned_deg")
+"""The field-of-view margins of :func:`plan_to_dict` [deg]: ``fov_margin_deg``, the real
+half-angle less the plan's largest FOV angle (null unless status ``ok``), and
+``fov_margin_planned_deg``, the margin the plan was planned with (``constraints.fov_margin_deg``,
+0 by default). Both null without a field-of-view constraint, so not in :data:`PLAN_NUMBERS`."""
 
 
 def failed_row(status: str, error: str) -> dict:
     """A result dict for input that never reached the solver: every number null, and why."""
     row = {"status": status, "feasible": False}
-    row.update({k: None for k in PLAN_NUMBERS + PLAN_FLAGS})
+    row.update({k: None for k in PLAN_NUMBERS + PLAN_FLAGS + FOV_MARGIN_FIELDS})
     row["error"] = error
     return row
 
 
-def plan_to_dict(p: Plan, scn: Scenario | None = None, status=None) -> dict:
+def half_angle_deg(scn: Scenario) -> float:
+    """A (single) scenario's field-of-view half-angle [deg]; inf without the constraint."""
+    return math.degrees(0.5 * float(scn.fov))
+
+
+def plan_to_dict(p: Plan, scn: Scenario | None = None, status=None, sensor: Scenario | None = None,
+                 fov_margin_deg: float = 0.0) -> dict:  # fmt: skip
     """A Plan as plain JSON-ready numbers (units in the key names' docs: s, m, m/s, deg).
 
     ``feasible`` is true only for status ``ok`` (``status``: a result code overriding the
     plan's own, as the planner reports it). A plan with any other status has its numbers
     null and an ``error`` saying why (``scn`` lets a singular arc be named); an ``ok`` plan
     whose numbers are not all finite is reported as ``invalid_input``.
+
+    ``scn`` is the scenario the plan was planned against, ``sensor`` the one with the real
+    cone and ``fov_margin_deg`` the planning margin between them
+    (:class:`ParsedScenario`; default: no margin). ``fov_ok`` and the reported
+    ``fov_margin_deg`` (see :data:`FOV_MARGIN_FIELDS`) are judged against the real cone.
     """
+    sensor = scn if sensor is None else sensor
+    out = _plan_dict(p, scn, status, sensor, fov_margin_deg)
+    real = half_angle_deg(sensor) if sensor is not None else math.inf
+    fov = math.isfinite(real)
+    ok = out["status"] == RESULTS.ok.name
+    out["fov_margin_deg"] = _f(real - float(p.max_fov_deg)) if fov and ok else None
+    out["fov_margin_planned_deg"] = float(fov_margin_deg) if fov else None
+    return out
+
+
+def _plan_dict(p, scn, status, sensor, margin):
     code = RESULTS(int(p.result if status is None else status))
     out = {
         "status": code.name,
@@ -220,7 +322,7 @@ def plan_to_dict(p: Plan, scn: Scenario | None = None, status=None) -> dict:
         "fov_arc_deg": [_f(x) for x in np.asarray(p.fov_arc_deg)],
         "min_gap": _f(p.min_gap),
         "largest_dv": _f(p.largest_dv),
-        "fov_ok": bool(p.fov_ok),
+        "fov_ok": bool(p.fov_ok) if not margin else float(p.max_fov_deg) <= half_angle_deg(sensor),
         "gap_ok": bool(p.gap_ok),
         "dv_ok": bool(p.dv_ok),
         "beta": _f(p.beta),
@@ -230,6 +332,9 @@ def plan_to_dict(p: Plan, scn: Scenario | None = None, status=None) -> dict:
         return failed_row(RESULTS.invalid_input.name, "invalid_input: the plan's numbers overflow (non-finite)")
     if code is not RESULTS.ok:
         error = describe_failure(p, scn, code)
+        if margin and code is RESULTS.infeasible_constraints:
+            error += (f" (planned with constraints.fov_margin_deg = {margin:g} deg: a FOV half-angle of "
+                      f"{half_angle_deg(scn):.6g} deg)")  # fmt: skip
         keep = {k: out[k] for k in PLAN_FLAGS} if code is RESULTS.infeasible_constraints else {}
         out = failed_row(code.name, error)
         out.update(keep)

@@ -6,10 +6,12 @@
 
 Scenario file (JSON): r0, v0, rT, vT (m, m/s, LVLH: x V-bar, z R-bar toward the Earth);
 altitude (m, default 400000) or mean_motion (rad/s); duration (s, default the b = 1 time);
-impulses (N, default 6); constraints {fov_deg, min_gap, max_dv, axis_angle_deg};
-firing: "equal" | {"logmap": {"a": .., "n": ..}} | {"times": [...]}; and optionally
-errors {nav_pos_sigma, nav_vel_sigma, burn_scale_sigma, burn_point_sigma_deg}, which the
-command-line options override (unset ones take :data:`DEFAULT_ERRORS`).
+impulses (N, default 6); constraints {fov_deg, fov_margin_deg, min_gap, max_dv,
+axis_angle_deg}; firing: "equal" | "search" | "optimize" | {"logmap": {"a": .., "n": ..}} |
+{"times": [...]}; and optionally errors {nav_pos_sigma, nav_vel_sigma, burn_scale_sigma,
+burn_point_sigma_deg}, which the command-line options override (unset ones take
+:data:`DEFAULT_ERRORS`). With fov_margin_deg the nominal is planned inside the tightened
+cone and the runs' P(leave FOV) is counted against the real one.
 
 Exit codes: 0 done, 2 bad input (the message names the field).
 """
@@ -23,10 +25,6 @@ import os
 import sys
 
 ERROR_KEYS = ("nav_pos_sigma", "nav_vel_sigma", "burn_scale_sigma", "burn_point_sigma_deg")
-_TOP_KEYS = {
-    "r0", "v0", "rT", "vT", "altitude", "mean_motion", "duration", "impulses", "constraints", "firing", "errors",
-}  # fmt: skip
-_CONSTRAINT_KEYS = ("fov_deg", "min_gap", "max_dv", "axis_angle_deg")
 
 
 class InputError(ValueError):
@@ -64,6 +62,8 @@ statistics to stdout and writes PNGs and summary.json to --out.
 Scenario file (JSON): as for "glideslope plan" (r0, v0, rT, vT in m, m/s; altitude or
 mean_motion; duration; impulses; constraints; firing, default "equal"), and optionally
 errors {{nav_pos_sigma, nav_vel_sigma, burn_scale_sigma, burn_point_sigma_deg}}.
+With constraints.fov_margin_deg the nominal is planned inside the cone of half-angle
+fov_deg / 2 - fov_margin_deg, and P(leave FOV) is counted against the real cone.
 Each error level is the command-line option if given, else the file's errors entry,
 else the default: {e.nav_pos_sigma:g} m and {e.nav_vel_sigma:g} m/s navigation per axis, \
 {100 * e.burn_scale_sigma:g} % burn scale, {e.burn_point_sigma_deg:g} deg
@@ -110,11 +110,20 @@ burn pointing (all 1-sigma, Gaussian). Exit codes: 0 done, 2 bad input.""",
     return p
 
 
-def load_scenario(path):
+def load_scenario(path, note=None):
     """Read a scenario file: returns (data dict, Scenario, (N,) firing times array).
 
-    Raises InputError naming the field.
+    The Scenario has the sensor's real cone; the times are planned inside the cone tightened
+    by ``constraints.fov_margin_deg``. ``note`` as for :func:`scenario_from_dict`. Raises
+    InputError naming the field.
     """
+    data = read_scenario_file(path)
+    scn, times = scenario_from_dict(data, note=note)
+    return data, scn, times
+
+
+def read_scenario_file(path):
+    """The JSON object of a scenario file; raises InputError naming the file's problem."""
     try:
         with open(path, "rb") as f:
             raw = f.read()
@@ -136,26 +145,46 @@ def load_scenario(path):
         raise InputError(f"scenario: {path} is unreadable JSON: {e}") from None
     if not isinstance(data, dict):
         raise InputError("scenario: the file must hold a JSON object")
-    scn, times = scenario_from_dict(data)
-    return data, scn, times
+    return data
 
 
-def scenario_from_dict(data):
-    """(Scenario, (N,) times) from a parsed scenario object; raises InputError naming the field."""
+def scenario_from_dict(data, note=None):
+    """(Scenario, (N,) times) from a parsed scenario object; raises InputError naming the field.
+
+    The Scenario is the sensor's (the real cone, against which a flown trajectory is judged);
+    the nominal times are planned (firing "search" or "optimize") or evaluated inside the
+    cone tightened by ``constraints.fov_margin_deg``. ``note``: optional callable(N, kind),
+    called after the input checks and before the nominal is planned.
+    """
+    scn, times, _ = nominal_from_dict(data, note=note)
+    return scn, times
+
+
+def nominal_from_dict(data, note=None):
+    """:func:`scenario_from_dict` and the planning margin: (sensor Scenario, (N,) times,
+    ``constraints.fov_margin_deg`` [deg], 0 when not given)."""
     import jax.numpy as jnp
 
-    from ._io import firing_times
-    from ._io import scenario_from_dict as parse
+    from ._io import firing_times, parse_scenario
 
     try:
-        scn, N, (kind, payload) = parse(data, extra_keys=("errors",))
+        parsed = parse_scenario(data, extra_keys=("errors",))
+        scn, N, (kind, payload) = parsed.scenario, parsed.N, parsed.firing
         if kind in ("equal", "logmap", "times"):
-            return scn, jnp.asarray(firing_times(scn, N, kind, payload), scn.r0.dtype)
+            times = jnp.asarray(firing_times(scn, N, kind, payload), scn.r0.dtype)
+            if note is not None:
+                note(N, kind)
+            return parsed.sensor, times, parsed.fov_margin_deg
     except ValueError as e:
         raise InputError(str(e)) from None
     from ._pipeline import plan
 
-    return scn, plan(scn, N, method=kind).best.times
+    if note is not None:
+        note(N, kind)
+    try:
+        return parsed.sensor, plan(scn, N, method=kind).best.times, parsed.fov_margin_deg
+    except ValueError as e:  # GlideslopeError: no stage found a feasible plan
+        raise InputError(f"firing: the nominal cannot be planned: {e}") from None
 
 
 def errors_from(data, args):
@@ -191,12 +220,21 @@ def errors_from(data, args):
 
 def run(args) -> int:
     """Run the ``montecarlo`` subcommand from parsed args; returns the exit code."""
-    import jax
+    import time
 
-    jax.config.update("jax_enable_x64", True)
+    from ._cli import _x64, compile_note
+
+    _x64()
     from ._closedloop import DEFAULT_CHUNK, DEFAULT_FOV_SAMPLES, DEFAULT_STEPS_PER_ARC, monte_carlo, plot_monte_carlo
     from ._plan import evaluate
     from ._results import GlideslopeError
+
+    def note(N, kind):
+        if kind in ("search", "optimize"):
+            compile_note(N)
+            print(f"planning the nominal (firing {kind}, N={N}) ...", file=sys.stderr, flush=True)
+        else:
+            print(f"evaluating the nominal (firing {kind}, N={N}) ...", file=sys.stderr, flush=True)
 
     try:
         if args.runs < 1:
@@ -210,12 +248,15 @@ def run(args) -> int:
             raise InputError(f"--steps-per-arc: must be a positive multiple of --fov-samples = {samples}, got {steps}")
         if chunk < 1:
             raise InputError(f"--chunk-size: must be >= 1, got {chunk}")
-        data, scn, times = load_scenario(args.scenario)
-        errors = errors_from(data, args)
+        data = read_scenario_file(args.scenario)
+        errors = errors_from(data, args)  # checked before the nominal is planned
+        t0 = time.perf_counter()
+        scn, times, margin = nominal_from_dict(data, note=note)
         try:
             plan = evaluate(scn, times)
         except (GlideslopeError, ValueError) as e:
             raise InputError(f"firing: the nominal plan cannot be evaluated: {e}") from None
+        t_plan = time.perf_counter() - t0
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -230,7 +271,8 @@ def run(args) -> int:
         scn, plan, errors, args.seed, args.runs, truth=args.truth, steps_per_arc=steps, fov_samples=samples,
         chunk_size=chunk, keep_trajectories=max(args.plot_runs, 0), progress=progress,
     )  # fmt: skip
-    print(format_summary(res))
+    t_total = time.perf_counter() - t0
+    print(format_summary(res, planning_s=t_plan, total_s=t_total, fov_margin_planned_deg=margin))
     os.makedirs(args.out, exist_ok=True)
     paths = plot_monte_carlo(res, args.out, max_trajectories=max(args.plot_runs, 0))
     summary = res.summary()
@@ -239,6 +281,10 @@ def run(args) -> int:
     summary["steps_per_arc"] = steps
     summary["fov_samples"] = samples
     summary["plots"] = {k: os.path.basename(v) for k, v in paths.items()}
+    summary["planning_time_s"] = t_plan
+    summary["total_time_s"] = t_total
+    summary["fov_margin_planned_deg"] = margin
+    summary["nominal"]["fov_margin_deg"] = nominal_fov_margin(res)
     spath = os.path.join(args.out, "summary.json")
     from ._io import dumps
 
@@ -248,17 +294,36 @@ def run(args) -> int:
     return 0
 
 
-def format_summary(res) -> str:
-    """Human-readable statistics of a MonteCarloResult, with units."""
+def nominal_fov_margin(res) -> float:
+    """The nominal plan's FOV margin [deg]: the real half-angle less its largest FOV angle
+    (inf without a field-of-view constraint)."""
+    return res.half_fov_deg - float(res.nominal.max_fov_deg)
+
+
+def format_summary(res, planning_s=None, total_s=None, fov_margin_planned_deg=0.0) -> str:
+    """Human-readable statistics of a MonteCarloResult, with units.
+
+    ``planning_s``, ``total_s``: wall times [s] of the nominal's planning and of everything
+    (planning and Monte Carlo) when the caller measured them; ``fov_margin_planned_deg``:
+    the margin the nominal was planned with [deg].
+    """
     e, cl, ol, p = res.errors, res.closed_loop, res.open_loop, res.nominal
     v3 = lambda a, f: "[" + ", ".join(f.format(x) for x in a) + "]"  # noqa: E731
+    if planning_s is None:
+        wall = f"{res.wall_time_s:.2f} s wall (with compilation on a first call)"
+    else:
+        total = planning_s + res.wall_time_s if total_s is None else total_s
+        wall = (f"planning {planning_s:.2f} s, Monte Carlo {res.wall_time_s:.2f} s, total {total:.2f} s wall "
+                "(with compilation on a first call)")  # fmt: skip
+    margin = nominal_fov_margin(res)
+    planned = f", planned with a margin of {fov_margin_planned_deg:g} deg" if fov_margin_planned_deg else ""
     lines = [
-        f"Monte Carlo: {res.runs} runs, {res.truth} truth, "
-        f"{res.wall_time_s:.2f} s wall (with compilation on a first call)",
+        f"Monte Carlo: {res.runs} runs, {res.truth} truth, {wall}",
         f"errors (1-sigma): navigation {float(e.nav_pos_sigma):g} m, {float(e.nav_vel_sigma):g} m/s per axis; "
         f"burn scale {100 * float(e.burn_scale_sigma):g} %, pointing {float(e.burn_point_sigma_deg):g} deg",
         f"nominal plan: fuel {float(p.total_dv):.4f} m/s, largest FOV angle {float(p.max_fov_deg):.3f} deg "
         f"(limit {res.half_fov_deg:.3f} deg)",
+        f"nominal FOV margin [deg]: {margin:.3f} (the limit less the largest FOV angle{planned})",
         f"{'':36s}{'closed loop':>30s}{'open loop':>30s}",
     ]
     rows = [

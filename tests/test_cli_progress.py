@@ -1,0 +1,78 @@
+"""No silent minutes in the CLI (issue #15): before the first call that compiles, plan, batch,
+trade and montecarlo say so on stderr, naming N and the cache folder; batch announces each N
+group; montecarlo's wall time includes the nominal's planning."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import glideslope_jax as g
+from glideslope_jax import _batch
+from glideslope_jax._batch_cli import plan_rows
+from glideslope_jax._cli import main
+
+APPROACH = {"r0": [10000, 0, 0], "v0": [-10, 0, 0], "rT": [150, 0, 0], "vT": [-0.1, 0, 0],
+            "duration": 4581.91, "impulses": 6, "constraints": {"fov_deg": 40, "min_gap": 100, "max_dv": 15}}  # fmt: skip
+
+
+def test_plan_says_it_compiles(tmp_path):
+    src = tmp_path / "approach.json"
+    src.write_text(json.dumps({**APPROACH, "firing": "optimize"}))
+    r = subprocess.run([sys.executable, "-m", "glideslope_jax._cli", "plan", str(src)], capture_output=True,
+                       text=True, timeout=600, env=os.environ.copy())  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    cache = os.environ["JAX_COMPILATION_CACHE_DIR"]  # tests/conftest.py sets it
+    line = f"compiling the planner for N=6 (about 20-40 s the first time; cached in {cache} afterwards)"
+    assert line in r.stderr.splitlines()
+    out = json.loads(r.stdout)
+    assert out["status"] == "ok" and out["fov_margin_deg"] == pytest.approx(20 - out["max_fov_deg"])
+
+
+def _fake_plan_batch(scns, N, **kw):
+    """plan_batch stand-in that plans nothing (and compiles nothing): every row not_converged."""
+    B = scns.r0.shape[0]
+    nan = lambda *shape: np.full((B, *shape), np.nan)  # noqa: E731
+    no = np.zeros(B, bool)
+    code = np.full(B, int(g.RESULTS.not_converged), np.int32)
+    plans = g.Plan(nan(N), nan(N, 3), nan(N, 3), nan(N, 3), nan(N, 3), nan(N), nan(), nan(N - 1), nan(), nan(), nan(),
+                   no, no, no, no, nan(), nan(), code)  # fmt: skip
+    return g.BatchResult(code, plans, np.zeros(B, np.int32), nan(4), nan(2), nan(2), np.zeros(B, np.int32), nan(), nan(),
+                         no)  # fmt: skip
+
+
+def test_batch_announces_each_group(monkeypatch):
+    log = []
+
+    def planner(scns, N, **kw):
+        log.append(f"call {N}")
+        return _fake_plan_batch(scns, N, **kw)
+
+    monkeypatch.setattr(_batch, "plan_batch", planner)
+    rows = [{**APPROACH, "id": "a"}, {**APPROACH, "id": "b", "impulses": 4}, {**APPROACH, "id": "c"}]
+    out = plan_rows(rows, progress=False, log=log.append)
+    assert [r["id"] for r in out] == ["a", "b", "c"]
+    assert log[0].startswith("compiling the planner for N=4, 6 (about 20-40 s each the first time; cached in ")
+    assert log[1:] == ["N=6: 2 rows (optimize; group 1 of 2)", "call 6", "N=4: 1 row (optimize; group 2 of 2)",
+                       "call 4"]  # fmt: skip
+
+
+def test_montecarlo_reports_planning_and_total_time(tmp_path, capsys):
+    src = tmp_path / "s.json"
+    src.write_text(json.dumps({**APPROACH, "firing": "equal"}))
+    argv = ["montecarlo", str(src), "--runs", "4", "--truth", "cw", "--plot-runs", "0", "--out", str(tmp_path / "o")]
+    assert main(argv) == 0
+    cap = capsys.readouterr()
+    err = cap.err.splitlines()
+    assert "evaluating the nominal (firing equal, N=6) ..." in err
+    assert not any(line.startswith("compiling") for line in err)  # nothing to plan
+    m = re.search(r"planning ([\d.]+) s, Monte Carlo ([\d.]+) s, total ([\d.]+) s wall", cap.out)
+    assert m, cap.out
+    plan_s, mc_s, total_s = map(float, m.groups())
+    assert total_s >= plan_s + mc_s - 0.02
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["total_time_s"] >= s["planning_time_s"] + s["wall_time_s"] - 1e-9
