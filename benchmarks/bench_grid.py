@@ -6,8 +6,9 @@ in one process, with the CPU split into one XLA host device per core as the CLI 
 * ``jax grid``: ``glideslope_jax.grid_search``, what a user calls: the beta root, one profile
   table, every candidate (split over the devices) with its exact continuous field-of-view
   maximum, the feasibility mask, the argmin and the best plan;
-* ``jax vmap``: ``jax.jit(jax.vmap(evaluate_on_table))`` over the candidates' firing times on
-  one shared profile table (impulses, fuel, field of view, verdict);
+* ``jax vmap``: ``jax.jit(jax.vmap(evaluate_on_table), compiler_options=COMPILER_OPTIONS)``
+  (the library's XLA options, as its own programs) over the candidates' firing times on one
+  shared profile table (impulses, fuel, field of view, verdict);
 * ``numpy``: ``benchmarks/numpy_model.py``'s vectorised ``evaluate`` on the same times, at its
   own settings (64 RK4 steps and 32 field-of-view samples per arc, no refinement) and at the
   RK4 step count it needs for 1e-9 relative fuel.
@@ -109,7 +110,7 @@ def main(argv=None):
     sc = nm.paper_approach()
     beta_np = nm.scenario_beta(sc)
 
-    @jax.jit
+    @functools.partial(jax.jit, compiler_options=gs.COMPILER_OPTIONS)
     def vmapped(scn, beta, times):
         # What a grid needs of each candidate (and what the NumPy model returns): impulse sizes,
         # fuel, the field-of-view maximum and the constraint verdict.

@@ -38,6 +38,7 @@ from ._interior import NewtonConfig as NewtonConfig
 from ._interior import NewtonResult as NewtonResult
 from ._interior import newton_times as newton_times
 from ._interior import time_constraints as time_constraints
+from ._jit import COMPILER_OPTIONS as COMPILER_OPTIONS
 from ._pipeline import ADAM_CONFIG as ADAM_CONFIG
 from ._pipeline import PAPER_CONFIG as PAPER_CONFIG
 from ._pipeline import STAGES as STAGES

@@ -172,7 +172,7 @@ def _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, steps, lr, fov_sa
 
     def evaluate_an(p, sharp=FOV_SHARPNESS[1]):
         a, n = _logmap_from_params(p)
-        plan, theta = evaluate_on_table(scn, logmap_times(T, N, a, n), table, False, fov_samples)
+        plan, theta = evaluate_on_table(scn, logmap_times(T, N, a, n), table, False, fov_samples, compact=True)
         pen = constraint_penalty(scn, plan, theta, sharp)
         feasible = plan.feasible & ((plan.result == RESULTS.ok) | (plan.result == RESULTS.infeasible_constraints))
         if enforce_bounds and N >= 3:
@@ -192,7 +192,7 @@ def _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, steps, lr, fov_sa
     start_fuel = jnp.where(start_feasible, start_plan.total_dv, jnp.inf)
     best_p, best_f, conv, pen, fh, ph, finite, it = _run(loss, p0, start_fuel, steps, lr)
     a, n = _logmap_from_params(best_p)
-    plan = evaluate_on_table(scn, logmap_times(T, N, a, n), table, True, fov_samples)[0]
+    plan = evaluate_on_table(scn, logmap_times(T, N, a, n), table, True, fov_samples, compact=True)[0]
     improved = jnp.isfinite(best_f) & (best_f < start_fuel)
     return _result(plan, start_plan, jnp.stack([a, n]), improved, conv, it, pen, fh, ph, finite, best_f)
 
@@ -300,7 +300,7 @@ def _optimize_core(scn, table0, times0, key, N, starts, steps, lr, spread, t_bou
 
     def evaluate_p(p, sharp=FOV_SHARPNESS[1]):
         times, table, T = unpack(p)
-        plan, theta = evaluate_on_table(scn, times, table, free_T, fov_samples)
+        plan, theta = evaluate_on_table(scn, times, table, free_T, fov_samples, compact=True)
         pen = constraint_penalty(scn, plan, theta, sharp)
         feasible = plan.feasible & (plan.result == RESULTS.ok)
         return plan, pen, feasible, T
@@ -330,7 +330,7 @@ def _optimize_core(scn, table0, times0, key, N, starts, steps, lr, spread, t_bou
     best_p, best_f, conv, pen, fh, ph, finite, it = run(zs)
     k = jnp.argmin(best_f)
     times, table, T = unpack(best_p[k])
-    plan = evaluate_on_table(scn, times, table, True, fov_samples)[0]
+    plan = evaluate_on_table(scn, times, table, True, fov_samples, compact=True)[0]
     improved = jnp.isfinite(best_f[k]) & (best_f[k] < start_obj)
     params = times[1:-1] if not free_T else jnp.concatenate([times[1:-1], T[None]])
     return _result(plan, start_plan, params, improved, conv[k], it[k], pen[k], fh[k], ph[k], jnp.all(finite), best_f[k])
