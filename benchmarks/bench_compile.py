@@ -5,7 +5,8 @@ time (``jit(...).lower(...).compile()``), so tracing + lowering and XLA compilat
 apart, then the compiled executable is run (best of several repeats). Entry points and their
 default static settings: ``solve_beta``, ``evaluate`` (the profile table and 32 FOV samples
 per arc), ``grid_search`` (the paper's 90 x 30 grid, candidates over every device), ``refine_logmap`` (300 Adam steps),
-``optimize_times`` (8 starts x 600 steps) and ``plan`` (all stages, ``SolverConfig()``).
+``optimize_times`` (8 starts x 600 steps) and ``plan`` (all stages, ``SolverConfig()``, one row as
+``plan()`` runs it; again with XLA's default options instead of ``COMPILER_OPTIONS``).
 
 Part 2: the same evaluation work in float64 and in float32, each in a fresh subprocess
 (``jax_enable_x64`` is process-global): compile and run times of ``evaluate`` on the three
@@ -39,11 +40,9 @@ jax.config.update("jax_enable_x64", _DTYPE == "float64")
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from jax.sharding import Mesh  # noqa: E402
 
 import glideslope_jax as gs  # noqa: E402
-from glideslope_jax._batch import chunk_planner  # noqa: E402
-from glideslope_jax._pipeline import SolverConfig  # noqa: E402
+from glideslope_jax._pipeline import SolverConfig, _plan_core, _single_planner  # noqa: E402
 from glideslope_jax._plan import _evaluate_jit  # noqa: E402
 from glideslope_jax._profile import _solve_beta_jit  # noqa: E402
 from glideslope_jax._refine import _optimize_jit, _refine_logmap_jit  # noqa: E402
@@ -81,9 +80,10 @@ def entry_points():
     key = jax.random.PRNGKey(0)
     f = jnp.asarray
     grid = grid_program(6, True, 4096, 32, device_mesh())
-    # plan() runs the batch planner's program on a pair of copies of the scenario.
-    planner, _ = chunk_planner(6, SolverConfig(), True, Mesh(np.array(jax.devices()[:1]), ("batch",)))
-    pair = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), scn)
+    # plan()'s own program (one row), and the same with XLA's default CPU options (plain
+    # jax.jit), for the README's note on COMPILER_OPTIONS.
+    planner = _single_planner(6, SolverConfig(), True)
+    default_xla = jax.jit(lambda s, k: _plan_core(s, k, 6, SolverConfig(), True))
     yield from [
         ("evaluate", _evaluate_jit, (scn, times, beta, False, 32), (scn, times, beta)),
         ("grid_search", grid, (scn, a, n), (scn, a, n)),
@@ -91,20 +91,21 @@ def entry_points():
          (scn, beta, a0, n0, f(0.02))),
         ("optimize_times", _optimize_jit, (scn, beta, times0, key, 6, 8, 600, f(0.01), f(0.5), None, f(0.0), 32),
          (scn, beta, times0, key, f(0.01), f(0.5), f(0.0))),
-        ("plan", planner, (pair, key), (pair, key)),
+        ("plan", planner, (scn, key), (scn, key)),
+        ("plan, XLA defaults", default_xla, (scn, key), (scn, key)),
     ]  # fmt: skip
 
 
 def measure_compile(repeats):
     rows = []
-    print(f"{'entry point':<16} {'trace+lower [s]':>15} {'compile [s]':>12} {'compile CPU [s]':>15} {'run [s]':>10}")
+    print(f"{'entry point':<18} {'trace+lower [s]':>15} {'compile [s]':>12} {'compile CPU [s]':>15} {'run [s]':>10}")
     for name, fn, args, dyn in entry_points():
         lowered, t_lower, c_lower = _clock(lambda: fn.lower(*args))  # noqa: B023
         compiled, t_comp, c_comp = _clock(lowered.compile)
         run = _best(lambda: compiled(*dyn), repeats)  # noqa: B023
         rows.append({"entry_point": name, "trace_lower_s": t_lower, "trace_lower_cpu_s": c_lower,
                      "compile_s": t_comp, "compile_cpu_s": c_comp, "run_s": run})  # fmt: skip
-        print(f"{name:<16} {t_lower:15.2f} {t_comp:12.2f} {c_lower + c_comp:15.2f} {run:10.4f}", flush=True)
+        print(f"{name:<18} {t_lower:15.2f} {t_comp:12.2f} {c_lower + c_comp:15.2f} {run:10.4f}", flush=True)
     return rows
 
 

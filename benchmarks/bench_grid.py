@@ -8,7 +8,8 @@ in one process, with the CPU split into one XLA host device per core as the CLI 
   maximum, the feasibility mask, the argmin and the best plan;
 * ``jax vmap``: ``jax.jit(jax.vmap(evaluate_on_table), compiler_options=COMPILER_OPTIONS)``
   (the library's XLA options, as its own programs) over the candidates' firing times on one
-  shared profile table (impulses, fuel, field of view, verdict);
+  shared profile table (impulses, fuel, field of view, verdict); also timed with XLA's
+  default options (plain ``jax.jit``), to show what COMPILER_OPTIONS buys;
 * ``numpy``: ``benchmarks/numpy_model.py``'s vectorised ``evaluate`` on the same times, at its
   own settings (64 RK4 steps and 32 field-of-view samples per arc, no refinement) and at the
   RK4 step count it needs for 1e-9 relative fuel.
@@ -110,13 +111,16 @@ def main(argv=None):
     sc = nm.paper_approach()
     beta_np = nm.scenario_beta(sc)
 
-    @functools.partial(jax.jit, compiler_options=gs.COMPILER_OPTIONS)
-    def vmapped(scn, beta, times):
+    def vmapped_fn(scn, beta, times):
         # What a grid needs of each candidate (and what the NumPy model returns): impulse sizes,
         # fuel, the field-of-view maximum and the constraint verdict.
         table = gs.plan_table(scn, beta, scn.duration)
         p = jax.vmap(lambda t: gs.evaluate_on_table(scn, t, table, False, gs.FOV_SAMPLES)[0])(times)
         return {"dv_norm": p.dv_norm, "total_dv": p.total_dv, "max_fov_deg": p.max_fov_deg, "feasible": p.feasible}
+
+    vmapped = jax.jit(vmapped_fn, compiler_options=gs.COMPILER_OPTIONS)
+    # The same program with XLA's default CPU options, for the README's note on COMPILER_OPTIONS.
+    vmapped_default = jax.jit(vmapped_fn)
 
     def np_eval(times_np, steps):
         return nm.evaluate(sc["r0"], sc["v0"], sc["rT"], sc["vT"], sc["n"], times_np, beta_np,
@@ -139,6 +143,9 @@ def main(argv=None):
 
         c_grid, cpu_grid, g = timed_first(grid_fn)
         c_vmap, cpu_vmap, _ = timed_first(vmap_fn)
+        vmap_default_fn = functools.partial(vmapped_default, scn, beta, times_j)
+        c_vdef, _, _ = timed_first(vmap_default_fn)
+        t_vdef, p_vdef = best_of(vmap_default_fn, args.repeats)
         t_grid, g = best_of(grid_fn, args.repeats)
         t_vmap, pv = best_of(vmap_fn, args.repeats)
         t_np, r_np = best_of(np_fn, args.repeats)
@@ -170,6 +177,11 @@ def main(argv=None):
             "numpy_run_s": t_np,
             "jax_grid_cands_per_s": C / t_grid,
             "jax_vmap_cands_per_s": C / t_vmap,
+            "jax_vmap_xla_default_compile_s": c_vdef,
+            "jax_vmap_xla_default_cands_per_s": C / t_vdef,
+            "jax_vmap_xla_default_max_abs_fuel_diff_mps": float(
+                np.max(np.abs(np.asarray(p_vdef["total_dv"]) - fuel_j))
+            ),
             "numpy_cands_per_s": C / t_np,
             "speedup_grid_vs_numpy": t_np / t_grid,
             "speedup_vmap_vs_numpy": t_np / t_vmap,
@@ -188,6 +200,7 @@ def main(argv=None):
               f"jax vmap {c_vmap:.2f} s ({cpu_vmap:.2f} s CPU)")  # fmt: skip
         print(f"  {'method':<28} {'run [s]':>10} {'cand/s':>12} {'vs numpy':>9}")
         for name, t in (("jax grid_search", t_grid), ("jax jit+vmap evaluate", t_vmap),
+                        ("  same, XLA default options", t_vdef),
                         (f"numpy, {spa} RK4 steps", t_np), (f"numpy, {steps_exact} RK4 steps", t_np_exact)):  # fmt: skip
             print(f"  {name:<28} {t:10.4f} {C / t:12.0f} {t_np / t:8.2f}x")
         print(f"  numpy relative fuel error: {row['numpy_rel_fuel_err']:.1e} at {spa} steps, {rel_exact:.1e} at "

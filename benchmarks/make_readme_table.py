@@ -51,9 +51,16 @@ def grid_table(d):
             f"{r0['fov_samples']} FOV samples and Newton refinement per arc; NumPy: "
             f"{r0['numpy_steps_per_arc']} RK4 steps and {r0['numpy_fov_samples']} FOV samples per arc, best "
             "sample kept; in brackets its relative fuel error against the exact kernel)")  # fmt: skip
+    notes = [
+        f"{r['grid']}: {r['jax_vmap_xla_default_cands_per_s']:,.0f} cand/s (compile "
+        f"{r['jax_vmap_xla_default_compile_s']:.1f} s)"
+        for r in d["rows"] if "jax_vmap_xla_default_cands_per_s" in r
+    ]  # fmt: skip
+    extra = ["", "The jit+vmap column compiled with XLA's default options (plain `jax.jit`, no "
+             "`COMPILER_OPTIONS`): " + "; ".join(notes) + "."] if notes else []  # fmt: skip
     return "\n".join([head, "", _table(
         ["grid (candidates)", "JAX grid_search [cand/s]", "JAX jit+vmap evaluate [cand/s]", "NumPy [cand/s]",
-         "NumPy at 1e-9 fuel [cand/s]", "grid_search vs NumPy (both)", "JAX compile [s]"], rows), "",
+         "NumPy at 1e-9 fuel [cand/s]", "grid_search vs NumPy (both)", "JAX compile [s]"], rows), *extra, "",
         machine_line(d["machine"])])  # fmt: skip
 
 

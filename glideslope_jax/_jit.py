@@ -9,10 +9,10 @@ from jax._src import core as _core
 
 COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 """XLA options of every jitted program of the library, set per program (nothing global is
-changed). XLA's newer CPU fusion emitters compile the planning programs about a quarter
-slower and run the vectorised field-of-view search about half as fast as the classic
-emitters, which give the same numbers (``benchmarks/bench_compile.py``). Other backends
-ignore CPU options."""
+changed). With XLA's newer CPU fusion emitters (its default) the planner's XLA compile takes
+about 1.8x as long and the vectorised field-of-view search runs about half as fast as with
+the classic emitters, which give the same numbers (``benchmarks/bench_compile.py``, the
+``plan, XLA defaults`` row; ``benchmarks/bench_grid.py``). Other backends ignore CPU options."""
 
 
 class _Jitted:
