@@ -1,7 +1,7 @@
 """Print Markdown tables of the benchmark results in benchmarks/results/*.json (for the README).
 
-Reads the files written by ``bench_grid.py``, ``bench_case3.py``, ``bench_compile.py`` and
-``bench_batch.py``
+Reads the files written by ``bench_grid.py``, ``bench_case3.py``, ``bench_compile.py``,
+``bench_batch.py`` and ``bench_first_calls.py``
 (other JSON files there are listed on stderr and skipped). Run:
 ``python benchmarks/make_readme_table.py [RESULTS_DIR]``.
 """
@@ -145,8 +145,23 @@ def batch_table(d):
     return "\n".join(parts)
 
 
-MAKERS = {"grid": grid_table, "case3": case3_table, "compile": compile_table, "bench_batch": batch_table}
-ORDER = ("grid", "case3", "compile", "bench_batch")
+def first_calls_table(d):
+    rows = [[f"`{r['command']}`", f"{r['cold_s']:.1f}", f"{r['cached_s']:.1f}"] for r in d["rows"]]
+    head = (f"**First calls** (`python benchmarks/bench_first_calls.py --suite`: each command in a fresh process "
+            f"on {d['cores']} cores, first with an empty XLA compile cache, then with it filled; wall time, "
+            "start-up included)")  # fmt: skip
+    parts = [head, "", _table(["command", "empty cache [s]", "cached [s]"], rows)]
+    if d.get("suite_cold_s"):
+        parts += ["", f"The whole test suite (`python -m pytest`, 2 workers) with an empty compile cache: "
+                  f"{d['suite_cold_s'] / 60:.1f} min."]  # fmt: skip
+    return "\n".join(parts)
+
+
+MAKERS = {
+    "grid": grid_table, "case3": case3_table, "compile": compile_table, "bench_batch": batch_table,
+    "first_calls": first_calls_table,
+}  # fmt: skip
+ORDER = ("grid", "case3", "compile", "bench_batch", "first_calls")
 
 
 def main(argv=None):
@@ -162,7 +177,8 @@ def main(argv=None):
         kind = d.get("benchmark") if isinstance(d, dict) else None
         if kind not in MAKERS:
             print(
-                f"skipped {path.name}: not a bench_grid/bench_case3/bench_compile/bench_batch result", file=sys.stderr
+                f"skipped {path.name}: not a bench_grid/bench_case3/bench_compile/bench_batch/bench_first_calls result",
+                file=sys.stderr,
             )
             continue
         found[kind] = d
