@@ -67,8 +67,9 @@ def _candidate_plans(scn, table, times, chunk, fov_samples, compact=False):
     def one(t):
         return evaluate_on_table(scn, t, table, False, fov_samples, compact)[0]
 
-    # lax.map with batch_size evaluates vmapped chunks in sequence, so memory is bounded by
-    # the chunk whatever the grid's size; chunks of ROW_GROUP multiples keep rows bit-stable.
+    # lax.map with batch_size evaluates vmapped chunks in sequence, so the evaluation's working
+    # memory is bounded by the chunk whatever the grid's size (the output keeps each
+    # candidate's Plan: about 15 N numbers); chunks of ROW_GROUP multiples keep rows bit-stable.
     size = times.shape[0]
     batch = max(ROW_GROUP, chunk // ROW_GROUP * ROW_GROUP)
     if size <= batch:
