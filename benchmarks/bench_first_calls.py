@@ -52,9 +52,7 @@ def commands(work: Path):
         ("README snippet (plan() in a script)", [sys.executable, "-c", SNIPPET]),
         ("glideslope plan approach.json", gl + ["plan", scn]),
         ("glideslope sample --count 50", gl + ["sample", "--count", "50", "--seed", "0", "--out", str(work / "s.jsonl")]),
-        # One host device: on two, this batch's N = 9 group hangs in XLA (README, "Batches").
-        ("glideslope batch (50 sampled rows, 1 device)",
-         ["env", "GLIDESLOPE_HOST_DEVICES=1"] + gl + ["batch", str(work / "s.jsonl"), "--out", str(work / "r.jsonl")]),
+        ("glideslope batch (50 sampled rows)", gl + ["batch", str(work / "s.jsonl"), "--out", str(work / "r.jsonl")]),
         ("glideslope trade approach.json", gl + ["trade", scn, "--out", str(work / "trade")]),
         ("glideslope montecarlo --runs 1000", gl + ["montecarlo", scn, "--runs", "1000", "--out", str(work / "mc")]),
         ("glideslope reproduce", gl + ["reproduce", "--out", str(work / "out")]),

@@ -54,19 +54,21 @@ def cache_dir():
     return jax.config.jax_compilation_cache_dir or None
 
 
-def compile_message(Ns) -> str:
+def compile_message(Ns, what="") -> str:
     """The line that tells the user the next call compiles the planner for the impulse counts
-    ``Ns`` (an int or a list), and where the compiled program is cached."""
+    ``Ns`` (an int or a list), and where the compiled program is cached; ``what`` says which
+    configuration, when not the default one."""
     Ns = sorted({int(n) for n in ([Ns] if isinstance(Ns, int) else Ns)})
     each = " each" if len(Ns) > 1 else ""
     where = cache_dir()
     cached = f"cached in {where} afterwards" if where else "not cached: no JAX_COMPILATION_CACHE_DIR"
-    return f"compiling the planner for N={', '.join(map(str, Ns))} (about 20-40 s{each} the first time; {cached})"
+    what = f"{what}; " if what else ""
+    return f"compiling the planner for N={', '.join(map(str, Ns))} ({what}about 20-40 s{each} the first time; {cached})"
 
 
-def compile_note(Ns):
+def compile_note(Ns, what=""):
     """Print :func:`compile_message` to stderr, before the first call of the planner."""
-    print(compile_message(Ns), file=sys.stderr, flush=True)
+    print(compile_message(Ns, what), file=sys.stderr, flush=True)
 
 
 class UsageError(Exception):
@@ -131,7 +133,7 @@ def _plan_one(d, validate=True, seed=0, note=None):
         return out
     if note is not None:
         note(N)
-    res = plan(scn, N, method=kind, seed=seed, throw=False)
+    res = plan(scn, N, method=kind, seed=seed, throw=False, progress=False)
     out.update(plan_to_dict(res.best, scn, status=res.result, **fov))
     out["method"] = kind
     out["best_stage"] = STAGES[int(res.stage)]
@@ -267,7 +269,8 @@ def cmd_reproduce(args):
         times = equal_times(scn.duration, 6) if ref["times"] is None else np.asarray(ref["times"])
         printed[col] = evaluate(scn, times, beta)
     print(TABLE1_TITLE, flush=True)
-    res = plan(scn, 6, method="optimize", config=PAPER_CONFIG)
+    compile_note(6, "the paper's 90 x 30 grid, then Newton")
+    res = plan(scn, 6, method="optimize", config=PAPER_CONFIG, progress=False)
     ours = {"equal": res.equal, "logmap": res.refined.plan, "optimized": res.optimized.plan}
     a, n = float(res.refined.params[0]), float(res.refined.params[1])
     lines, rows = table1_lines(TABLE1, printed, ours, (float(res.grid.best_a), float(res.grid.best_n),

@@ -28,7 +28,7 @@ from jax import lax
 
 from ._fov import arc_fov_humps, norm3, point_angle
 from ._jit import jit
-from ._numerics import fsum, psum
+from ._numerics import fsum, psum, sym_eig
 from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, impulses_on_table, plan_table, raise_for, scenario_beta
 from ._profile import ProfileTable
 from ._results import RESULTS
@@ -271,16 +271,18 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol):
         ]
         sig = lam / c
         M = H + J.T @ (sig[:, None] * J)
-        w, V = jnp.linalg.eigh(M)
-        w = jnp.maximum(jnp.abs(w), 1e-10 * jnp.maximum(jnp.max(jnp.abs(w)), 1.0))
-        grad_phi = df - mu * (J.T @ (1.0 / c))
-        dx = -(V @ ((V.T @ grad_phi) / w))
         # Phase 1 (outside): a Gauss-Newton step on the violated constraints.
         r1 = jnp.where(jnp.isfinite(c), jnp.minimum(c - margin, 0.0), 0.0)
         J1 = jnp.where(jnp.isfinite(J) & (r1 < 0)[:, None], J, 0.0)
         G = J1.T @ J1
-        G = G + (1e-10 * jnp.maximum(jnp.max(jnp.diag(G)), 1e-300)) * eye
-        dx1 = -jnp.linalg.solve(G, J1.T @ r1)
+        # Both systems through one eigen-decomposition call (pure jnp: see sym_eig).
+        (w, w1), (V, V1) = jax.vmap(sym_eig)(jnp.stack([M, G]))
+        w = jnp.maximum(jnp.abs(w), 1e-10 * jnp.maximum(jnp.max(jnp.abs(w)), 1.0))
+        grad_phi = df - mu * (J.T @ (1.0 / c))
+        dx = -(V @ ((V.T @ grad_phi) / w))
+        # G is positive semidefinite: a ridge of 1e-10 of its largest diagonal entry.
+        w1 = w1 + 1e-10 * jnp.maximum(jnp.max(jnp.diag(G)), 1e-300)
+        dx1 = -(V1 @ ((V1.T @ (J1.T @ r1)) / w1))
         dx = jnp.where(feasible, dx, jnp.where(jnp.all(jnp.isfinite(dx1)), dx1, 0.0))
         dlam = mu / c - lam - sig * (J @ dx)
         # The trial steps at once (one vmapped evaluation); the longest that passes Armijo.

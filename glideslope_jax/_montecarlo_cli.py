@@ -182,7 +182,7 @@ def nominal_from_dict(data, note=None):
     if note is not None:
         note(N, kind)
     try:
-        return parsed.sensor, plan(scn, N, method=kind).best.times, parsed.fov_margin_deg
+        return parsed.sensor, plan(scn, N, method=kind, progress=False).best.times, parsed.fov_margin_deg
     except ValueError as e:  # GlideslopeError: no stage found a feasible plan
         raise InputError(f"firing: the nominal cannot be planned: {e}") from None
 

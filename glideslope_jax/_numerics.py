@@ -13,6 +13,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 def fsum(x, axis=-1):
@@ -84,3 +85,90 @@ def project_simplex(x):
     rho = jnp.max(jnp.where(cond, jnp.arange(m), 0), axis=-1)
     theta = (jnp.take_along_axis(css, rho[..., None], axis=-1)[..., 0] - 1.0) / (rho + 1).astype(x.dtype)
     return jnp.maximum(x - theta[..., None], 0.0)
+
+
+def _tournament(n):
+    """For even n: the permutation that takes one round of the circle-method round robin
+    to the next, in an order where each round's pairs are adjacent, (0, 1), (2, 3), ..."""
+    L = list(range(n))
+
+    def order(L):
+        return [x for i in range(n // 2) for x in (L[i], L[n - 1 - i])]
+
+    now = order(L)
+    nxt = order([L[0], L[-1], *L[1:-1]])
+    return np.array([now.index(x) for x in nxt], dtype=np.int32)
+
+
+def sym_eig(A, max_sweeps=30):
+    """Eigen-decomposition of a small symmetric matrix by parallel-order Jacobi rotations.
+
+    A: (n, n) symmetric (n static: the solver's N - 2 unknowns). Returns (w, V): (n,)
+    eigenvalues (unsorted) and (n, n) orthonormal eigenvectors in the columns,
+    A = V diag(w) V^T. Each round rotates n/2 disjoint pairs at once (Golub & Van Loan
+    sec. 8.5.5); n - 1 rounds, reordered by one fixed permutation in between, make a sweep
+    over every pair. Sweeps go on until the off-diagonal part is below rounding level
+    relative to A (Jacobi converges quadratically: 5-10 sweeps for n <= 10, about 15 for
+    n = 64), at most ``max_sweeps``; the test's sums are in a fixed order, so a row stops
+    after the same sweep alone and in a batch.
+
+    Plain jnp operations in a fixed order, instead of ``jnp.linalg.eigh``: jaxlib's batched
+    LAPACK kernels split their batch over XLA's intra-op thread pool and block a pool
+    thread until the parts finish, so two host devices running such a kernel at the same
+    moment can wait on each other for ever (seen: ``glideslope batch`` on two devices).
+
+    >>> import jax; jax.config.update("jax_enable_x64", True)
+    >>> import jax.numpy as jnp
+    >>> w, V = sym_eig(jnp.array([[2.0, 1.0], [1.0, 2.0]]))
+    >>> sorted(round(float(x), 12) for x in w)
+    [1.0, 3.0]
+    """
+    n = A.shape[-1]
+    if n == 1:
+        return A[..., 0], jnp.ones_like(A)
+    m = n + n % 2
+    # An odd size gets a zero row and column: its pairs never rotate (A[p, q] is exactly 0),
+    # and after each full sweep it is back in the last place.
+    A = jnp.pad(A, ((0, m - n), (0, m - n)))
+    V = jnp.eye(m, dtype=A.dtype)
+    perm = jnp.asarray(_tournament(m))
+    pair = np.kron(np.eye(m // 2), [[0, 1], [1, 0]]) > 0
+
+    def rotations(A):
+        # Golub & Van Loan, Algorithm 8.4.1, for each pair (2k, 2k + 1): J = [[c, s], [-s, c]]
+        # zeroes A[2k, 2k + 1] in J^T A J.
+        d = jnp.diagonal(A)
+        app, aqq, apq = d[0::2], d[1::2], jnp.diagonal(A, 1)[0::2]
+        nz = apq != 0
+        tau = (aqq - app) / (2.0 * jnp.where(nz, apq, 1.0))
+        t = jnp.where(tau >= 0, 1.0, -1.0) / (jnp.abs(tau) + jnp.sqrt(1.0 + tau * tau))
+        t = jnp.where(nz, t, 0.0)
+        c = 1.0 / jnp.sqrt(1.0 + t * t)
+        return c, t * c
+
+    def rotate_cols(X, c, s):
+        xp, xq = X[:, 0::2], X[:, 1::2]
+        return jnp.stack([c * xp - s * xq, s * xp + c * xq], axis=-1).reshape(X.shape)
+
+    def round_(_, carry):
+        A, V = carry
+        c, s = rotations(A)
+        A = rotate_cols(rotate_cols(A, c, s).T, c, s).T
+        A = jnp.where(pair, 0.0, A)
+        V = rotate_cols(V, c, s)
+        return A[perm][:, perm], V[:, perm]
+
+    off = ~np.eye(m, dtype=bool)
+    eps = jnp.finfo(A.dtype).eps
+
+    def sweep(carry):
+        # n - 1 rounds rotate every pair once and bring the order back to the start.
+        A, V, k, _ = carry
+        A, V = jax.lax.fori_loop(0, m - 1, round_, (A, V))
+        small = psum(jnp.where(off, A * A, 0.0).reshape(-1)) <= eps * eps * psum((A * A).reshape(-1))
+        return A, V, k + 1, small
+
+    A, V, _, _ = jax.lax.while_loop(
+        lambda s: ~s[3] & (s[2] < max_sweeps), sweep, (A, V, jnp.int32(0), jnp.bool_(False))
+    )
+    return jnp.diagonal(A)[:n], V[:n, :n]

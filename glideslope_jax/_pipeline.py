@@ -5,6 +5,8 @@ planned alone and inside a batch take exactly the same steps."""
 from __future__ import annotations
 
 import functools
+import sys
+import time
 from typing import NamedTuple
 
 import jax
@@ -201,6 +203,10 @@ def _newton_starts(scn, grid: GridResult, start: Plan, key, N, cfg: SolverConfig
     return jnp.stack(rows[:K])
 
 
+# (N, config, method, dtype) of the planners this process has compiled (for plan()'s message).
+_COMPILED: set = set()
+
+
 @functools.cache
 def _single_planner(N, cfg, optimize):
     # One scenario is one row of the same traceable core the batch planner vmaps; Newton's
@@ -217,6 +223,7 @@ def plan(
     config: SolverConfig | None = None,
     seed: int = 0,
     throw: bool = True,
+    progress: bool | None = None,
 ) -> PlanResult:
     """Plan a scenario end to end: beta, the (a, n) grid, (a, n) refinement, time optimisation.
 
@@ -225,6 +232,9 @@ def plan(
         method: ``"search"`` (grid + (a, n) refinement) or ``"optimize"`` (all stages).
         config: static :class:`SolverConfig`. seed: seed of the optimiser's random starts.
         throw: raise GlideslopeError when no stage gives a feasible plan or the input is bad.
+        progress: say on stderr when a call compiles the planner (the first one per N,
+            method and config in a process: about 15-25 s on 2 cores) and how long it took
+            (default: when stderr is a terminal).
 
     >>> import jax; jax.config.update("jax_enable_x64", True)
     >>> from glideslope_jax import paper_approach
@@ -241,7 +251,19 @@ def plan(
     config = SolverConfig() if config is None else config
     if not isinstance(config, SolverConfig):
         raise ValueError(f"config: must be a SolverConfig, got {type(config).__name__}")
-    res = _single_planner(int(N), config, method == "optimize")(scn, jax.random.PRNGKey(seed))
+    fn = _single_planner(int(N), config, method == "optimize")
+    key = (int(N), config, method, jnp.result_type(scn.r0))
+    say = key not in _COMPILED and (sys.stderr.isatty() if progress is None else progress)
+    if say:
+        print(f"glideslope_jax: compiling the planner for N={N} ({method}; once per process, about 15-25 s "
+              "on 2 cores; JAX's persistent compilation cache makes later processes faster)",
+              file=sys.stderr, flush=True)  # fmt: skip
+        t0 = time.perf_counter()
+    res = jax.block_until_ready(fn(scn, jax.random.PRNGKey(seed)))
+    _COMPILED.add(key)
+    if say:
+        print(f"glideslope_jax: planner for N={N} ready ({time.perf_counter() - t0:.1f} s, planning included)",
+              file=sys.stderr, flush=True)  # fmt: skip
     if throw:
         raise_for(res.result)
     return res

@@ -326,3 +326,21 @@ def test_free_duration_not_worse_than_fixed():
     again = g.evaluate(scn_T, free.plan.times)
     assert float(again.total_dv) == pytest.approx(float(free.plan.total_dv), rel=1e-9)
     assert isinstance(free.stop_reason, str)
+
+
+def test_plan_says_when_it_compiles(impossible, monkeypatch, capsys):
+    """plan(progress=True) prints a line before a call that compiles the planner (the first
+    per N, method and config in a process) and one with the time after; later calls are
+    silent, as is progress=False."""
+    import glideslope_jax._pipeline as pipeline
+
+    scn, _ = impossible
+    monkeypatch.setattr(pipeline, "_COMPILED", set())  # as in a fresh process
+    plan(scn, 6, throw=False, progress=False)
+    assert capsys.readouterr().err == ""
+    monkeypatch.setattr(pipeline, "_COMPILED", set())
+    plan(scn, 6, throw=False, progress=True)
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 2 and "compiling the planner for N=6" in err[0] and "ready (" in err[1], err
+    plan(scn, 6, throw=False, progress=True)
+    assert capsys.readouterr().err == ""

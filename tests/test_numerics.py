@@ -1,0 +1,64 @@
+"""The solver's small-matrix eigen-decomposition (pure jnp), against LAPACK through NumPy,
+and the planner program free of LAPACK custom calls (the cause of a two-device deadlock)."""
+
+import re
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import glideslope_jax as gs
+from glideslope_jax._numerics import sym_eig
+from glideslope_jax._pipeline import _plan_core
+
+jax.config.update("jax_enable_x64", True)
+
+SIZES = [1, 2, 3, 4, 5, 6, 7, 8, 9, 12, 17]
+_eig = jax.jit(jax.vmap(sym_eig))
+
+
+def _matrices(n, rng, count=120):
+    """Random symmetric matrices, half of them with clustered, indefinite spectra
+    (eigenvalues from {1, 1, -1e-8, 1e6}: repeated, tiny and large at once)."""
+    A = rng.normal(size=(count, n, n))
+    A = A + A.transpose(0, 2, 1)
+    Q = np.linalg.qr(rng.normal(size=(count // 2, n, n)))[0]
+    w = rng.choice([1.0, 1.0, -1e-8, 1e6], size=(count // 2, n))
+    A[: count // 2] = np.einsum("bij,bj,bkj->bik", Q, w, Q)
+    return 0.5 * (A + A.transpose(0, 2, 1))
+
+
+@pytest.mark.parametrize("n", SIZES)
+def test_sym_eig_matches_lapack(n):
+    A = _matrices(n, np.random.default_rng(n))
+    w, V = map(np.asarray, _eig(jnp.asarray(A)))
+    scale = np.max(np.abs(A), axis=(1, 2))
+    rebuilt = np.einsum("bij,bj,bkj->bik", V, w, V)
+    assert np.max(np.max(np.abs(rebuilt - A), axis=(1, 2)) / scale) < 1e-13
+    assert np.max(np.abs(np.einsum("bji,bjk->bik", V, V) - np.eye(n))) < 1e-13
+    # Both are backward stable: eigenvalues agree to O(n eps) of the matrix's scale.
+    ref = np.linalg.eigvalsh(A)
+    assert np.max(np.abs(np.sort(w, axis=-1) - ref) / scale[:, None]) < 4 * n * np.finfo(float).eps
+
+
+def test_sym_eig_rows_independent_of_batch():
+    """A matrix's decomposition is the same bits alone and inside a batch (the solver's rows
+    must not depend on their chunk)."""
+    A = jnp.asarray(_matrices(6, np.random.default_rng(0), count=40))
+    w, V = _eig(A)
+    for i in (0, 7, 39):
+        wi, Vi = jax.jit(sym_eig)(A[i])
+        np.testing.assert_array_equal(np.asarray(wi), np.asarray(w[i]))
+        np.testing.assert_array_equal(np.asarray(Vi), np.asarray(V[i]))
+
+
+def test_planner_has_no_custom_calls():
+    """The batch planner lowers to plain XLA operations. jaxlib's batched LAPACK kernels
+    (eigh, solve) block XLA's thread pool, which deadlocked `glideslope batch` on two host
+    devices; none may come back."""
+    scns = gs.stack_scenarios([gs.paper_approach()] * 4)
+    fn = jax.vmap(lambda s, k: _plan_core(s, k, 4, gs.SolverConfig(), True), in_axes=(0, None))
+    text = jax.jit(fn).lower(scns, jax.random.PRNGKey(0)).as_text()
+    assert "func.func" in text
+    assert re.findall(r"custom_call\s*@?\"?[\w.]+", text) == []
