@@ -64,33 +64,44 @@ def timed(argv, env, cwd):
     r = subprocess.run(argv, env=env, cwd=cwd, capture_output=True, text=True)
     wall = time.perf_counter() - t
     if r.returncode != 0:
-        raise RuntimeError(f"{argv} exited {r.returncode}:\n{r.stderr[-2000:]}")
+        raise RuntimeError(f"{argv} exited {r.returncode}:\n{r.stdout[-3000:]}\n{r.stderr[-2000:]}")
     return wall
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--suite", action="store_true", help="also time the whole test suite, cold (several minutes)")
+    ap.add_argument(
+        "--suite-only",
+        action="store_true",
+        help="time only the test suite; keep the commands' rows of an existing --out file",
+    )
     ap.add_argument("--out", default=str(RESULTS_DIR / "bench_first_calls.json"))
     args = ap.parse_args(argv)
     rows = []
+    if args.suite_only:
+        rows = json.loads(Path(args.out).read_text())["rows"]
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         (work / "approach.json").write_text(json.dumps(APPROACH))
         env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(work / "xla"), HOME=str(work / "home"))
         print(f"{'command':<40} {'cold [s]':>9} {'cached [s]':>11}", flush=True)
-        for name, cmd in commands(work):
+        for name, cmd in [] if args.suite_only else commands(work):
             cold = timed(cmd, env, work)
             warm = timed(cmd, env, work)
             rows.append({"command": name, "cold_s": cold, "cached_s": warm})
             print(f"{name:<40} {cold:9.1f} {warm:11.1f}", flush=True)
         suite = None
-        if args.suite:
+        if args.suite or args.suite_only:
             suite_env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(work / "suite_xla"))
             suite = timed([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"], suite_env, ROOT)
             print(f"{'python -m pytest (whole suite)':<40} {suite:9.1f}", flush=True)
+    git = ["git", "-C", str(ROOT)]
+    commit = subprocess.run(git + ["rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(git + ["status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True)
     out = {
         "benchmark": "first_calls",
+        "commit": commit + ("+changes" if dirty.stdout.strip() else ""),
         "description": "wall time of each CLI command's first call with an empty XLA cache, then cached",
         "cores": os.cpu_count(),
         "rows": rows,

@@ -149,7 +149,7 @@ def first_calls_table(d):
     rows = [[f"`{r['command']}`", f"{r['cold_s']:.1f}", f"{r['cached_s']:.1f}"] for r in d["rows"]]
     head = (f"**First calls** (`python benchmarks/bench_first_calls.py --suite`: each command in a fresh process "
             f"on {d['cores']} cores, first with an empty XLA compile cache, then with it filled; wall time, "
-            "start-up included)")  # fmt: skip
+            f"start-up included; commit {d.get('commit', '?')})")  # fmt: skip
     parts = [head, "", _table(["command", "empty cache [s]", "cached [s]"], rows)]
     if d.get("suite_cold_s"):
         parts += ["", f"The whole test suite (`python -m pytest`, 2 workers) with an empty compile cache: "

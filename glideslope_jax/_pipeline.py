@@ -35,6 +35,10 @@ class SolverConfig(NamedTuple):
             Hessian, :func:`glideslope_jax.newton_times`) or ``"adam"`` (optax projected Adam
             under penalty-smoothed constraints, :func:`glideslope_jax.optimize_times`).
         newton: :class:`NewtonConfig` of the Newton stage (iterations, starts, tolerance).
+            Its cap is 25 iterations: a batch chunk runs until its slowest start stops, and
+            on 128 sampled rows a cap of 40 gives the same fuel (to 3e-10) 1.6x slower, 20
+            loses 1e-4 on one row (``benchmarks/bench_newton_cap.py``). The standalone
+            :func:`newton_times` keeps 40, for a lone start from outside the constraints.
         refine_steps: optax Adam steps of the (a, n) refinement (0, the default, skips it:
             the Newton stage starts from the grid's best candidates).
         optimize_steps, starts, optimize_lr, spread: the ``"adam"`` time optimisation's steps,
@@ -48,7 +52,7 @@ class SolverConfig(NamedTuple):
     n_values: tuple = tuple(np.round(np.linspace(0.4, 2.8, 9), 6).tolist())
     enforce_bounds: bool = True
     times_method: str = "newton"
-    newton: NewtonConfig = NewtonConfig()
+    newton: NewtonConfig = NewtonConfig(max_iter=25)
     refine_steps: int = 0
     optimize_steps: int = 600
     starts: int = 8

@@ -411,7 +411,7 @@ def _fake_planner(plans_holder):
             np.stack([nan, nan], 1), np.stack([nan, nan], 1), np.zeros(B, np.int32), nan, nan, np.zeros(B, bool),
         )  # fmt: skip
 
-    def fake_plan(scn, N, *, method="optimize", seed=0, throw=True, config=None):
+    def fake_plan(scn, N, *, method="optimize", seed=0, throw=True, config=None, progress=None):
         p = g.evaluate(scn, g.equal_times(scn.duration, N), throw=False)
         ref = types.SimpleNamespace(plan=p, params=np.array([np.nan, 1.0]), iterations=1, final_penalty=np.nan,
                                     converged=False, improved=False, stop_reason="steps")  # fmt: skip

@@ -203,7 +203,7 @@ def test_newton_stage_converged_with_finite_multipliers(case):
     assert isinstance(opt, g.NewtonResult)
     assert bool(opt.converged), opt.stop_reason
     assert float(opt.kkt_residual) <= 1e-8
-    assert 0 < int(opt.iterations) < g.NewtonConfig().max_iter
+    assert 0 < int(opt.iterations) < g.SolverConfig().newton.max_iter
     for m in opt.multipliers:
         assert np.all(np.isfinite(np.asarray(m))) and np.all(np.asarray(m) >= 0)
     assert opt.multipliers.fov.shape == (N - 1,) and opt.multipliers.dv.shape == (N,)
