@@ -1,9 +1,12 @@
 """How long a newcomer waits: each CLI command's first call, and the README's snippet, cold.
 
-Each command runs in a fresh process with an empty XLA compile cache (a new temporary
-folder as ``JAX_COMPILATION_CACHE_DIR``), so the wall time is everything a user waits for on
-a fresh machine: start-up, tracing, compiling and the work itself. Then the same command
-runs again with that cache filled (the second run of a day). The scenario is the README's
+Each command runs in a fresh process, in the order a newcomer meets them, with one XLA
+compile cache (a new temporary folder as ``JAX_COMPILATION_CACHE_DIR``) that starts empty,
+as on a fresh machine: a command reuses what the commands before it compiled (the CLI's
+``plan``, ``montecarlo`` and ``reproduce`` share programs; the snippet's one-device programs
+are not the CLI's). The wall time is everything a user waits for: start-up, tracing,
+compiling and the work itself. Then the same command runs again with the cache filled (the
+second run of a day). The scenario is the README's
 ``approach.json`` ("Using it"); the batch is ``glideslope sample --count 50 --seed 0``.
 ``--suite`` also times the whole test suite (``python -m pytest``) with an empty cache, as
 CI runs it (several minutes). Writes benchmarks/results/bench_first_calls.json.

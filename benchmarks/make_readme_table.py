@@ -148,9 +148,10 @@ def batch_table(d):
 def first_calls_table(d):
     rows = [[f"`{r['command']}`", f"{r['cold_s']:.1f}", f"{r['cached_s']:.1f}"] for r in d["rows"]]
     head = (f"**First calls** (`python benchmarks/bench_first_calls.py --suite`: each command in a fresh process "
-            f"on {d['cores']} cores, first with an empty XLA compile cache, then with it filled; wall time, "
-            f"start-up included; commit {d.get('commit', '?')})")  # fmt: skip
-    parts = [head, "", _table(["command", "empty cache [s]", "cached [s]"], rows)]
+            f"on {d['cores']} cores, in this order, with one XLA compile cache that starts empty (a command reuses "
+            "what the ones above it compiled, as on a fresh machine), then each again with the cache filled; "
+            f"wall time, start-up included; commit {d.get('commit', '?')})")  # fmt: skip
+    parts = [head, "", _table(["command", "first run [s]", "cached [s]"], rows)]
     if d.get("suite_cold_s"):
         parts += ["", f"The whole test suite (`python -m pytest`, 2 workers) with an empty compile cache: "
                   f"{d['suite_cold_s'] / 60:.1f} min."]  # fmt: skip
