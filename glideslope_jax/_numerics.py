@@ -165,8 +165,11 @@ def sym_eig(A, max_sweeps=30):
         # n - 1 rounds rotate every pair once and bring the order back to the start.
         A, V, k, _ = carry
         A, V = jax.lax.fori_loop(0, m - 1, round_, (A, V))
-        small = psum(jnp.where(off, A * A, 0.0).reshape(-1)) <= eps * eps * psum((A * A).reshape(-1))
-        return A, V, k + 1, small
+        total = psum((A * A).reshape(-1))
+        small = psum(jnp.where(off, A * A, 0.0).reshape(-1)) <= eps * eps * total
+        # A matrix with NaN or inf stops at once (under vmap its lane would hold every other
+        # lane's loop to the cap).
+        return A, V, k + 1, small | ~jnp.isfinite(total)
 
     A, V, _, _ = jax.lax.while_loop(
         lambda s: ~s[3] & (s[2] < max_sweeps), sweep, (A, V, jnp.int32(0), jnp.bool_(False))

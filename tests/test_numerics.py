@@ -53,6 +53,18 @@ def test_sym_eig_rows_independent_of_batch():
         np.testing.assert_array_equal(np.asarray(Vi), np.asarray(V[i]))
 
 
+def test_sym_eig_non_finite_rows_stay_apart():
+    """A matrix with a NaN gives NaNs and stops; its neighbours in the batch are untouched."""
+    A = _matrices(5, np.random.default_rng(1), count=8)
+    A[3, 1, 2] = A[3, 2, 1] = np.nan
+    w, V = map(np.asarray, _eig(jnp.asarray(A)))
+    assert np.isnan(w[3]).any()
+    for i in (0, 7):
+        wi, Vi = jax.jit(sym_eig)(jnp.asarray(A[i]))
+        np.testing.assert_array_equal(np.asarray(wi), w[i])
+        np.testing.assert_array_equal(np.asarray(Vi), V[i])
+
+
 def test_planner_has_no_custom_calls():
     """The batch planner lowers to plain XLA operations. jaxlib's batched LAPACK kernels
     (eigh, solve) block XLA's thread pool, which deadlocked `glideslope batch` on two host
