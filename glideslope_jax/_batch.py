@@ -120,14 +120,14 @@ def _pad(tree, lo, hi, size):
     return jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], tree)
 
 
-def _progress(total, desc, progress):
+def _progress(total, desc, progress, unit="scenario"):
     if progress is None:
         progress = sys.stderr.isatty()
     try:
         from tqdm.auto import tqdm
     except ImportError:  # tqdm is a dependency, but a bare loop is still correct
         return None
-    return tqdm(total=total, desc=desc, unit="scenario", disable=not progress, file=sys.stderr)
+    return tqdm(total=total, desc=desc, unit=unit, disable=not progress, file=sys.stderr)
 
 
 def plan_batch(

@@ -6,7 +6,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._batch import plan_batch, stack_scenarios
+from ._batch import _progress, plan_batch, stack_scenarios
 from ._pipeline import SolverConfig
 from ._results import RESULTS
 from ._scenario import Scenario, line
@@ -85,6 +85,9 @@ def trade_study(
 ) -> TradeResult:  # fmt: skip
     """Plan the scenario over a sweep of durations (one batch) and of N (one batch per N).
 
+    ``progress``: tqdm bars on stderr for the duration sweep and for the N loop, where each
+    new N compiles its planner (default: when stderr is a terminal).
+
     >>> import jax; jax.config.update("jax_enable_x64", True)
     >>> from glideslope_jax import paper_approach
     >>> r = trade_study(paper_approach(), 6, n_durations=4, impulses=(6,), method="search")
@@ -99,10 +102,18 @@ def trade_study(
     b = plan_batch(batch, N, method=method, config=config, chunk=2, progress=progress)
     fuel_T = np.where(b.status == RESULTS.ok, b.best.total_dv, np.nan)
     fuel_N, stat_N = [], []
+    # Each N compiles its own planner the first time (tens of seconds): a bar that moves per N.
+    bar = _progress(len(impulses), "planning each N", progress, unit="N")
     for n in impulses:
+        if bar is not None:
+            bar.set_postfix_str(f"N={int(n)}")
         r = plan_batch(stack_scenarios([scn, scn]), int(n), method=method, config=config, chunk=2, progress=False)
         stat_N.append(int(r.status[0]))
         fuel_N.append(float(r.best.total_dv[0]) if r.status[0] == RESULTS.ok else np.nan)
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
     return TradeResult(Ts, fuel_T, b.status, np.asarray(impulses), np.asarray(fuel_N), np.asarray(stat_N),
                        pareto_front(Ts, fuel_T), int(N))  # fmt: skip
 

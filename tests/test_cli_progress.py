@@ -76,3 +76,11 @@ def test_montecarlo_reports_planning_and_total_time(tmp_path, capsys):
     assert total_s >= plan_s + mc_s - 0.02
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert s["total_time_s"] >= s["planning_time_s"] + s["wall_time_s"] - 1e-9
+
+
+def test_trade_study_bar_moves_per_n(capsys):
+    """trade_study's N loop (each new N compiles its planner) has a bar that names the N."""
+    r = g.trade_study(g.paper_approach(), 6, n_durations=2, impulses=(6, 5), method="search", progress=True)
+    err = capsys.readouterr().err
+    assert "planning each N" in err and "N=6" in err and "N=5" in err and "2/2" in err
+    assert r.fuel_vs_N.shape == (2,)
