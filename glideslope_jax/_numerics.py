@@ -108,9 +108,8 @@ def sym_eig(A, max_sweeps=30):
     A = V diag(w) V^T. Each round rotates n/2 disjoint pairs at once (Golub & Van Loan
     sec. 8.5.5); n - 1 rounds, reordered by one fixed permutation in between, make a sweep
     over every pair. Sweeps go on until the off-diagonal part is below rounding level
-    relative to A (Jacobi converges quadratically: 5-10 sweeps for n <= 10, about 15 for
-    n = 64), at most ``max_sweeps``; the test's sums are in a fixed order, so a row stops
-    after the same sweep alone and in a batch.
+    relative to A (Jacobi converges quadratically), at most ``max_sweeps``; the test's sums
+    are in a fixed order, so a row stops after the same sweep alone and in a batch.
 
     Plain jnp operations in a fixed order, instead of ``jnp.linalg.eigh``: jaxlib's batched
     LAPACK kernels split their batch over XLA's intra-op thread pool and block a pool

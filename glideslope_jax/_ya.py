@@ -30,7 +30,8 @@ every mean anomaly)."""
 
 @jax.custom_jvp
 def eccentric_anomaly(M, e):
-    """E with E - e sin E = M (Kepler's equation) [rad], by Newton from E0 = M + e sin M.
+    """E with E - e sin E = M (Kepler's equation) [rad], by Newton (from M + e sin M, or from
+    +-pi for e >= 0.8).
 
     Args:
         M: (...) mean anomaly in (-pi, pi] [rad]. e: (...) eccentricity, 0 <= e < 1.
@@ -66,16 +67,16 @@ def true_anomaly(t, e, a, theta0, mu=MU_EARTH):
         theta0: () true anomaly at t = 0 [rad]. mu: gravitational parameter [m^3/s^2].
     """
     n = jnp.sqrt(mu / a**3)
-    # Mean anomaly at t = 0 from theta0, then forward; whole revolutions are carried apart so
-    # that theta is continuous in t.
-    E0 = 2.0 * jnp.arctan2(jnp.sqrt(1.0 - e) * jnp.sin(0.5 * theta0), jnp.sqrt(1.0 + e) * jnp.cos(0.5 * theta0))
+    # theta0's whole revolutions are kept apart (the half-angle formulas below need it in
+    # (-pi, pi]); so are those the mean anomaly gains, so that theta is continuous in t.
+    base = jnp.round(theta0 / (2 * jnp.pi))
+    th0 = theta0 - 2 * jnp.pi * base
+    E0 = 2.0 * jnp.arctan2(jnp.sqrt(1.0 - e) * jnp.sin(0.5 * th0), jnp.sqrt(1.0 + e) * jnp.cos(0.5 * th0))
     M = E0 - e * jnp.sin(E0) + n * t
     turns = jnp.floor((M + jnp.pi) / (2 * jnp.pi))
     E = eccentric_anomaly(M - 2 * jnp.pi * turns, e)
     theta = 2.0 * jnp.arctan2(jnp.sqrt(1.0 + e) * jnp.sin(0.5 * E), jnp.sqrt(1.0 - e) * jnp.cos(0.5 * E))
-    # theta0 may itself lie outside (-pi, pi]: keep its revolution count.
-    base = 2 * jnp.pi * jnp.floor((theta0 + jnp.pi) / (2 * jnp.pi))
-    return theta + 2 * jnp.pi * turns + base
+    return theta + 2 * jnp.pi * (turns + base)
 
 
 def _k2(e, a, mu):

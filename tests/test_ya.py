@@ -36,6 +36,8 @@ def test_true_anomaly_is_continuous_and_keplerian():
     t = np.linspace(0.0, 3 * 2 * np.pi * np.sqrt(a**3 / MU_EARTH), 4001)
     th = np.asarray(true_anomaly(t, e, a, 1.0))
     assert th[0] == pytest.approx(1.0, abs=1e-12)
+    for th0 in (-3.0, 3.1, 4.0, 7.5, -9.0):  # any revolution and half of the orbit
+        assert float(true_anomaly(0.0, e, a, th0)) == pytest.approx(th0, abs=1e-12)
     assert np.all(np.diff(th) > 0)  # no jumps of -2 pi
     # d theta / dt = h / r^2 = sqrt(mu p) (1 + e cos theta)^2 / p^2
     p = a * (1 - e * e)
