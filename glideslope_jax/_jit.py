@@ -10,7 +10,7 @@ from jax._src import core as _core
 COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 """XLA options of every jitted program of the library, set per program (nothing global is
 changed). With XLA's newer CPU fusion emitters (its default) the planner's XLA compile takes
-about 1.8x as long and the vectorised field-of-view search runs about half as fast as with
+about 1.5x as long and the vectorised field-of-view search runs about half as fast as with
 the classic emitters, which give the same numbers (``benchmarks/bench_compile.py``, the
 ``plan, XLA defaults`` row; ``benchmarks/bench_grid.py``). Other backends ignore CPU options."""
 
