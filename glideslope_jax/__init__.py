@@ -5,10 +5,12 @@ Spacecraft" (2009). Enable float64 yourself (``jax.config.update("jax_enable_x64
 the library never switches it on for you.
 """
 
+from ._batch import BUCKETS as BUCKETS
 from ._batch import BatchResult as BatchResult
 from ._batch import evaluate_batch as evaluate_batch
 from ._batch import plan_batch as plan_batch
 from ._batch import stack_scenarios as stack_scenarios
+from ._batch import trim_plan as trim_plan
 from ._cases import PAPER_T as PAPER_T
 from ._cases import TABLE1 as TABLE1
 from ._cases import paper_approach as paper_approach

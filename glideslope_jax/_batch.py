@@ -17,7 +17,7 @@ import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
 from ._jit import jit
-from ._pipeline import STAGES, SolverConfig, _plan_core
+from ._pipeline import STAGES, SolverConfig, _plan_core, bucket_supported
 from ._plan import FOV_SAMPLES, Plan, _evaluate, scenario_beta
 from ._results import RESULTS
 from ._scenario import Scenario
@@ -38,6 +38,9 @@ class BatchResult(NamedTuple):
         iterations: (B,) optimiser steps of the last stage. final_penalty: (B,) its smoothed
             penalty (``times_method="adam"``; NaN for Newton). kkt_residual: (B,) the Newton
             stage's scaled KKT residual (NaN for Adam). converged: (B,) bool.
+        impulses: (B,) int, each row's N. With mixed N the per-impulse fields of ``best``
+            have the batch's largest N slots, NaN after a row's own N impulses (N - 1 arcs);
+            :func:`glideslope_jax.trim_plan` gives a row's plan at its own size.
     """
 
     status: np.ndarray
@@ -50,6 +53,7 @@ class BatchResult(NamedTuple):
     final_penalty: np.ndarray
     kkt_residual: np.ndarray
     converged: np.ndarray
+    impulses: np.ndarray
 
     def summary(self) -> str:
         """Counts per status and fuel quantiles of the ok rows, in words."""
@@ -77,16 +81,66 @@ def stack_scenarios(scenarios) -> Scenario:
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *scenarios)
 
 
+BUCKETS = (2, 10, 16, 24, 32, 48, 64, MAX_IMPULSES)
+"""Slot counts of the mixed-N planner: a row with N impulses is planned by the program of
+the smallest bucket >= N, its slots after N ghosts (:func:`glideslope_jax.evaluate_on_table`),
+so sampled rows with N from 4 to 10 compile one planner, not seven. One bucket for N = 3..10
+rather than two (3..6, 7..10): on 1,000 sampled rows with an empty compile cache
+``glideslope batch`` takes 67.5 s with it and 77.6 s with two, 253 s with one planner per N
+(``benchmarks/bench_mixed_n.py``); the second compile costs more than the ghost slots of
+the small N save."""
+
+
+def bucket_of(N) -> int:
+    """The slot count (:data:`BUCKETS`) that plans rows with N impulses."""
+    return next(b for b in BUCKETS if b >= int(N))
+
+
 @functools.cache
-def chunk_planner(N, cfg, optimize, mesh):
+def chunk_planner(N, cfg, optimize, mesh, bucket=False):
     """The compiled planner of one chunk: jit(vmap(_plan_core)) with rows sharded over ``mesh``.
 
     With a multiple of ROW_GROUP rows per device, a row's result does not depend on the
-    chunk it is planned in.
+    chunk it is planned in. ``bucket``: the program takes each row's impulse count (ghost
+    slots up to N) as a third, (rows,) int32, argument.
     """
     shard = NamedSharding(mesh, PartitionSpec("batch"))
+    if bucket:
+        fn = jax.vmap(lambda s, k, c: _plan_core(s, k, N, cfg, optimize, c), in_axes=(0, None, 0))
+        return jit(fn, in_shardings=(shard, None, shard), out_shardings=shard), shard
     fn = jax.vmap(lambda s, k: _plan_core(s, k, N, cfg, optimize), in_axes=(0, None))
     return jit(fn, in_shardings=(shard, None), out_shardings=shard), shard
+
+
+# Plan fields with one entry per impulse and per arc (the rest are per row).
+_PER_IMPULSE = ("times", "positions", "v_minus", "v_plus", "dv", "dv_norm")
+_PER_ARC = ("fov_arc_deg",)
+
+
+def widen_plan(plan: Plan, impulses, width) -> Plan:
+    """A batch of plans (B rows, NumPy) with ``width`` impulse slots: each row's slots after
+    its own ``impulses`` (B,) are NaN (ghosts and padding alike)."""
+    impulses = np.asarray(impulses)
+    out = {}
+    for name, x in zip(Plan._fields, plan):
+        x = np.asarray(x)
+        if name in _PER_IMPULSE or name in _PER_ARC:
+            size, own = (width, impulses) if name in _PER_IMPULSE else (width - 1, impulses - 1)
+            y = np.full((x.shape[0], size, *x.shape[2:]), np.nan, dtype=np.result_type(x, np.float32))
+            k = min(size, x.shape[1])
+            y[:, :k] = x[:, :k]
+            y[np.arange(size)[None, :] >= own[:, None]] = np.nan
+            x = y
+        out[name] = x
+    return Plan(**out)
+
+
+def trim_plan(plan: Plan, N: int) -> Plan:
+    """One row of a batch (NumPy, no batch axis) at its own size: N impulses, N - 1 arcs."""
+    return Plan(**{
+        k: (np.asarray(x)[:N] if k in _PER_IMPULSE else np.asarray(x)[: N - 1] if k in _PER_ARC else x)
+        for k, x in zip(Plan._fields, plan)
+    })  # fmt: skip
 
 
 def _batch_rows(r, optimize):
@@ -103,6 +157,7 @@ def _batch_rows(r, optimize):
     return (
         r.result, r.best, r.stage, stage_dv, np.stack([r.grid.best_a, r.grid.best_n], axis=1), r.refined.params[:, :2],
         last.iterations, getattr(last, "final_penalty", nan), getattr(last, "kkt_residual", nan), last.converged,
+        np.full(np.shape(r.result), np.asarray(r.best.times).shape[-1]),
     )  # fmt: skip
 
 
@@ -130,9 +185,28 @@ def _progress(total, desc, progress, unit="scenario"):
     return tqdm(total=total, desc=desc, unit=unit, disable=not progress, file=sys.stderr)
 
 
+def _check_impulses(N, B):
+    """N as an int or a (B,) int array of impulse counts; a ValueError naming ``impulses``."""
+
+    def bad(n):
+        return not isinstance(n, (int, np.integer)) or isinstance(n, bool) or not 2 <= n <= MAX_IMPULSES
+
+    if np.ndim(N) == 0:
+        if bad(N):
+            raise ValueError(f"impulses: N = {N!r} must be an integer >= 2 and at most {MAX_IMPULSES}")
+        return int(N)
+    arr = np.asarray(N)
+    if arr.shape != (B,) or arr.dtype.kind not in "iu":
+        raise ValueError(f"impulses: need one integer N per row, shape ({B},), got {arr.dtype} of shape {arr.shape}")
+    worst = [i for i, n in enumerate(arr.tolist()) if bad(n)]
+    if worst:
+        raise ValueError(f"impulses: row {worst[0]}: N = {arr[worst[0]]} must be >= 2 and at most {MAX_IMPULSES}")
+    return arr.astype(np.int64)
+
+
 def plan_batch(
     scenarios: Scenario,
-    N: int = 6,
+    N=6,
     *,
     method: str = "optimize",
     config: SolverConfig | None = None,
@@ -143,18 +217,27 @@ def plan_batch(
 ) -> BatchResult:
     """Plan a batch of scenarios end to end (beta, grid, (a, n) refinement, time optimisation).
 
-    The rows may differ in geometry, duration, constraints and mean motion (all traced); N and
-    the configuration are static, so one compilation serves the whole batch. Rows run in
-    jitted, vmapped chunks of ``chunk`` (memory stays bounded whatever the batch size), each
-    chunk laid out over ``devices`` (default: all JAX devices) with a NamedSharding, so a
-    multi-GPU machine is used whole. Every row uses the same random key, so a row's answer
-    equals :func:`glideslope_jax.plan` of that scenario with the same seed and config (to
-    the Newton stage's tolerance: plan() runs the same core on one row).
+    The rows may differ in geometry, duration, constraints and mean motion (all traced), and
+    in N: with one N for every row one compiled planner serves the batch; with an N per row,
+    rows are planned by the program of their bucket (:data:`BUCKETS`: N = 4..10 compile one
+    program, not seven), whose slots after a row's own N impulses are ghosts with no impulse
+    and no arc; the returned plans are exact for the row's own N. Rows run in jitted,
+    vmapped chunks of ``chunk`` (memory stays bounded whatever the batch size), each chunk
+    laid out over ``devices`` (default: all JAX devices) with a NamedSharding, so a
+    multi-GPU machine is used whole. Every row uses the same random key, so with one N a
+    row's answer equals :func:`glideslope_jax.plan` of that scenario with the same seed and
+    config (to the Newton stage's tolerance: plan() runs the same core on one row); in a
+    bucket its random starts are drawn for the bucket's slots, so it can end in another of
+    the Newton stage's local optima.
 
     Args:
         scenarios: Scenario with a leading batch axis B (see :func:`stack_scenarios`).
-        N: static number of impulses. method: "search" or "optimize".
-        config: static SolverConfig (default ``SolverConfig()``, as :func:`glideslope_jax.plan`). seed: optimiser seed.
+        N: static number of impulses, or (B,) ints, one per row (2 to MAX_IMPULSES).
+        method: "search" or "optimize".
+        config: static SolverConfig (default ``SolverConfig()``, as :func:`glideslope_jax.plan`);
+            with a per-row N, a configuration with the optax (a, n) refinement or Adam times
+            (:data:`PAPER_CONFIG`, :data:`ADAM_CONFIG`) compiles one planner per distinct N.
+        seed: optimiser seed.
         chunk: rows per compiled chunk (rounded down to a multiple of 4 x the device count, at least that).
         progress: show a tqdm bar (default: when stderr is a terminal).
 
@@ -166,31 +249,71 @@ def plan_batch(
     """
     if method not in ("search", "optimize"):
         raise ValueError(f"method: must be 'search' or 'optimize', got {method!r}")
-    if not isinstance(N, (int, np.integer)) or isinstance(N, bool) or not 2 <= N <= MAX_IMPULSES:
-        raise ValueError(f"impulses: N = {N!r} must be an integer >= 2 and at most {MAX_IMPULSES}")
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
         raise ValueError(f"seed: must be an integer, got {seed!r}")
     if np.ndim(scenarios.r0) != 2:
         raise ValueError("scenarios: need a batch axis (build it with stack_scenarios)")
+    B = int(np.shape(scenarios.r0)[0])
+    N = _check_impulses(N, B)
+    config = SolverConfig() if config is None else config
     mesh = device_mesh(devices)
+    key = jax.random.PRNGKey(seed)
+    optimize = method == "optimize"
+    if np.ndim(N) == 0:
+        bar = _progress(B, f"planning N={N}", progress)
+        out = _plan_group(scenarios, None, N, config, optimize, mesh, chunk, key, bar)
+        _close(bar)
+        return out
+    # One group per bucket (or per N, where the configuration cannot share a program).
+    share = bucket_supported(config)
+    slots = np.array([bucket_of(n) for n in N]) if share else N
+    groups = sorted(set(slots.tolist()))
+    bar = _progress(B, "planning", progress)
+    parts, width = [], int(N.max())
+    for g in groups:
+        idx = np.flatnonzero(slots == g)
+        if bar is not None:
+            bar.set_description(f"planning N<={g}" if share else f"planning N={g}")
+        sub = jax.tree_util.tree_map(lambda x, idx=idx: np.asarray(x)[idx], scenarios)
+        counts = N[idx].astype(np.int32) if share else None
+        res = _plan_group(sub, counts, int(g), config, optimize, mesh, chunk, key, bar)
+        res = res._replace(best=widen_plan(res.best, N[idx], width), impulses=N[idx])
+        parts.append((idx, res))
+    _close(bar)
+    order = np.argsort(np.concatenate([idx for idx, _ in parts]), kind="stable")
+    cat = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs)[order], *[r for _, r in parts])
+    return cat
+
+
+def _plan_group(scenarios, counts, N, config, optimize, mesh, chunk, key, bar):
+    """One compiled planner over every row of ``scenarios`` in chunks; ``counts`` (rows,)
+    int32 impulse counts for a bucket's planner (ghost slots up to N), or None."""
     ndev = mesh.devices.size
     B = int(np.shape(scenarios.r0)[0])
     chunk, spans = _chunks(B, chunk, ndev)
-    config = SolverConfig() if config is None else config
-    fn, shard = chunk_planner(int(N), config, method == "optimize", mesh)
-    key = jax.random.PRNGKey(seed)
+    fn, shard = chunk_planner(int(N), config, optimize, mesh, counts is not None)
     outs = []
-    bar = _progress(B, f"planning N={N}", progress)
     for lo, hi in spans:
-        part = jax.device_put(_pad(scenarios, lo, hi, chunk), shard)
-        res = jax.tree_util.tree_map(lambda x, k=hi - lo: np.asarray(x)[:k], fn(part, key))
-        outs.append(_batch_rows(res, method == "optimize"))
+        if counts is None:
+            part = jax.device_put(_pad(scenarios, lo, hi, chunk), shard)
+            res = fn(part, key)
+        else:
+            part, c = jax.device_put(_pad((scenarios, counts), lo, hi, chunk), shard)
+            res = fn(part, key, c)
+        res = jax.tree_util.tree_map(lambda x, k=hi - lo: np.asarray(x)[:k], res)
+        row = _batch_rows(res, optimize)
+        if counts is not None:
+            row = (*row[:-1], np.asarray(counts[lo:hi]))
+        outs.append(row)
         if bar is not None:
             bar.update(hi - lo)
-    if bar is not None:
-        bar.close()
     cat = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *outs)
     return BatchResult(*cat)
+
+
+def _close(bar):
+    if bar is not None:
+        bar.close()
 
 
 @functools.cache
@@ -238,4 +361,7 @@ def evaluate_batch(
     return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *outs)
 
 
-__all__ = ["BatchResult", "plan_batch", "evaluate_batch", "stack_scenarios", "summarize", "STAGES"]
+__all__ = [
+    "BUCKETS", "BatchResult", "bucket_of", "plan_batch", "evaluate_batch", "stack_scenarios", "summarize", "STAGES",
+    "trim_plan", "widen_plan",
+]  # fmt: skip

@@ -35,7 +35,8 @@ fov_margin_deg and checked against the real one.
 Output: CSV if --out ends in .csv, else JSON lines: the plan (times [s], impulses [m/s],
 total_dv [m/s], max_fov_deg [deg], fov_margin_deg = the real half-angle less max_fov_deg
 [deg]), each stage's total dv, the grid's (a, n) and the optimiser's iterations and KKT
-residual. Before each group of rows with one N it says on stderr which group it plans."""
+residual. Planned rows of every N share a few compiled planners (N = 3 to 10 one, 11 to 16
+the next, ...: glideslope_jax.BUCKETS); before each group it says on stderr what it plans."""
 
 _BATCH_EPILOG = """\
 examples:
@@ -251,8 +252,9 @@ def _row_from_csv(r):
 def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=None, log=None):
     """Plan scenario dicts; returns one result dict per row, in order, each with id and status.
 
-    Rows are grouped by (N, kind): search/optimize rows go through :func:`plan_batch`, rows
-    with explicit firing (equal, logmap, times) through :func:`evaluate_batch`. A row that
+    Search/optimize rows of every N go through one :func:`plan_batch` call per method (it
+    buckets them by N, :data:`glideslope_jax.BUCKETS`), rows with explicit firing (equal,
+    logmap, times) through one :func:`evaluate_batch` per N. A row that
     fails the input checks (as ``glideslope plan`` would reject it) never reaches the solver:
     it gets status ``invalid_input`` (or ``unreachable_duration``), null numbers and the
     check's message in ``error``, so it cannot change any other row. Every row whose status
@@ -260,13 +262,13 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
     planned inside the tightened cone; its ``fov_ok`` and ``fov_margin_deg`` are judged
     against the real one (:func:`glideslope_jax._io.plan_to_dict`).
 
-    ``log``: optional callable(message) told, before any group is planned, which N the
-    planner compiles for (when any row is planned, not only evaluated), and before each
-    group its N, size and place (the CLI prints these to stderr).
+    ``log``: optional callable(message) told, before any group is planned, which planners
+    compile (when any row is planned, not only evaluated), and before each group its N,
+    size and place (the CLI prints these to stderr).
     """
-    from ._batch import evaluate_batch, plan_batch, stack_scenarios
+    from ._batch import bucket_of, evaluate_batch, plan_batch, stack_scenarios, trim_plan
     from ._io import _f, failed_row, firing_times, parse_scenario, plan_to_dict
-    from ._pipeline import STAGES, SolverConfig
+    from ._pipeline import STAGES, SolverConfig, bucket_supported
     from ._plan import Plan
     from ._results import RESULTS
     from ._scenario import UnreachableDurationError
@@ -290,31 +292,39 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
         except (ValueError, TypeError, OverflowError, RecursionError) as e:
             out[i] = {"id": rid, **failed_row(RESULTS.invalid_input.name, _line(e))}
             continue
-        key = (N, "plan:" + kind) if kind in ("search", "optimize") else (N, "eval")
-        groups.setdefault(key, []).append((i, rid, scn, times, {"sensor": parsed.sensor,
-                                                                 "fov_margin_deg": parsed.fov_margin_deg}))  # fmt: skip
-    planned = [N for N, kind in groups if kind != "eval"]
+        # Planned rows of every N share one group (the batch planner buckets them by N).
+        key = ("plan", kind) if kind in ("search", "optimize") else ("eval", N)
+        groups.setdefault(key, []).append((i, rid, scn, N, times, {"sensor": parsed.sensor,
+                                                                    "fov_margin_deg": parsed.fov_margin_deg}))  # fmt: skip
+    share = bucket_supported(config)
+    planned = sorted({bucket_of(it[3]) if share else it[3] for k, v in groups.items() if k[0] == "plan" for it in v})
     if log is not None and planned:
         from ._cli import compile_message
 
-        log(compile_message(planned))
-    for g, ((N, kind), items) in enumerate(groups.items(), 1):
+        log(compile_message(planned, buckets=share))
+    for g, ((what, arg), items) in enumerate(groups.items(), 1):
         if log is not None:
-            how = "explicit firing, evaluated" if kind == "eval" else kind[5:]
-            log(f"N={N}: {len(items)} row{'s' * (len(items) != 1)} ({how}; group {g} of {len(groups)})")
-        scns = stack_scenarios([s for _, _, s, _, _ in items])
-        if kind == "eval":
-            plans = evaluate_batch(scns, np.stack([t for _, _, _, t, _ in items]), progress=progress)
-            for j, (i, rid, scn, _, fov) in enumerate(items):
+            if what == "eval":
+                log(f"N={arg}: {len(items)} row{'s' * (len(items) != 1)} (explicit firing, evaluated; "
+                    f"group {g} of {len(groups)})")  # fmt: skip
+            else:
+                ns = sorted({it[3] for it in items})
+                span = f"N={ns[0]}" if len(ns) == 1 else f"N from {ns[0]} to {ns[-1]}"
+                log(f"{span}: {len(items)} row{'s' * (len(items) != 1)} ({arg}; group {g} of {len(groups)})")
+        scns = stack_scenarios([s for _, _, s, _, _, _ in items])
+        if what == "eval":
+            plans = evaluate_batch(scns, np.stack([t for _, _, _, _, t, _ in items]), progress=progress)
+            for j, (i, rid, scn, _, _, fov) in enumerate(items):
                 p = Plan(*(np.asarray(x)[j] for x in plans))
                 out[i] = {"id": rid, **plan_to_dict(p, scn, **fov), "method": "evaluate"}
             continue
-        b = plan_batch(scns, N, method=kind[5:], config=config, seed=seed, chunk=chunk, progress=progress)
-        for j, (i, rid, scn, _, fov) in enumerate(items):
-            p = Plan(*(np.asarray(x)[j] for x in b.best))
+        Ns = np.array([it[3] for it in items])
+        b = plan_batch(scns, Ns, method=arg, config=config, seed=seed, chunk=chunk, progress=progress)
+        for j, (i, rid, scn, N, _, fov) in enumerate(items):
+            p = trim_plan(Plan(*(np.asarray(x)[j] for x in b.best)), N)
             row = {"id": rid, **plan_to_dict(p, scn, status=int(b.status[j]), **fov)}
             ok = row["status"] == RESULTS.ok.name
-            row["method"] = kind[5:]
+            row["method"] = arg
             row["best_stage"] = STAGES[int(b.stage[j])] if ok else None
             for s, v in zip(STAGES, b.stage_dv[j]):
                 row[f"{s}_total_dv"] = _f(v) if ok else None
@@ -488,9 +498,11 @@ def cmd_trade(args):
             raise ValueError(f"--impulses: each N must be from 2 to {MAX_IMPULSES}, got {bad[0]}")
     except ValueError as e:
         raise UsageError(str(e)) from None
+    from ._batch import bucket_of
     from ._cli import compile_note
 
-    compile_note([N, *ns])
+    # trade_study plans every N in one batch: one program per bucket of N.
+    compile_note([bucket_of(n) for n in (N, *ns)], buckets=True)
     res = trade_study(scn, N, n_durations=args.durations, impulses=ns)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -54,21 +54,23 @@ def cache_dir():
     return jax.config.jax_compilation_cache_dir or None
 
 
-def compile_message(Ns, what="") -> str:
+def compile_message(Ns, what="", buckets=False) -> str:
     """The line that tells the user the next call compiles the planner for the impulse counts
     ``Ns`` (an int or a list), and where the compiled program is cached; ``what`` says which
-    configuration, when not the default one."""
+    configuration, when not the default one. ``buckets``: Ns are the slot counts of
+    mixed-N planners (each plans every N up to it)."""
     Ns = sorted({int(n) for n in ([Ns] if isinstance(Ns, int) else Ns)})
     each = " each" if len(Ns) > 1 else ""
     where = cache_dir()
     cached = f"cached in {where} afterwards" if where else "not cached: no JAX_COMPILATION_CACHE_DIR"
     what = f"{what}; " if what else ""
-    return f"compiling the planner for N={', '.join(map(str, Ns))} ({what}about 20-40 s{each} the first time; {cached})"
+    names = ", ".join(f"N<={n}" for n in Ns) if buckets else "N=" + ", ".join(map(str, Ns))
+    return f"compiling the planner for {names} ({what}about 20-40 s{each} the first time; {cached})"
 
 
-def compile_note(Ns, what=""):
+def compile_note(Ns, what="", buckets=False):
     """Print :func:`compile_message` to stderr, before the first call of the planner."""
-    print(compile_message(Ns, what), file=sys.stderr, flush=True)
+    print(compile_message(Ns, what, buckets), file=sys.stderr, flush=True)
 
 
 class UsageError(Exception):

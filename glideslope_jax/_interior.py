@@ -29,7 +29,16 @@ from jax import lax
 from ._fov import arc_fov_humps, norm3, point_angle
 from ._jit import jit
 from ._numerics import fsum, psum, sym_eig
-from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, impulses_on_table, plan_table, raise_for, scenario_beta
+from ._plan import (
+    FOV_SAMPLES,
+    Plan,
+    arc_slots,
+    evaluate_on_table,
+    impulses_on_table,
+    plan_table,
+    raise_for,
+    scenario_beta,
+)
 from ._profile import ProfileTable
 from ._results import RESULTS
 from ._scenario import Scenario, dynamics
@@ -144,7 +153,7 @@ class NewtonResult(NamedTuple):
         return f"iteration cap or line search stall, KKT residual {float(self.kkt_residual):.1e}"
 
 
-def time_constraints(scn: Scenario, times, table: ProfileTable, fov_samples: int):
+def time_constraints(scn: Scenario, times, table: ProfileTable, fov_samples: int, count=None):
     """Fuel and constraint values c >= 0 of firing times, in the solver's units (module
     docstring). Traceable; the impulses and the hump search are computed once.
 
@@ -154,12 +163,19 @@ def time_constraints(scn: Scenario, times, table: ProfileTable, fov_samples: int
     Returns:
         total dv [m/s], and (fov (3N-4,) [deg]: two humps per arc then the interior points,
         gap (N-1,) [fraction of T], dv (N,) [m/s]).
+
+    ``count``: optional () traced number of impulses <= N (ghost slots at T, see
+    :func:`glideslope_jax.evaluate_on_table`): a ghost's constraints are the constant 1.
     """
+    N = times.shape[0]
     T = times[-1]
-    pos, _, v_plus, dv, _ = impulses_on_table(scn, times, table)
+    pos, _, v_plus, dv, _ = impulses_on_table(scn, times, table, count)
     dv_norm = norm3(dv)
-    first = lambda v: tuple(x[:-1] for x in v)  # noqa: E731
-    humps = arc_fov_humps(dynamics(scn), times[:-1], jnp.diff(times), first(pos), first(v_plus), scn.axis, fov_samples)
+    arc = arc_slots(N, count)
+    first = lambda v: tuple(arc(x[:-1]) for x in v)  # noqa: E731
+    humps = arc_fov_humps(
+        dynamics(scn), arc(times[:-1]), arc(jnp.diff(times)), first(pos), first(v_plus), scn.axis, fov_samples
+    )
     knots = point_angle(tuple(x[1:-1] for x in pos), scn.axis)
     # An absent limit (inf) is a constant constraint, as an absent impulse limit below.
     lim = jnp.degrees(0.5 * scn.fov)
@@ -168,11 +184,24 @@ def time_constraints(scn: Scenario, times, table: ProfileTable, fov_samples: int
     # Impulses closer than GAP_FLOOR are one impulse, and the CW targeting of so short an arc
     # loses digits (its chord is a difference of nearly equal positions): the solver keeps
     # them at least that far apart even without a minimum gap.
-    floor = jnp.minimum(GAP_FLOOR, 0.01 * T / (times.shape[0] - 1))
+    arcs = N - 1 if count is None else count - 1
+    floor = jnp.minimum(GAP_FLOOR, 0.01 * T / arcs)
     gap = (jnp.diff(times) - jnp.maximum(scn.min_gap, floor)) / T
     finite = jnp.isfinite(scn.max_dv)
     dv_c = jnp.where(finite, jnp.where(finite, scn.max_dv, 0.0) - dv_norm, 1.0)
+    if count is not None:
+        fov, gap, dv_c = (jnp.where(g, 1.0, c) for g, c in zip(ghost_constraints(N, count), (fov, gap, dv_c)))
     return fsum(dv_norm), (fov, gap, dv_c)
+
+
+def ghost_constraints(N, count):
+    """Masks (fov (3N-4,), gap (N-1,), dv (N,)) of the constraints that belong to no impulse
+    or arc of a plan with ``count`` impulses in N slots (:func:`time_constraints`' layout)."""
+    arc_ghost = jnp.arange(N - 1) >= count - 1
+    # Interior points 1..N-2: point m is interior to the plan while m <= count - 2.
+    knot_ghost = jnp.arange(1, N - 1) > count - 2
+    fov = jnp.concatenate([jnp.repeat(arc_ghost, 2), knot_ghost])
+    return fov, arc_ghost, jnp.arange(N) >= count
 
 
 class _State(NamedTuple):
@@ -191,7 +220,7 @@ class _State(NamedTuple):
     best_kkt: jnp.ndarray
 
 
-def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol):
+def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed=None):
     """Primal-dual interior-point Newton on min f(x) s.t. c(x) >= 0, from a strictly feasible x0.
 
     ``fc(x) -> (f, c)`` with c of static size m. Newton steps on grad f - J^T lam = 0,
@@ -204,6 +233,9 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol):
     min(0, c - margin) over the same derivatives and trial steps); one that cannot be stops
     with best_f = inf. Traceable and vmappable. Only two copies of fc are traced (the
     Newton derivatives and the trial steps), which keeps the compile small.
+
+    ``fixed``: optional (n,) bool, variables fc does not depend on (a ghost impulse's time):
+    their block of the Newton systems is the identity and their step zero.
 
     Returns the final _State (best_* is the best iterate; best_kkt its scaled KKT residual).
     """
@@ -275,6 +307,8 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol):
         r1 = jnp.where(jnp.isfinite(c), jnp.minimum(c - margin, 0.0), 0.0)
         J1 = jnp.where(jnp.isfinite(J) & (r1 < 0)[:, None], J, 0.0)
         G = J1.T @ J1
+        if fixed is not None:
+            M, G = M + jnp.diag(fixed.astype(dtype)), G + jnp.diag(fixed.astype(dtype))
         # Both systems through one eigen-decomposition call (pure jnp: see sym_eig).
         (w, w1), (V, V1) = jax.vmap(sym_eig)(jnp.stack([M, G]))
         w = jnp.maximum(jnp.abs(w), 1e-10 * jnp.maximum(jnp.max(jnp.abs(w)), 1.0))
@@ -284,6 +318,8 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol):
         w1 = w1 + 1e-10 * jnp.maximum(jnp.max(jnp.diag(G)), 1e-300)
         dx1 = -(V1 @ ((V1.T @ (J1.T @ r1)) / w1))
         dx = jnp.where(feasible, dx, jnp.where(jnp.all(jnp.isfinite(dx1)), dx1, 0.0))
+        if fixed is not None:
+            dx = jnp.where(fixed, 0.0, dx)
         dlam = mu / c - lam - sig * (J @ dx)
         # The trial steps at once (one vmapped evaluation); the longest that passes Armijo.
         fs, cs = jax.vmap(lambda a: fc(s.x + a * dx))(alphas)
@@ -324,35 +360,42 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol):
     return lax.while_loop(lambda s: ~s.done, body, s0)
 
 
-def _newton_core(scn, table, starts_times, N, cfg_static, cfg_traced, fov_samples, c_shift=None, start_plan=None):
+def _newton_core(
+    scn, table, starts_times, N, cfg_static, cfg_traced, fov_samples, c_shift=None, start_plan=None, count=None
+):
     """Traceable: the interior-point solver from each row of ``starts_times`` (K, N) [s]
     (vmapped), the best exactly feasible result. Row 0 is the start the result is judged
     against; ``start_plan`` is its exact Plan if the caller has it (else it is evaluated
-    here). ``c_shift`` (m,) tightens each constraint by that much (sensitivity tests)."""
+    here). ``c_shift`` (m,) tightens each constraint by that much (sensitivity tests).
+    ``count``: optional () traced number of impulses <= N (ghost slots at T, see
+    :func:`glideslope_jax.evaluate_on_table`); the ghosts' times are held fixed."""
     max_iter, line_search, _ = cfg_static
     mu0, tol, _ = cfg_traced
     T = scn.duration
     m_fov = 3 * N - 4
     m = m_fov + 2 * N - 1
+    ghost_t = None if count is None else jnp.arange(N) >= count - 1
 
     def times_of(x):
-        return jnp.concatenate([jnp.zeros(1, x.dtype), x * T, T[None]])
+        t = jnp.concatenate([jnp.zeros(1, x.dtype), x * T, T[None]])
+        return t if count is None else jnp.where(ghost_t, T, t)
 
     def fc(x):
-        f, c = time_constraints(scn, times_of(x), table, fov_samples)
+        f, c = time_constraints(scn, times_of(x), table, fov_samples, count)
         c = jnp.concatenate(c)
         if c_shift is not None:
             c = c - c_shift
         return f, c
 
     x0s = starts_times[:, 1:-1] / T
-    runs = jax.vmap(lambda x0: _interior_point(fc, x0, m, max_iter, line_search, mu0, tol))(x0s)
+    fixed = None if count is None else ghost_t[1:-1]
+    runs = jax.vmap(lambda x0: _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed))(x0s)
     k = jnp.argmin(runs.best_f)
     found = jnp.isfinite(runs.best_f[k])
     # The winner (and the start, unless given), evaluated exactly: default sampling, the
     # beta root checked; compact, since it runs once.
     win = jnp.where(found, times_of(runs.best_x[k]), starts_times[0])
-    exact = jax.vmap(lambda t: evaluate_on_table(scn, t, table, True, FOV_SAMPLES, compact=True)[0])
+    exact = jax.vmap(lambda t: evaluate_on_table(scn, t, table, True, FOV_SAMPLES, compact=True, count=count)[0])
     if start_plan is None:
         both = exact(jnp.stack([starts_times[0], win]))
         start_plan = jax.tree_util.tree_map(lambda x: x[0], both)
@@ -364,6 +407,10 @@ def _newton_core(scn, table, starts_times, N, cfg_static, cfg_traced, fov_sample
     keep_start = ~improved & start_plan.feasible
     plan = jax.tree_util.tree_map(lambda a, b: jnp.where(keep_start, a, b), start_plan, plan)
     lam, c = runs.best_lam[k], runs.best_c[k]
+    if count is not None:
+        # A ghost's constant constraint keeps a multiplier of about mu: it costs nothing.
+        ghost_c = jnp.concatenate(ghost_constraints(N, count))
+        lam, c = jnp.where(ghost_c, 0.0, lam), jnp.where(ghost_c, 1.0, c)
     lf, lg, ld = lam[:m_fov], lam[m_fov : m_fov + N - 1], lam[m_fov + N - 1 :]
     zero1 = jnp.zeros(1, lam.dtype)
     # Per arc: its two humps and its end point (the last arc ends at rT, a constant).

@@ -106,8 +106,13 @@ def _choose(cond, a, b):
     return jax.tree_util.tree_map(lambda x, y: jnp.where(cond, x, y), a, b)
 
 
-def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool) -> PlanResult:
-    """Traceable pipeline for one scenario; never raises (batches vmap it)."""
+def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, count=None) -> PlanResult:
+    """Traceable pipeline for one scenario; never raises (batches vmap it).
+
+    ``count``: optional () traced number of impulses <= N: the plan has ``count`` impulses
+    in N slots, the rest ghosts at T (:func:`glideslope_jax.evaluate_on_table`), so one
+    compiled program plans every N up to the slots' number (:func:`bucket_supported`
+    configurations only)."""
     invalid, unreachable = input_flags(scn)
     # A broken row still flows through the same arithmetic with a stand-in duration, so it
     # cannot poison its neighbours in a vmapped chunk; its status says what was wrong.
@@ -119,9 +124,11 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool) ->
     a_grid = jnp.asarray(cfg.a_values, scn.r0.dtype)
     n_grid = jnp.asarray(cfg.n_values, scn.r0.dtype)
     # Equal spacing is one more candidate of the grid's vmapped evaluation (one compiled copy).
-    eq_times = equal_times(scn.duration, N)[None]
+    eq_times = equal_times(scn.duration, N, count)[None]
     # A planner's grid is small (its job is the Newton stage's starts): compact evaluation.
-    grid, extra = _grid_core(scn, table, a_grid, n_grid, N, cfg.enforce_bounds, cfg.chunk, fs, eq_times, compact=True)
+    grid, extra = _grid_core(
+        scn, table, a_grid, n_grid, N, cfg.enforce_bounds, cfg.chunk, fs, eq_times, compact=True, count=count
+    )
     equal = jax.tree_util.tree_map(lambda x: x[0], extra)
     if cfg.refine_steps:
         refined = _refine_logmap_core(
@@ -130,10 +137,12 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool) ->
     else:
         refined = _skipped_refinement(grid)
     start = _choose(refined.plan.feasible, refined.plan, _choose(grid.plan.feasible, grid.plan, equal))
+    if count is not None and not bucket_supported(cfg):
+        raise ValueError("config: plans with ghost slots need refine_steps = 0 and times_method 'newton'")
     if optimize and N >= 3 and cfg.times_method == "newton":
         optimized = _newton_core(
-            scn, table, _newton_starts(scn, grid, start, key, N, cfg), N, cfg.newton.static(),
-            cfg.newton.traced(scn.r0.dtype), fs, start_plan=start if fs == FOV_SAMPLES else None,
+            scn, table, _newton_starts(scn, grid, start, key, N, cfg, count), N, cfg.newton.static(),
+            cfg.newton.traced(scn.r0.dtype), fs, start_plan=start if fs == FOV_SAMPLES else None, count=count,
         )  # fmt: skip
     elif optimize and N >= 3 and cfg.optimize_steps:
         optimized = _optimize_core(
@@ -147,7 +156,7 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool) ->
         # A lighter search still reports exact numbers: every stage's plan is evaluated again
         # with the default field-of-view sampling, and the best is chosen from those.
         times = jnp.stack([p.times for p in cands])
-        again = jax.vmap(lambda t: evaluate_on_table(scn, t, table, True, FOV_SAMPLES, compact=True)[0])(times)
+        again = jax.vmap(lambda t: evaluate_on_table(scn, t, table, True, FOV_SAMPLES, True, count)[0])(times)
         cands = [jax.tree_util.tree_map(lambda x, i=i: x[i], again) for i in range(len(cands))]
     fuels = jnp.stack([jnp.where(p.result == RESULTS.ok, p.total_dv, jnp.inf) for p in cands])
     k = jnp.argmin(fuels)
@@ -170,7 +179,13 @@ def _skipped_refinement(grid: GridResult) -> RefineResult:
     )  # fmt: skip
 
 
-def _newton_starts(scn, grid: GridResult, start: Plan, key, N, cfg: SolverConfig):
+def bucket_supported(cfg: SolverConfig) -> bool:
+    """Whether one compiled planner can serve several N with this configuration (ghost slots):
+    the default Newton pipeline without the optax (a, n) refinement."""
+    return cfg.refine_steps == 0 and cfg.times_method == "newton"
+
+
+def _newton_starts(scn, grid: GridResult, start: Plan, key, N, cfg: SolverConfig, count=None):
     """(K, N) start times of the Newton stage: the best plan so far and equal spacing, then
     about a third each of the next best grid candidates (feasible ones first, then the least
     fuel among the rest: the solver's phase 1 brings a start inside the constraints), random
@@ -179,7 +194,7 @@ def _newton_starts(scn, grid: GridResult, start: Plan, key, N, cfg: SolverConfig
     K = cfg.newton.starts
     T = scn.duration
     dtype = T.dtype
-    rows = [start.times, equal_times(T, N)]
+    rows = [start.times, equal_times(T, N, count)]
     rest = max(K - 2, 0)
     n_uniform = max(1, rest // 3) if rest else 0
     n_grid = min(rest // 3, grid.fuel.size - 1)
@@ -189,21 +204,25 @@ def _newton_starts(scn, grid: GridResult, start: Plan, key, N, cfg: SolverConfig
         _, idx = jax.lax.top_k(-score, n_grid + 1)
         aa, nn = jnp.meshgrid(grid.a, grid.n, indexing="ij")
         for i in idx[1:]:
-            rows.append(logmap_times(T, N, aa.ravel()[i], nn.ravel()[i]))
+            rows.append(logmap_times(T, N, aa.ravel()[i], nn.ravel()[i], count))
+    # A ghost slot's gap is zero, so it sits at T.
+    real_gap = jnp.ones(N - 1, bool) if count is None else jnp.arange(N - 1) < count - 1
+    arcs = N - 1 if count is None else count - 1
 
     def from_gaps(gaps):
         t = jnp.concatenate([jnp.zeros((gaps.shape[0], 1), dtype), fcumsum(gaps)], axis=1)
-        return list((t * (T / t[:, -1:])).at[:, -1].set(T))
+        t = (t * (T / t[:, -1:])).at[:, -1].set(T)
+        return list(t if count is None else jnp.where(jnp.arange(N) >= count - 1, T, t))
 
     k_pert, k_uni = jax.random.split(key)
     if n_pert > 0:
         spread = jnp.asarray(cfg.newton.spread, dtype)
         rows += from_gaps(jnp.diff(start.times) * jnp.exp(spread * jax.random.normal(k_pert, (n_pert, N - 1), dtype)))
     if n_uniform > 0:
-        w = jax.random.exponential(k_uni, (n_uniform, N - 1), dtype)
+        w = jnp.where(real_gap, jax.random.exponential(k_uni, (n_uniform, N - 1), dtype), 0.0)
         w = w / fcumsum(w)[:, -1:]
-        slack = jnp.maximum(T - (N - 1) * scn.min_gap, 0.0)
-        rows += from_gaps(jnp.where(slack > 0, scn.min_gap + slack * w, T * w))
+        slack = jnp.maximum(T - arcs * scn.min_gap, 0.0)
+        rows += from_gaps(jnp.where(real_gap, jnp.where(slack > 0, scn.min_gap + slack * w, T * w), 0.0))
     return jnp.stack(rows[:K])
 
 

@@ -79,25 +79,48 @@ class Plan(NamedTuple):
     __str__ = __repr__
 
 
-def impulses_on_table(scn: Scenario, times, table: ProfileTable):
+def arc_slots(N, count):
+    """A function that maps per-arc arrays (N-1, ...) to what each arc slot computes: the
+    arc itself, or for a ghost arc (after the last impulse of a plan with ``count``
+    impulses) the last real arc, so a ghost computes finite numbers of a real arc (masked
+    out afterwards) and its derivatives stay finite too. The identity when count is None."""
+    if count is None:
+        return lambda x: x
+    src = jnp.minimum(jnp.arange(N - 1), count - 2)
+    return lambda x: x[src]
+
+
+def impulses_on_table(scn: Scenario, times, table: ProfileTable, count=None):
     """The impulse points on the ideal line and the CW-targeted impulses (MODEL.md section 5).
 
     Returns (x, y, z) component tuples, each (N,): positions [m], v_minus, v_plus, dv [m/s],
     and (N-1,) bool singular arcs. Components, not (N, 3) arrays: arrays with a trailing
     axis of 3 vectorise poorly on a CPU.
+
+    ``count``: optional () traced number of impulses <= N, the rest ghosts
+    (:func:`glideslope_jax._timing.ghost_mask`; their times must be the last firing time):
+    a ghost sits at rT with v_minus = v_plus = vT, no impulse and no singular arc.
     """
+    N = times.shape[0]
     u, rho_T, _, _ = line(scn)
     rho = sigma_at_times(table, times) * rho_T
-    pos = tuple((scn.r0[i] + rho * u[i]).at[-1].set(scn.rT[i]) for i in range(3))
-    start, end = tuple(p[:-1] for p in pos), tuple(p[1:] for p in pos)
-    vp_arc, vm_arc, singular = dynamics(scn).target(times[:-1], jnp.diff(times), start, end)
+    at_end = jnp.arange(N) >= (N - 1 if count is None else count - 1)
+    pos = tuple(jnp.where(at_end, scn.rT[i], scn.r0[i] + rho * u[i]) for i in range(3))
+    arc = arc_slots(N, count)
+    start, end = tuple(arc(p[:-1]) for p in pos), tuple(arc(p[1:]) for p in pos)
+    t0s, dts = arc(times[:-1]), arc(jnp.diff(times))
+    vp_arc, vm_arc, singular = dynamics(scn).target(t0s, dts, start, end)
     v_minus = tuple(jnp.concatenate([scn.v0[i][None], vm_arc[i]]) for i in range(3))
     v_plus = tuple(jnp.concatenate([vp_arc[i], scn.vT[i][None]]) for i in range(3))
+    if count is not None:
+        v_minus = tuple(jnp.where(jnp.arange(N) >= count, scn.vT[i], v) for i, v in enumerate(v_minus))
+        v_plus = tuple(jnp.where(at_end, scn.vT[i], v) for i, v in enumerate(v_plus))
+        singular = singular & (jnp.arange(N - 1) < count - 1)
     dv = tuple(a - b for a, b in zip(v_plus, v_minus))
     return pos, v_minus, v_plus, dv, singular
 
 
-def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov_samples, compact=False):
+def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov_samples, compact=False, count=None):
     """Traceable core of :func:`evaluate`: the Plan and the sampled angles (N-1, fov_samples)
     [rad] that the smoothed constraints of the optimisers need. Never raises.
 
@@ -106,26 +129,42 @@ def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov
     the plan's last firing time (:func:`root_checked`: candidates that share a duration
     share the check). ``compact`` (static) runs the field-of-view search as loops: the same
     numbers from a much smaller program, for evaluations that compile more than they run.
+    ``count``: optional () traced number of impulses <= N; the slots after it are ghosts
+    (no impulse, no arc; their times must equal the last firing time, as
+    :func:`glideslope_jax.equal_times` and :func:`glideslope_jax.logmap_times` give them):
+    one compiled program then evaluates plans of any N up to the slots' number exactly.
     """
     dtype = jnp.result_type(times, scn.r0)
     times = jnp.asarray(times, dtype)
+    N = times.shape[0]
     u, rho_T, rd0, rdT = line(scn)
     invalid, unreachable = input_flags(scn)
     dts = jnp.diff(times)
-    invalid |= ~jnp.all(jnp.isfinite(times)) | ~jnp.all(dts > 0) | (times[0] != 0)
+    real_arc = jnp.arange(N - 1) < (N - 1 if count is None else count - 1)
+    invalid |= ~jnp.all(jnp.isfinite(times)) | ~jnp.all((dts > 0) | ~real_arc) | (times[0] != 0)
+    if count is not None:
+        invalid |= ~jnp.all((dts == 0) | real_arc) | (count < 2) | (count > N)
     # Rows that are already invalid still run through the same arithmetic (batches), with
     # harmless stand-in numbers so nothing downstream divides by zero.
     rho_safe = jnp.where(rho_T > 0, rho_T, 1.0)
     # The plan's own T is its last firing time, which need not be scn.duration.
     unreachable = (unreachable | ~reachable(times[-1], rd0, rdT, rho_safe)) & ~invalid
     dyn = dynamics(scn)
-    pos, v_minus, v_plus, dv, singular = impulses_on_table(scn, times, table)
-    start, end, vp_arc = tuple(p[:-1] for p in pos), tuple(p[1:] for p in pos), tuple(v[:-1] for v in v_plus)
+    pos, v_minus, v_plus, dv, singular = impulses_on_table(scn, times, table, count)
+    arc = arc_slots(N, count)
+    start, end = tuple(arc(p[:-1]) for p in pos), tuple(arc(p[1:]) for p in pos)
+    vp_arc = tuple(arc(v[:-1]) for v in v_plus)
     dv_norm = norm3(dv)
     total = fsum(dv_norm)
-    fov_arc, theta = arc_fov_max(dyn, times[:-1], dts, start, vp_arc, end, scn.axis, fov_samples, compact=compact)
+    fov_arc, theta = arc_fov_max(
+        dyn, arc(times[:-1]), arc(dts), start, vp_arc, end, scn.axis, fov_samples, compact=compact
+    )
+    if count is not None:
+        # A ghost arc computed the last real arc's numbers: angles are >= 0, so 0 drops it.
+        fov_arc = jnp.where(real_arc, fov_arc, 0.0)
+        theta = jnp.where(real_arc[:, None], theta, 0.0)
     max_fov = jnp.max(fov_arc)
-    min_gap = jnp.min(dts)
+    min_gap = jnp.min(jnp.where(real_arc, dts, jnp.inf))
     largest = jnp.max(dv_norm)
     fov_ok = max_fov <= 0.5 * scn.fov
     gap_ok = min_gap >= scn.min_gap

@@ -59,13 +59,13 @@ class GridResult(NamedTuple):
     plan: Plan
 
 
-def _candidate_plans(scn, table, times, chunk, fov_samples, compact=False):
+def _candidate_plans(scn, table, times, chunk, fov_samples, compact=False, count=None):
     """Exactly evaluated Plans (C,) of candidate firing times (C, N) [s] on one shared profile
     table. The beta root is not checked here: every candidate of a grid ends at the
     scenario's duration, so one check (:func:`root_converged`) serves them all."""
 
     def one(t):
-        return evaluate_on_table(scn, t, table, False, fov_samples, compact)[0]
+        return evaluate_on_table(scn, t, table, False, fov_samples, compact, count)[0]
 
     # lax.map with batch_size evaluates vmapped chunks in sequence, so the evaluation's working
     # memory is bounded by the chunk whatever the grid's size (the output keeps each
@@ -77,13 +77,13 @@ def _candidate_plans(scn, table, times, chunk, fov_samples, compact=False):
     return lax.map(one, times, batch_size=batch)
 
 
-def _grid_times(T, N, a_grid, n_grid):
+def _grid_times(T, N, a_grid, n_grid, count=None):
     """(A * B, N) log-mapping firing times of every (a, n) of a grid, a major [s]."""
     aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
-    return jax.vmap(lambda a, n: logmap_times(T, N, a, n))(aa.ravel(), nn.ravel())
+    return jax.vmap(lambda a, n: logmap_times(T, N, a, n, count))(aa.ravel(), nn.ravel())
 
 
-def _grid_select(scn, table, a_grid, n_grid, plans, N, enforce_bounds, converged):
+def _grid_select(scn, table, a_grid, n_grid, plans, N, enforce_bounds, converged, count=None):
     """The best candidate of a grid, from its candidates' Plans (C,); ``converged`` is the
     beta root's check for the scenario's duration."""
     _, _, rd0, rdT = line(scn)
@@ -91,7 +91,7 @@ def _grid_select(scn, table, a_grid, n_grid, plans, N, enforce_bounds, converged
     flat_a, flat_n = aa.ravel(), nn.ravel()
     ok_code = (plans.result == RESULTS.ok) | (plans.result == RESULTS.infeasible_constraints)
     fuel = jnp.where(ok_code & jnp.isfinite(plans.total_dv), plans.total_dv, jnp.inf)
-    bound_ok = logmap_valid(flat_a, flat_n, N, rdT < rd0)
+    bound_ok = logmap_valid(flat_a, flat_n, N, rdT < rd0, count)
     feas = plans.feasible & converged
     if enforce_bounds:
         feas = feas & bound_ok
@@ -105,22 +105,26 @@ def _grid_select(scn, table, a_grid, n_grid, plans, N, enforce_bounds, converged
     )  # fmt: skip
 
 
-def _grid_core(scn, table, a_grid, n_grid, N, enforce_bounds, chunk, fov_samples, extra_times=None, compact=False):
+def _grid_core(
+    scn, table, a_grid, n_grid, N, enforce_bounds, chunk, fov_samples, extra_times=None, compact=False, count=None
+):
     """Traceable grid search for one scenario (vmappable over scenarios).
 
     ``extra_times`` (E, N) [s], optional: more firing times of the same duration, evaluated in
     the same vmapped call (one compiled copy of the evaluation); their Plans (E,) are
     returned beside the GridResult. ``compact``: the field-of-view search as loops (the same
     numbers, a much smaller program; for small grids that compile more than they run).
+    ``count``: optional () traced number of impulses <= N (ghost slots, see
+    :func:`glideslope_jax.evaluate_on_table`).
     """
-    times = _grid_times(scn.duration, N, a_grid, n_grid)
+    times = _grid_times(scn.duration, N, a_grid, n_grid, count)
     E = 0 if extra_times is None else extra_times.shape[0]
     if E:
         times = jnp.concatenate([extra_times.astype(times.dtype), times])
-    plans = _candidate_plans(scn, table, times, chunk, fov_samples, compact)
+    plans = _candidate_plans(scn, table, times, chunk, fov_samples, compact, count)
     converged = root_converged(scn, table, scn.duration)
     rows = lambda lo, hi: jax.tree_util.tree_map(lambda x: x[lo:hi], plans)  # noqa: E731
-    grid = _grid_select(scn, table, a_grid, n_grid, rows(E, None), N, enforce_bounds, converged)
+    grid = _grid_select(scn, table, a_grid, n_grid, rows(E, None), N, enforce_bounds, converged, count)
     if extra_times is None:
         return grid
     return grid, jax.vmap(lambda p: root_checked(p, scn, table, converged))(rows(0, E))

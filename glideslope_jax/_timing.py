@@ -27,11 +27,32 @@ def _check_positive(name, x):
         raise ValueError(f"{name}: must be finite and > 0, got {v.tolist() if v.ndim else float(v)}")
 
 
-def equal_times(T, N):
+def ghost_mask(N, count):
+    """(N,) bool: which of N slots are absent impulses of a plan with ``count`` impulses.
+
+    A bucket of plans with up to N impulses (one compiled program for several N) keeps each
+    plan in N slots: slot m < count is impulse m, the rest are "ghosts" that sit at the last
+    firing time T with no impulse and no arc (MODEL.md's plan with ``count`` impulses,
+    padded). ``count``: () traced int, 2 <= count <= N.
+    """
+    return jnp.arange(N) >= count
+
+
+def _unit_grid(N, count, dtype):
+    # s_m = m / (count - 1), and 1 at the ghosts (so they sit at T).
+    if count is None:
+        return jnp.linspace(0.0, 1.0, N, dtype=dtype)
+    m = jnp.arange(N, dtype=dtype)
+    return jnp.minimum(m / (jnp.asarray(count, dtype) - 1.0), 1.0)
+
+
+def equal_times(T, N, count=None):
     """Equally spaced firing times t_m = m T / (N - 1).
 
     Args:
         T: () transfer time [s]. N: static number of impulses, >= 2.
+        count: optional () traced number of impulses <= N: the times of ``count`` impulses
+            in N slots, the ghosts (:func:`ghost_mask`) at T.
 
     Returns:
         (N,) times [s], exactly 0 and T at the ends.
@@ -40,8 +61,9 @@ def equal_times(T, N):
     [0.0, 5.0, 10.0]
     """
     _check_n_impulses(N)
-    s = jnp.linspace(0.0, 1.0, N, dtype=jnp.result_type(T, float))
-    return (s * T).at[-1].set(T)
+    s = _unit_grid(N, count, jnp.result_type(T, float))
+    t = (s * T).at[-1].set(T)
+    return t if count is None else jnp.where(jnp.arange(N) >= count - 1, T, t)
 
 
 def logmap_fraction(s, a, n):
@@ -59,12 +81,13 @@ def logmap_fraction(s, a, n):
     return jnp.where(near, p * (1.0 + 0.5 * e * (1.0 - p)), exact)
 
 
-def logmap_times(T, N, a, n):
+def logmap_times(T, N, a, n, count=None):
     """Firing times of the logarithmic mapping, paper eq. 8: t'_m = T log_a[1 + (a-1) s_m^n].
 
     Args:
         T: () transfer time [s]. N: static number of impulses. a: () base, > 0.
         n: () exponent, > 0. a and n broadcast (a grid of (a, n) gives (..., N)).
+        count: optional () traced number of impulses <= N (ghosts at T, :func:`ghost_mask`).
 
     Returns:
         (..., N) times [s] with exactly 0 and T at the ends.
@@ -77,12 +100,13 @@ def logmap_times(T, N, a, n):
     _check_positive("n", n)
     a = jnp.asarray(a, jnp.result_type(a, float))[..., None]
     n = jnp.asarray(n, jnp.result_type(n, float))[..., None]
-    s = jnp.linspace(0.0, 1.0, N, dtype=jnp.result_type(T, a, n))
+    s = _unit_grid(N, count, jnp.result_type(T, a, n))
     t = T * logmap_fraction(s, a, n)
-    return t.at[..., 0].set(0.0).at[..., -1].set(T)
+    t = t.at[..., 0].set(0.0).at[..., -1].set(T)
+    return t if count is None else jnp.where(jnp.arange(N) >= count - 1, T, t)
 
 
-def logmap_n_bound(a, N):
+def logmap_n_bound(a, N, count=None):
     """Bound on n from eq. 10/11: min and max over i = 1..N-2 of log_{s_i}((a^{s_i} - 1)/(a - 1)).
 
     The mapped times lie after the equal ones (long gaps first, an approach) when
@@ -90,20 +114,28 @@ def logmap_n_bound(a, N):
 
     Args:
         a: (...) base, > 0, != 1. N: static number of impulses, >= 3.
+        count: optional () traced number of impulses <= N (i = 1..count-2; no bound, +-inf,
+            for count < 3).
 
     Returns:
         (n_max_approach, n_min_departure), each (...).
     """
     _check_positive("a", a)
     a = jnp.asarray(a, jnp.result_type(a, float))[..., None]
-    s = jnp.linspace(0.0, 1.0, N, dtype=a.dtype)[1:-1]
+    s = _unit_grid(N, count, a.dtype)[1:-1]
+    if count is None:
+        vals = jnp.log((a**s - 1.0) / (a - 1.0)) / jnp.log(s)
+        return jnp.min(vals, axis=-1), jnp.max(vals, axis=-1)
+    inner = jnp.arange(1, N - 1) <= count - 2
+    s = jnp.where(inner, s, 0.5)
     vals = jnp.log((a**s - 1.0) / (a - 1.0)) / jnp.log(s)
-    return jnp.min(vals, axis=-1), jnp.max(vals, axis=-1)
+    return jnp.min(jnp.where(inner, vals, jnp.inf), axis=-1), jnp.max(jnp.where(inner, vals, -jnp.inf), axis=-1)
 
 
-def logmap_valid(a, n, N, approach):
-    """Whether (a, n) satisfies eq. 10 (approach) or eq. 11 (departure); (...) bool."""
+def logmap_valid(a, n, N, approach, count=None):
+    """Whether (a, n) satisfies eq. 10 (approach) or eq. 11 (departure); (...) bool.
+    ``count``: optional () traced number of impulses <= N."""
     if N < 3:
         return jnp.ones(jnp.broadcast_shapes(jnp.shape(a), jnp.shape(n)), bool)
-    lo, hi = logmap_n_bound(a, N)
+    lo, hi = logmap_n_bound(a, N, count)
     return jnp.where(approach, n < lo, n > hi)

@@ -6,7 +6,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._batch import _progress, plan_batch, stack_scenarios
+from ._batch import plan_batch, stack_scenarios
 from ._pipeline import SolverConfig
 from ._results import RESULTS
 from ._scenario import Scenario, line
@@ -83,10 +83,13 @@ def trade_study(
     scn: Scenario, N: int = 6, *, n_durations: int = 16, impulses=(4, 5, 6, 7, 8), config: SolverConfig | None = None,
     method: str = "optimize", progress=None,
 ) -> TradeResult:  # fmt: skip
-    """Plan the scenario over a sweep of durations (one batch) and of N (one batch per N).
+    """Plan the scenario over a sweep of durations and of N, in one batch.
 
-    ``progress``: tqdm bars on stderr for the duration sweep and for the N loop, where each
-    new N compiles its planner (default: when stderr is a terminal).
+    The rows of every N share the batch planner's mixed-N programs (:data:`BUCKETS`: the
+    default N = 4..8 compile one planner), so a trade over N costs about as much to compile
+    as one plan.
+
+    ``progress``: a tqdm bar on stderr over the rows (default: when stderr is a terminal).
 
     >>> import jax; jax.config.update("jax_enable_x64", True)
     >>> from glideslope_jax import paper_approach
@@ -96,25 +99,17 @@ def trade_study(
     """
     lo, hi = duration_range(scn)
     Ts = np.linspace(lo, hi, n_durations)
-    batch = stack_scenarios([scn._replace(duration=scn.duration * 0 + T) for T in Ts])
-    # The smallest chunk (ROW_GROUP rows a device): the program plan() itself uses, so a
-    # sweep compiles nothing new.
-    b = plan_batch(batch, N, method=method, config=config, chunk=2, progress=progress)
-    fuel_T = np.where(b.status == RESULTS.ok, b.best.total_dv, np.nan)
-    fuel_N, stat_N = [], []
-    # Each N compiles its own planner the first time (tens of seconds): a bar that moves per N.
-    bar = _progress(len(impulses), "planning each N", progress, unit="N")
-    for n in impulses:
-        if bar is not None:
-            bar.set_postfix_str(f"N={int(n)}")
-        r = plan_batch(stack_scenarios([scn, scn]), int(n), method=method, config=config, chunk=2, progress=False)
-        stat_N.append(int(r.status[0]))
-        fuel_N.append(float(r.best.total_dv[0]) if r.status[0] == RESULTS.ok else np.nan)
-        if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
-    return TradeResult(Ts, fuel_T, b.status, np.asarray(impulses), np.asarray(fuel_N), np.asarray(stat_N),
+    impulses = [int(n) for n in impulses]
+    rows = [scn._replace(duration=scn.duration * 0 + T) for T in Ts] + [scn] * len(impulses)
+    Ns = np.array([int(N)] * len(Ts) + impulses)
+    # Small chunks: each bucket holds a handful of rows, and a chunk is padded to its size.
+    b = plan_batch(stack_scenarios(rows), Ns, method=method, config=config, chunk=8, progress=progress)
+    ok = b.status == RESULTS.ok
+    fuel_T = np.where(ok, b.best.total_dv, np.nan)[: len(Ts)]
+    stat_N = [int(x) for x in b.status[len(Ts) :]]
+    fuel_N = [float(x) for x in np.where(ok, b.best.total_dv, np.nan)[len(Ts) :]]
+    status_T = b.status[: len(Ts)]
+    return TradeResult(Ts, fuel_T, status_T, np.asarray(impulses), np.asarray(fuel_N), np.asarray(stat_N),
                        pareto_front(Ts, fuel_T), int(N))  # fmt: skip
 
 

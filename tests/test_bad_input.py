@@ -402,13 +402,15 @@ def _fake_planner(plans_holder):
     """plan_batch and plan stand-ins built from evaluated plans, with NaN where a real
     optimiser can leave one (final_penalty), so the writers' handling is exercised fast."""
 
-    def fake_plan_batch(scns, N, **kw):
+    def fake_plan_batch(scns, Ns, **kw):
+        N = int(np.max(Ns))  # these tests' rows share one N
         plans = g.evaluate_batch(scns, np.stack([np.asarray(g.equal_times(float(T), N))] * scns.r0.shape[0]))
         B = plans.total_dv.shape[0]
         nan = np.full(B, np.nan)
         return g.BatchResult(
             np.asarray(plans.result), plans, np.zeros(B, np.int32), np.full((B, 4), np.nan),
             np.stack([nan, nan], 1), np.stack([nan, nan], 1), np.zeros(B, np.int32), nan, nan, np.zeros(B, bool),
+            np.full(B, N),
         )  # fmt: skip
 
     def fake_plan(scn, N, *, method="optimize", seed=0, throw=True, config=None, progress=None):

@@ -33,32 +33,37 @@ def test_plan_says_it_compiles(tmp_path):
     assert out["status"] == "ok" and out["fov_margin_deg"] == pytest.approx(20 - out["max_fov_deg"])
 
 
-def _fake_plan_batch(scns, N, **kw):
+def _fake_plan_batch(scns, Ns, **kw):
     """plan_batch stand-in that plans nothing (and compiles nothing): every row not_converged."""
     B = scns.r0.shape[0]
+    N = int(np.max(Ns))
     nan = lambda *shape: np.full((B, *shape), np.nan)  # noqa: E731
     no = np.zeros(B, bool)
     code = np.full(B, int(g.RESULTS.not_converged), np.int32)
     plans = g.Plan(nan(N), nan(N, 3), nan(N, 3), nan(N, 3), nan(N, 3), nan(N), nan(), nan(N - 1), nan(), nan(), nan(),
                    no, no, no, no, nan(), nan(), code)  # fmt: skip
     return g.BatchResult(code, plans, np.zeros(B, np.int32), nan(4), nan(2), nan(2), np.zeros(B, np.int32), nan(), nan(),
-                         no)  # fmt: skip
+                         no, np.broadcast_to(Ns, (B,)))  # fmt: skip
 
 
 def test_batch_announces_each_group(monkeypatch):
+    """Planned rows of every N are one group (the batch planner buckets them: N = 4 to 10
+    share one program, 12 has the next); explicit firing is one group per N."""
     log = []
 
-    def planner(scns, N, **kw):
-        log.append(f"call {N}")
-        return _fake_plan_batch(scns, N, **kw)
+    def planner(scns, Ns, **kw):
+        log.append(f"call {np.asarray(Ns).tolist()}")
+        return _fake_plan_batch(scns, Ns, **kw)
 
     monkeypatch.setattr(_batch, "plan_batch", planner)
-    rows = [{**APPROACH, "id": "a"}, {**APPROACH, "id": "b", "impulses": 4}, {**APPROACH, "id": "c"}]
+    rows = [{**APPROACH, "id": "a"}, {**APPROACH, "id": "b", "impulses": 4}, {**APPROACH, "id": "c", "impulses": 12},
+            {**APPROACH, "id": "d", "firing": "equal"}]  # fmt: skip
     out = plan_rows(rows, progress=False, log=log.append)
-    assert [r["id"] for r in out] == ["a", "b", "c"]
-    assert log[0].startswith("compiling the planner for N=4, 6 (about 20-40 s each the first time; cached in ")
-    assert log[1:] == ["N=6: 2 rows (optimize; group 1 of 2)", "call 6", "N=4: 1 row (optimize; group 2 of 2)",
-                       "call 4"]  # fmt: skip
+    assert [r["id"] for r in out] == ["a", "b", "c", "d"]
+    assert log[0].startswith("compiling the planner for N<=10, N<=16 (about 20-40 s each the first time; cached in ")
+    assert log[1:] == ["N from 4 to 12: 3 rows (optimize; group 1 of 2)", "call [6, 4, 12]",
+                       "N=6: 1 row (explicit firing, evaluated; group 2 of 2)"]  # fmt: skip
+    assert [r["status"] for r in out] == ["not_converged"] * 3 + ["ok"]
 
 
 def test_montecarlo_reports_planning_and_total_time(tmp_path, capsys):
@@ -78,9 +83,9 @@ def test_montecarlo_reports_planning_and_total_time(tmp_path, capsys):
     assert s["total_time_s"] >= s["planning_time_s"] + s["wall_time_s"] - 1e-9
 
 
-def test_trade_study_bar_moves_per_n(capsys):
-    """trade_study's N loop (each new N compiles its planner) has a bar that names the N."""
+def test_trade_study_bar_names_each_bucket(capsys):
+    """trade_study plans its sweeps in one batch; the bar names the program it is in."""
     r = g.trade_study(g.paper_approach(), 6, n_durations=2, impulses=(6, 5), method="search", progress=True)
     err = capsys.readouterr().err
-    assert "planning each N" in err and "N=6" in err and "N=5" in err and "2/2" in err
+    assert "planning N<=10" in err and "4/4" in err
     assert r.fuel_vs_N.shape == (2,)
