@@ -8,7 +8,7 @@ each run in a fresh process with an empty XLA compile cache (a new temporary
 
 - the library's buckets (the real ``glideslope batch`` command), then again with the cache
   it filled;
-- two buckets for N = 3..10 (``BUCKETS`` with 6 added: 3..6 and 7..10);
+- one bucket for N = 3..10 (``BUCKETS`` without 6);
 - one planner per N (every N its own bucket: what ``glideslope batch`` did before buckets).
 
 It also compares the rows' fuel between the buckets and one planner per N (the random
@@ -69,7 +69,7 @@ def main():
     import glideslope_jax as gs
 
     gl = [sys.executable, "-m", "glideslope_jax._cli"]
-    two = ",".join(map(str, sorted({*gs.BUCKETS, 6})))
+    one = ",".join(str(b) for b in gs.BUCKETS if b != 6)
     per_n = ",".join(map(str, range(2, 101)))
     out = {"count": args.count, "seed": args.seed, "buckets": list(gs.BUCKETS)}
     with tempfile.TemporaryDirectory() as tmp:
@@ -82,7 +82,8 @@ def main():
         variants = [
             ("buckets (glideslope batch), empty cache", gl + ["batch"], "a"),
             ("buckets (glideslope batch), cache filled", gl + ["batch"], "a"),
-            ("two buckets (N <= 6, 7 to 10), empty cache", [sys.executable, "-c", RUNNER, two, "batch"], "b"),
+            ("one bucket for N <= 10, empty cache", [sys.executable, "-c", RUNNER, one, "batch"], "b"),
+            ("one bucket for N <= 10, cache filled", [sys.executable, "-c", RUNNER, one, "batch"], "b"),
             ("one planner per N, empty cache", [sys.executable, "-c", RUNNER, per_n, "batch"], "c"),
         ]
         timings = {}

@@ -81,19 +81,20 @@ def stack_scenarios(scenarios) -> Scenario:
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *scenarios)
 
 
-BUCKETS = (2, 10, 16, 24, 32, 48, 64, MAX_IMPULSES)
+BUCKETS = (2, 6, 10, 16, 24, 32, 48, 64, MAX_IMPULSES)
 """Slot counts of the mixed-N planner: a row with N impulses is planned by the program of
 the smallest bucket >= N, its slots after N ghosts (:func:`glideslope_jax.evaluate_on_table`),
-so sampled rows with N from 4 to 10 compile one planner, not seven. One bucket for N = 3..10
-rather than two (3..6, 7..10): on 1,000 sampled rows with an empty compile cache
-``glideslope batch`` takes 67.5 s with it and 77.6 s with two, 253 s with one planner per N
-(``benchmarks/bench_mixed_n.py``); the second compile costs more than the ghost slots of
-the small N save."""
+so sampled rows with N from 4 to 10 compile two planners, not seven. Two buckets for
+N = 3..10 rather than one: on 1,000 sampled rows ``glideslope batch`` takes as long with an
+empty compile cache either way (the second compile costs what the ghost slots of the small
+N cost in one), and with the cache filled one bucket is 1.3x slower
+(``benchmarks/bench_mixed_n.py``). :func:`plan_batch` takes other ``buckets``
+(:func:`glideslope_jax.trade_study`, whose few rows cost less than a compile, uses one)."""
 
 
-def bucket_of(N) -> int:
-    """The slot count (:data:`BUCKETS`) that plans rows with N impulses."""
-    return next(b for b in BUCKETS if b >= int(N))
+def bucket_of(N, buckets=None) -> int:
+    """The slot count (of ``buckets``, default :data:`BUCKETS`) that plans rows with N impulses."""
+    return next(b for b in sorted({*(BUCKETS if buckets is None else buckets), MAX_IMPULSES}) if b >= int(N))
 
 
 @functools.cache
@@ -175,7 +176,26 @@ def _pad(tree, lo, hi, size):
     return jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], tree)
 
 
+class _Borrowed(NamedTuple):
+    """A caller's progress bar, used and left open (the caller's loop spans several calls)."""
+
+    bar: object
+
+    def update(self, n):
+        self.bar.update(n)
+
+    def set_description(self, desc):
+        self.bar.set_description(desc)
+
+    def close(self):
+        pass
+
+
 def _progress(total, desc, progress, unit="scenario"):
+    """A tqdm bar on stderr: ``progress`` True/False, None (when stderr is a terminal), or a
+    bar of the caller's to move (not closed here)."""
+    if hasattr(progress, "update"):
+        return _Borrowed(progress)
     if progress is None:
         progress = sys.stderr.isatty()
     try:
@@ -214,13 +234,14 @@ def plan_batch(
     chunk: int = 64,
     devices=None,
     progress=None,
+    buckets=None,
 ) -> BatchResult:
     """Plan a batch of scenarios end to end (beta, grid, (a, n) refinement, time optimisation).
 
     The rows may differ in geometry, duration, constraints and mean motion (all traced), and
     in N: with one N for every row one compiled planner serves the batch; with an N per row,
-    rows are planned by the program of their bucket (:data:`BUCKETS`: N = 4..10 compile one
-    program, not seven), whose slots after a row's own N impulses are ghosts with no impulse
+    rows are planned by the program of their bucket (:data:`BUCKETS`: N = 4..10 compile two
+    programs, not seven), whose slots after a row's own N impulses are ghosts with no impulse
     and no arc; the returned plans are exact for the row's own N. Rows run in jitted,
     vmapped chunks of ``chunk`` (memory stays bounded whatever the batch size), each chunk
     laid out over ``devices`` (default: all JAX devices) with a NamedSharding, so a
@@ -239,7 +260,10 @@ def plan_batch(
             (:data:`PAPER_CONFIG`, :data:`ADAM_CONFIG`) compiles one planner per distinct N.
         seed: optimiser seed.
         chunk: rows per compiled chunk (rounded down to a multiple of 4 x the device count, at least that).
-        progress: show a tqdm bar (default: when stderr is a terminal).
+        progress: show a tqdm bar (default: when stderr is a terminal), or a tqdm bar of
+            yours to move (left open).
+        buckets: slot counts of the mixed-N programs (default :data:`BUCKETS`; the largest
+            impulse count is always one).
 
     >>> import jax; jax.config.update("jax_enable_x64", True)
     >>> from glideslope_jax import paper_approach
@@ -266,7 +290,7 @@ def plan_batch(
         return out
     # One group per bucket (or per N, where the configuration cannot share a program).
     share = bucket_supported(config)
-    slots = np.array([bucket_of(n) for n in N]) if share else N
+    slots = np.array([bucket_of(n, buckets) for n in N]) if share else N
     groups = sorted(set(slots.tolist()))
     bar = _progress(B, "planning", progress)
     parts, width = [], int(N.max())

@@ -35,7 +35,7 @@ fov_margin_deg and checked against the real one.
 Output: CSV if --out ends in .csv, else JSON lines: the plan (times [s], impulses [m/s],
 total_dv [m/s], max_fov_deg [deg], fov_margin_deg = the real half-angle less max_fov_deg
 [deg]), each stage's total dv, the grid's (a, n) and the optimiser's iterations and KKT
-residual. Planned rows of every N share a few compiled planners (N = 3 to 10 one, 11 to 16
+residual. Planned rows of every N share a few compiled planners (N = 3 to 6 one, 7 to 10
 the next, ...: glideslope_jax.BUCKETS); before each group it says on stderr what it plans."""
 
 _BATCH_EPILOG = """\
@@ -106,6 +106,12 @@ def add_parser(sub):
     b.add_argument("--seed", type=int, default=0,
                    help="seed of the random starts of the firing-time optimisation (method optimize), any integer "
                         "(default: %(default)s)")  # fmt: skip
+    b.add_argument("--flush-every", type=int, default=FLUSH_EVERY, metavar="ROWS",
+                   help="rows planned between two writes of the output: memory is bounded by this many "
+                        "rows, and a killed run loses at most these (default: %(default)s)")  # fmt: skip
+    b.add_argument("--resume", action="store_true",
+                   help="continue a run that stopped (killed, out of time): keep the rows already in --out, "
+                        "redo a half-written last line, plan the rest")  # fmt: skip
     b.add_argument("--full", action="store_true",
                    help="no effect, kept so that old command lines still work: the default configuration "
                         "already plans every stage at full quality")  # fmt: skip
@@ -149,23 +155,51 @@ def read_rows(path):
     A line that cannot be read (invalid UTF-8, malformed JSON, nested too deeply, a bad CSV
     value) becomes a :class:`BadLine` in its place, so it costs only its own row.
     """
+    return list(iter_rows(path))
+
+
+def iter_rows(path):
+    """:func:`read_rows` one row at a time (memory bounded by a row, not the file); the file
+    is opened before the first row is asked for, so an unreadable one fails at once."""
     from ._cli import UsageError
 
     p = Path(path)
     try:
-        data = p.read_bytes()
+        f = open(p, "rb")  # noqa: SIM115 (closed by the generator)
     except OSError as e:
         raise UsageError(f"{path}: cannot read ({e.strerror})") from None
-    if data.startswith(b"\xef\xbb\xbf"):
-        data = data[3:]
-    if p.suffix.lower() == ".csv":
-        return _read_csv(data)
-    rows = []
-    for i, raw in enumerate(data.split(b"\n"), 1):
-        if not raw.strip():
-            continue
-        rows.append(_read_line(raw, i))
-    return rows
+    return _csv_rows(f) if p.suffix.lower() == ".csv" else _jsonl_rows(f)
+
+
+def _jsonl_rows(f):
+    with f:
+        for i, raw in enumerate(f, 1):
+            if i == 1 and raw.startswith(b"\xef\xbb\xbf"):
+                raw = raw[3:]
+            raw = raw.rstrip(b"\r\n")
+            if raw.strip():
+                yield _read_line(raw, i)
+
+
+def _csv_rows(f):
+    # Undecodable bytes survive as lone surrogates, so that only their own row fails.
+    import io
+
+    with io.TextIOWrapper(f, encoding="utf-8-sig", errors="surrogateescape", newline="") as text:
+        reader = csv.DictReader(text)
+        try:
+            for r in reader:
+                i = reader.line_num
+                vals = [v for v in r.values() if isinstance(v, str)] + [k for k in r if isinstance(k, str)]
+                if any(any("\udc80" <= ch <= "\udcff" for ch in v) for v in vals):
+                    yield BadLine(f"line {i}: not valid UTF-8")
+                    continue
+                try:
+                    yield _row_from_csv(r)
+                except (ValueError, TypeError, OverflowError, RecursionError) as e:
+                    yield BadLine(f"line {i}: {' '.join(str(e).split())}")
+        except csv.Error as e:
+            yield BadLine(f"line {reader.line_num}: malformed CSV: {e}")
 
 
 def _read_line(raw: bytes, i: int):
@@ -181,27 +215,6 @@ def _read_line(raw: bytes, i: int):
         return BadLine(f"line {i}: JSON nested too deeply to read")
     except ValueError as e:  # an integer literal with more digits than Python reads, ...
         return BadLine(f"line {i}: unreadable JSON: {' '.join(str(e).split())}")
-
-
-def _read_csv(data: bytes):
-    # Undecodable bytes survive as lone surrogates, so that only their own row fails.
-    text = data.decode("utf-8", errors="surrogateescape")
-    reader = csv.DictReader(text.splitlines())
-    rows = []
-    try:
-        for r in reader:
-            i = reader.line_num
-            vals = [v for v in r.values() if isinstance(v, str)] + [k for k in r if isinstance(k, str)]
-            if any(any("\udc80" <= ch <= "\udcff" for ch in v) for v in vals):
-                rows.append(BadLine(f"line {i}: not valid UTF-8"))
-                continue
-            try:
-                rows.append(_row_from_csv(r))
-            except (ValueError, TypeError, OverflowError, RecursionError) as e:
-                rows.append(BadLine(f"line {i}: {' '.join(str(e).split())}"))
-    except csv.Error as e:
-        rows.append(BadLine(f"line {reader.line_num}: malformed CSV: {e}"))
-    return rows
 
 
 def _num(v):
@@ -249,7 +262,8 @@ def _row_from_csv(r):
 # -------------------------------------------------------------------------------------- batch
 
 
-def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=None, log=None):
+def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=None, log=None, offset=0,
+              announced=None):  # fmt: skip
     """Plan scenario dicts; returns one result dict per row, in order, each with id and status.
 
     Search/optimize rows of every N go through one :func:`plan_batch` call per method (it
@@ -264,7 +278,9 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
 
     ``log``: optional callable(message) told, before any group is planned, which planners
     compile (when any row is planned, not only evaluated), and before each group its N,
-    size and place (the CLI prints these to stderr).
+    size and place (the CLI prints these to stderr). ``offset``: the first row's index in the
+    whole input (a row without an id gets its index as id). ``announced``: optional set of
+    the planners already announced to ``log`` (updated; a streamed batch says it once).
     """
     from ._batch import bucket_of, evaluate_batch, plan_batch, stack_scenarios, trim_plan
     from ._io import _f, failed_row, firing_times, parse_scenario, plan_to_dict
@@ -277,7 +293,7 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
     out = [None] * len(rows)
     groups = {}
     for i, d in enumerate(rows):
-        rid = d.get("id", i) if isinstance(d, dict) else i
+        rid = d.get("id", offset + i) if isinstance(d, dict) else offset + i
         try:
             if isinstance(d, BadLine):
                 raise ValueError(d.error)
@@ -298,6 +314,9 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
                                                                     "fov_margin_deg": parsed.fov_margin_deg}))  # fmt: skip
     share = bucket_supported(config)
     planned = sorted({bucket_of(it[3]) if share else it[3] for k, v in groups.items() if k[0] == "plan" for it in v})
+    if announced is not None:
+        planned = [n for n in planned if (n, share) not in announced]
+        announced.update((n, share) for n in planned)
     if log is not None and planned:
         from ._cli import compile_message
 
@@ -381,24 +400,141 @@ def write_rows(path, rows):
                 f.write(dumps(r) + "\n")
 
 
-def cmd_batch(args):
-    from ._cli import _x64
+FLUSH_EVERY = 2048
+"""Rows ``glideslope batch`` plans between two writes of its output (``--flush-every``)."""
 
+
+def cmd_batch(args):
+    from ._cli import UsageError, _x64
+
+    if args.flush_every < 1:
+        raise UsageError(f"--flush-every: must be >= 1, got {args.flush_every}")
     _x64()
-    from ._batch import summarize
+    from ._batch import _progress, summarize
     from ._results import RESULTS
 
-    rows = read_rows(args.scenarios)
+    out = Path(args.out)
+    # Results stream to JSON lines as each block is planned (to OUT, or for a CSV to a part
+    # file beside it, turned into the CSV at the end): a killed run keeps what it wrote.
+    part = out.with_name(out.name + ".part.jsonl") if out.suffix.lower() == ".csv" else out
+    total = sum(1 for _ in iter_rows(args.scenarios))
+    done = _resume_point(part, args.scenarios) if args.resume else _Done([], [], [])
+    if not args.resume or not part.exists():
+        part.parent.mkdir(parents=True, exist_ok=True)
+        part.write_bytes(b"")
+    status = [RESULTS[x] for x in done.status]
+    fuel = list(done.fuel)
+    if done.ids:
+        _stderr(
+            f"--resume: {len(done.ids)} of {total} rows already in {part}; planning the other {total - len(done.ids)}"
+        )
+    bar = _progress(total, "planning", None)
+    if bar is not None:
+        bar.update(len(done.ids))
+    rows = iter_rows(args.scenarios)
+    for _ in range(len(done.ids)):
+        next(rows)
+    announced = set()
     t0 = time.perf_counter()
-    out = plan_rows(rows, args.method, args.chunk, args.seed, None, log=_stderr)
+    start = len(done.ids)
+    while True:
+        block = [r for _, r in zip(range(args.flush_every), rows)]
+        if not block:
+            break
+        span = f"rows {start + 1}-{start + len(block)} of {total}: " if total > args.flush_every else ""
+        res = plan_rows(block, args.method, args.chunk, args.seed, None, progress=bar,
+                        log=lambda m, span=span: _stderr(span + m), offset=start, announced=announced)  # fmt: skip
+        _append_lines(part, res)
+        status += [RESULTS[r["status"]] for r in res]
+        fuel += [r.get("total_dv") or np.nan for r in res]
+        start += len(block)
     dt = time.perf_counter() - t0
-    write_rows(args.out, out)
-    status = np.array([RESULTS[r["status"]] for r in out])
-    fuel = np.array([r.get("total_dv") or np.nan for r in out], float)
-    print(summarize(status, fuel), file=sys.stderr)
-    print(f"  {len(out)} rows in {dt:.1f} s ({len(out) / max(dt, 1e-9):.1f} scenarios/s, compilation included); "
-          f"wrote {args.out}", file=sys.stderr)  # fmt: skip
+    if bar is not None:
+        bar.close()
+    if part != out:
+        _jsonl_to_csv(part, out)
+        part.unlink()
+    print(summarize(np.array(status), np.array(fuel, float)), file=sys.stderr)
+    planned = total - len(done.ids)
+    print(f"  {planned} rows in {dt:.1f} s ({planned / max(dt, 1e-9):.1f} scenarios/s, compilation included)"
+          + (f", {len(done.ids)} from the earlier run" if done.ids else "") + f"; wrote {args.out}",
+          file=sys.stderr)  # fmt: skip
     return 0
+
+
+class _Done(NamedTuple):
+    ids: list
+    status: list
+    fuel: list
+
+
+def _row_id(d, i):
+    return d.get("id", i) if isinstance(d, dict) else i
+
+
+def _resume_point(part: Path, scenarios) -> _Done:
+    """The complete result lines already in ``part`` (ids, statuses, fuels), after cutting off
+    a last line that a killed run left half written. Each must be the result of the input
+    row in its place (same id), or the output belongs to another input: a UsageError."""
+    from ._cli import UsageError
+    from ._io import dumps
+
+    if not part.exists():
+        return _Done([], [], [])
+    done = _Done([], [], [])
+    good = 0  # bytes of complete, readable lines
+    with open(part, "rb") as f:
+        for raw in f:
+            if not raw.endswith(b"\n"):
+                break
+            try:
+                r = json.loads(raw)
+                rid, st = r["id"], r["status"]
+            except (ValueError, KeyError, TypeError):
+                break
+            done.ids.append(rid)
+            done.status.append(st)
+            done.fuel.append(r.get("total_dv") or np.nan)
+            good += len(raw)
+    if good < part.stat().st_size:
+        with open(part, "r+b") as f:
+            f.truncate(good)
+    for i, (d, rid) in enumerate(zip(iter_rows(scenarios), done.ids)):
+        if dumps(_row_id(d, i)) != dumps(rid):
+            raise UsageError(f"--resume: line {i + 1} of {part} is row {rid!r}, but row {i + 1} of {scenarios} "
+                             f"is {_row_id(d, i)!r}: the output belongs to another input (plan without --resume)")  # fmt: skip
+    if len(done.ids) > sum(1 for _ in iter_rows(scenarios)):
+        raise UsageError(f"--resume: {part} has more rows than {scenarios}: it belongs to another input")
+    return done
+
+
+def _append_lines(path: Path, rows):
+    """Append result rows as JSON lines and make them durable before planning on."""
+    import os
+
+    from ._io import dumps
+
+    with open(path, "ab") as f:
+        f.write(b"".join((dumps(r) + "\n").encode() for r in rows))
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _jsonl_to_csv(src: Path, dst: Path):
+    """The streamed JSON lines as the CSV ``write_rows`` writes (columns: the union of every
+    row's, in order of appearance), two passes over the file, then one rename."""
+    cols = {}
+    with open(src, "rb") as f:
+        for raw in f:
+            for k in _flatten(json.loads(raw)):
+                cols.setdefault(k, None)
+    tmp = dst.with_name(dst.name + ".tmp")
+    with open(src, "rb") as f, open(tmp, "w", newline="") as g:
+        w = csv.DictWriter(g, fieldnames=list(cols))
+        w.writeheader()
+        for raw in f:
+            w.writerow(_flatten(json.loads(raw)))
+    tmp.replace(dst)
 
 
 def _stderr(message):
@@ -500,9 +636,10 @@ def cmd_trade(args):
         raise UsageError(str(e)) from None
     from ._batch import bucket_of
     from ._cli import compile_note
+    from ._trade import trade_buckets
 
     # trade_study plans every N in one batch: one program per bucket of N.
-    compile_note([bucket_of(n) for n in (N, *ns)], buckets=True)
+    compile_note([bucket_of(n, trade_buckets([N, *ns])) for n in (N, *ns)], buckets=True)
     res = trade_study(scn, N, n_durations=args.durations, impulses=ns)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -435,4 +435,8 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run the package's own module, not this copy named __main__: the subcommands import
+    # UsageError from glideslope_jax._cli, and main must catch that class.
+    from glideslope_jax._cli import main as _main
+
+    sys.exit(_main())

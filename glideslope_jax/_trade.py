@@ -79,15 +79,21 @@ def pareto_front(durations, fuel):
     return mask
 
 
+def trade_buckets(Ns):
+    """The slot counts a trade over ``Ns`` plans with: N = 2 alone, every other N in one."""
+    return (2, max(3, int(max(Ns))))
+
+
 def trade_study(
     scn: Scenario, N: int = 6, *, n_durations: int = 16, impulses=(4, 5, 6, 7, 8), config: SolverConfig | None = None,
     method: str = "optimize", progress=None,
 ) -> TradeResult:  # fmt: skip
     """Plan the scenario over a sweep of durations and of N, in one batch.
 
-    The rows of every N share the batch planner's mixed-N programs (:data:`BUCKETS`: the
-    default N = 4..8 compile one planner), so a trade over N costs about as much to compile
-    as one plan.
+    The rows of every N share one mixed-N program of the batch planner (ghost slots up to
+    the largest N; N = 2 has its own), so a trade over N costs about as much to compile as
+    one plan: its handful of rows cost less to plan in the largest N's slots than a second
+    compile.
 
     ``progress``: a tqdm bar on stderr over the rows (default: when stderr is a terminal).
 
@@ -103,7 +109,8 @@ def trade_study(
     rows = [scn._replace(duration=scn.duration * 0 + T) for T in Ts] + [scn] * len(impulses)
     Ns = np.array([int(N)] * len(Ts) + impulses)
     # Small chunks: each bucket holds a handful of rows, and a chunk is padded to its size.
-    b = plan_batch(stack_scenarios(rows), Ns, method=method, config=config, chunk=8, progress=progress)
+    b = plan_batch(stack_scenarios(rows), Ns, method=method, config=config, chunk=8, progress=progress,
+                   buckets=trade_buckets(Ns))  # fmt: skip
     ok = b.status == RESULTS.ok
     fuel_T = np.where(ok, b.best.total_dv, np.nan)[: len(Ts)]
     stat_N = [int(x) for x in b.status[len(Ts) :]]

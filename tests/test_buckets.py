@@ -27,11 +27,10 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import glideslope_jax as g  # noqa: E402
-from glideslope_jax import _batch  # noqa: E402
 from glideslope_jax._plan import evaluate_on_table, plan_table, scenario_beta  # noqa: E402
 from glideslope_jax._results import RESULTS  # noqa: E402
 from glideslope_jax._scenario import Scenario  # noqa: E402
-from glideslope_jax._timing import MAX_IMPULSES, logmap_n_bound  # noqa: E402
+from glideslope_jax._timing import logmap_n_bound  # noqa: E402
 
 SLOTS = 8
 REFERENCE = Path(__file__).parent / "reference" / "slsqp_optima.json"
@@ -116,20 +115,17 @@ def _rebuild(d):
 
 
 @pytest.fixture(scope="module")
-def mixed(request):
+def mixed():
     """The reference scenarios with N = 6 and 8 planned in one batch by one 8-slot program
-    (the buckets narrowed to (2, 8, MAX): N = 6 rows have two ghost slots), and the same rows
-    in reverse order."""
+    (buckets (2, 8): N = 6 rows have two ghost slots), and the same rows in reverse order."""
     ref = json.loads(REFERENCE.read_text())
     entries = list(ref["named"].values()) + ref["random"]["cases"][:8]
     scns = g.stack_scenarios([_rebuild(e["scenario"]) for e in entries])
     Ns = np.array([int(e["N"]) for e in entries])
-    mp = pytest.MonkeyPatch()
-    mp.setattr(_batch, "BUCKETS", (2, SLOTS, MAX_IMPULSES))
-    request.addfinalizer(mp.undo)
-    b = g.plan_batch(scns, Ns, chunk=4, progress=False)
+    b = g.plan_batch(scns, Ns, chunk=4, progress=False, buckets=(2, SLOTS))
     rev = np.arange(len(entries))[::-1]
-    b_rev = g.plan_batch(jax.tree_util.tree_map(lambda x: np.asarray(x)[rev], scns), Ns[rev], chunk=4, progress=False)
+    scns_rev = jax.tree_util.tree_map(lambda x: np.asarray(x)[rev], scns)
+    b_rev = g.plan_batch(scns_rev, Ns[rev], chunk=4, progress=False, buckets=(2, SLOTS))
     return entries, scns, Ns, b, b_rev
 
 
