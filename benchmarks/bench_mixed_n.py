@@ -71,7 +71,10 @@ def main():
     gl = [sys.executable, "-m", "glideslope_jax._cli"]
     one = ",".join(str(b) for b in gs.BUCKETS if b != 6)
     per_n = ",".join(map(str, range(2, 101)))
-    out = {"count": args.count, "seed": args.seed, "buckets": list(gs.BUCKETS)}
+    git = ["git", "-C", str(ROOT)]
+    commit = subprocess.run(git + ["rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    out = {"benchmark": "mixed_n", "commit": commit, "cores": os.cpu_count(), "count": args.count, "seed": args.seed,
+           "buckets": list(gs.BUCKETS)}  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         src = tmp / "s.jsonl"

@@ -1,7 +1,7 @@
 """Print Markdown tables of the benchmark results in benchmarks/results/*.json (for the README).
 
 Reads the files written by ``bench_grid.py``, ``bench_case3.py``, ``bench_compile.py``,
-``bench_batch.py`` and ``bench_first_calls.py``
+``bench_batch.py``, ``bench_mixed_n.py`` and ``bench_first_calls.py``
 (other JSON files there are listed on stderr and skipped). Run:
 ``python benchmarks/make_readme_table.py [RESULTS_DIR]``.
 """
@@ -158,11 +158,28 @@ def first_calls_table(d):
     return "\n".join(parts)
 
 
+def mixed_n_table(d):
+    t = d["timings"]
+    rows = [[name, f"{r['wall_s']:.1f}"] for name, r in t.items()]
+    per_n = ", ".join(f"N={n}: {k}" for n, k in d["rows_per_N"].items())
+    head = (f"**Mixed N** (`python benchmarks/bench_mixed_n.py`: `glideslope batch` on `glideslope sample --count "
+            f"{d['count']} --seed {d['seed']}` ({per_n}), each run a fresh process on {d.get('cores', '?')} cores with "
+            f"an empty XLA compile cache unless it says filled; wall time, start-up and compilation included; commit "
+            f"{d.get('commit', '?')})")  # fmt: skip
+    f = d["fuel_buckets_vs_per_N"]
+    tail = (f"Buckets against one planner per N, row by row: the same status on {f['same_status']} of {f['rows']} "
+            f"rows; of the {f['ok_both']} feasible in both, the same fuel to 1e-8 on {f['within_1e-8']}, lower in "
+            f"the bucket on {f['buckets_lower_by_more']} (by up to {-100 * f['largest_lower']:.1f} %), higher on "
+            f"{f['buckets_higher_by_more']} (by up to {100 * f['largest_higher']:.1f} %): the random Newton starts "
+            "are drawn for the bucket's slots.")  # fmt: skip
+    return "\n".join([head, "", _table(["run", "wall [s]"], rows), "", tail])
+
+
 MAKERS = {
     "grid": grid_table, "case3": case3_table, "compile": compile_table, "bench_batch": batch_table,
-    "first_calls": first_calls_table,
+    "first_calls": first_calls_table, "mixed_n": mixed_n_table,
 }  # fmt: skip
-ORDER = ("grid", "case3", "compile", "bench_batch", "first_calls")
+ORDER = ("grid", "case3", "compile", "bench_batch", "mixed_n", "first_calls")
 
 
 def main(argv=None):
@@ -176,9 +193,11 @@ def main(argv=None):
             print(f"skipped {path.name}: {e}", file=sys.stderr)
             continue
         kind = d.get("benchmark") if isinstance(d, dict) else None
+        if kind is None and path.name == "bench_mixed_n.json":  # written before it named itself
+            kind = "mixed_n"
         if kind not in MAKERS:
             print(
-                f"skipped {path.name}: not a bench_grid/bench_case3/bench_compile/bench_batch/bench_first_calls result",
+                f"skipped {path.name}: not a bench_grid/case3/compile/batch/mixed_n/first_calls result",
                 file=sys.stderr,
             )
             continue

@@ -81,15 +81,13 @@ def stack_scenarios(scenarios) -> Scenario:
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *scenarios)
 
 
-BUCKETS = (2, 6, 10, 16, 24, 32, 48, 64, MAX_IMPULSES)
+BUCKETS = (2, 10, 16, 24, 32, 48, 64, MAX_IMPULSES)
 """Slot counts of the mixed-N planner: a row with N impulses is planned by the program of
 the smallest bucket >= N, its slots after N ghosts (:func:`glideslope_jax.evaluate_on_table`),
-so sampled rows with N from 4 to 10 compile two planners, not seven. Two buckets for
-N = 3..10 rather than one: on 1,000 sampled rows ``glideslope batch`` takes as long with an
-empty compile cache either way (the second compile costs what the ghost slots of the small
-N cost in one), and with the cache filled one bucket is 1.3x slower
-(``benchmarks/bench_mixed_n.py``). :func:`plan_batch` takes other ``buckets``
-(:func:`glideslope_jax.trade_study`, whose few rows cost less than a compile, uses one)."""
+so sampled rows with N from 4 to 10 compile one planner, not seven. One bucket for N = 3..10
+rather than two (3..6, 7..10): ghost slots cost little to run, and a second program costs
+its compile and, even with the cache filled, its tracing (``benchmarks/bench_mixed_n.py``
+times both). :func:`plan_batch` takes other ``buckets``."""
 
 
 def bucket_of(N, buckets=None) -> int:
@@ -240,8 +238,8 @@ def plan_batch(
 
     The rows may differ in geometry, duration, constraints and mean motion (all traced), and
     in N: with one N for every row one compiled planner serves the batch; with an N per row,
-    rows are planned by the program of their bucket (:data:`BUCKETS`: N = 4..10 compile two
-    programs, not seven), whose slots after a row's own N impulses are ghosts with no impulse
+    rows are planned by the program of their bucket (:data:`BUCKETS`: N = 4..10 compile one
+    program, not seven), whose slots after a row's own N impulses are ghosts with no impulse
     and no arc; the returned plans are exact for the row's own N. Rows run in jitted,
     vmapped chunks of ``chunk`` (memory stays bounded whatever the batch size), each chunk
     laid out over ``devices`` (default: all JAX devices) with a NamedSharding, so a
@@ -278,6 +276,8 @@ def plan_batch(
     if np.ndim(scenarios.r0) != 2:
         raise ValueError("scenarios: need a batch axis (build it with stack_scenarios)")
     B = int(np.shape(scenarios.r0)[0])
+    if B == 0:
+        raise ValueError("scenarios: the batch is empty")
     N = _check_impulses(N, B)
     config = SolverConfig() if config is None else config
     mesh = device_mesh(devices)
@@ -386,6 +386,12 @@ def evaluate_batch(
 
 
 __all__ = [
-    "BUCKETS", "BatchResult", "bucket_of", "plan_batch", "evaluate_batch", "stack_scenarios", "summarize", "STAGES",
-    "trim_plan", "widen_plan",
-]  # fmt: skip
+    "BUCKETS",
+    "BatchResult",
+    "plan_batch",
+    "evaluate_batch",
+    "stack_scenarios",
+    "summarize",
+    "STAGES",
+    "trim_plan",
+]

@@ -110,8 +110,9 @@ def add_parser(sub):
                    help="rows planned between two writes of the output: memory is bounded by this many "
                         "rows, and a killed run loses at most these (default: %(default)s)")  # fmt: skip
     b.add_argument("--resume", action="store_true",
-                   help="continue a run that stopped (killed, out of time): keep the rows already in --out, "
-                        "redo a half-written last line, plan the rest")  # fmt: skip
+                   help="continue a run that stopped (killed, out of time): keep the whole blocks of rows already in "
+                        "--out, redo the rest (a half-written last line too); give the same --flush-every and "
+                        "--chunk, and the file ends with exactly the rows of an uninterrupted run")  # fmt: skip
     b.add_argument("--full", action="store_true",
                    help="no effect, kept so that old command lines still work: the default configuration "
                         "already plans every stage at full quality")  # fmt: skip
@@ -315,8 +316,9 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
     share = bucket_supported(config)
     planned = sorted({bucket_of(it[3]) if share else it[3] for k, v in groups.items() if k[0] == "plan" for it in v})
     if announced is not None:
-        planned = [n for n in planned if (n, share) not in announced]
-        announced.update((n, share) for n in planned)
+        methods = tuple(sorted({k[1] for k in groups if k[0] == "plan"}))
+        planned = [n for n in planned if (n, share, methods) not in announced]
+        announced.update((n, share, methods) for n in planned)
     if log is not None and planned:
         from ._cli import compile_message
 
@@ -409,25 +411,28 @@ def cmd_batch(args):
 
     if args.flush_every < 1:
         raise UsageError(f"--flush-every: must be >= 1, got {args.flush_every}")
-    _x64()
-    from ._batch import _progress, summarize
-    from ._results import RESULTS
-
     out = Path(args.out)
     # Results stream to JSON lines as each block is planned (to OUT, or for a CSV to a part
     # file beside it, turned into the CSV at the end): a killed run keeps what it wrote.
     part = out.with_name(out.name + ".part.jsonl") if out.suffix.lower() == ".csv" else out
+    src = Path(args.scenarios)
+    for p in {out, part}:
+        if p.exists() and src.exists() and p.samefile(src):
+            raise UsageError(f"--out: {args.out} is the input file; write the results to another file")
+    _x64()
+    from ._batch import _progress, summarize
+    from ._results import RESULTS
+
     total = sum(1 for _ in iter_rows(args.scenarios))
-    done = _resume_point(part, args.scenarios) if args.resume else _Done([], [], [])
+    done = _resume_point(part, args.scenarios, total, args.flush_every) if args.resume else _Done([], [], [])
     if not args.resume or not part.exists():
         part.parent.mkdir(parents=True, exist_ok=True)
         part.write_bytes(b"")
     status = [RESULTS[x] for x in done.status]
     fuel = list(done.fuel)
-    if done.ids:
-        _stderr(
-            f"--resume: {len(done.ids)} of {total} rows already in {part}; planning the other {total - len(done.ids)}"
-        )
+    if args.resume:
+        _stderr(f"--resume: {len(done.ids)} of {total} rows kept from {part}; planning the other "
+                f"{total - len(done.ids)}")  # fmt: skip
     bar = _progress(total, "planning", None)
     if bar is not None:
         bar.update(len(done.ids))
@@ -448,6 +453,8 @@ def cmd_batch(args):
         status += [RESULTS[r["status"]] for r in res]
         fuel += [r.get("total_dv") or np.nan for r in res]
         start += len(block)
+        if bar is not None:
+            bar.update(start - bar.n)  # rows that failed their checks never reach a planner
     dt = time.perf_counter() - t0
     if bar is not None:
         bar.close()
@@ -472,40 +479,49 @@ def _row_id(d, i):
     return d.get("id", i) if isinstance(d, dict) else i
 
 
-def _resume_point(part: Path, scenarios) -> _Done:
-    """The complete result lines already in ``part`` (ids, statuses, fuels), after cutting off
-    a last line that a killed run left half written. Each must be the result of the input
-    row in its place (same id), or the output belongs to another input: a UsageError."""
+def _resume_point(part: Path, scenarios, total: int, block: int) -> _Done:
+    """The rows of ``part`` that a resumed run keeps: its complete lines, each checked to be
+    the result of the input row in its place (else a UsageError: the output belongs to
+    another input, and nothing is changed), cut back to a whole number of ``block`` rows
+    (the rest, and a last line a killed run left half written, are planned again), so that
+    every block is planned with the same rows as in an uninterrupted run, bit for bit."""
     from ._cli import UsageError
     from ._io import dumps
+    from ._results import RESULTS
 
-    if not part.exists():
-        return _Done([], [], [])
     done = _Done([], [], [])
-    good = 0  # bytes of complete, readable lines
+    if not part.exists():
+        return done
+    ends = []  # byte offset after each complete line
     with open(part, "rb") as f:
-        for raw in f:
+        pos = 0
+        for k, raw in enumerate(f, 1):
             if not raw.endswith(b"\n"):
-                break
+                break  # half written by a killed run: redone
             try:
                 r = json.loads(raw)
-                rid, st = r["id"], r["status"]
+                rid, st = r["id"], RESULTS[r["status"]].name
             except (ValueError, KeyError, TypeError):
-                break
+                raise UsageError(f"--resume: line {k} of {part} is not a result row of glideslope batch; "
+                                 "plan without --resume to overwrite it") from None  # fmt: skip
             done.ids.append(rid)
             done.status.append(st)
             done.fuel.append(r.get("total_dv") or np.nan)
-            good += len(raw)
-    if good < part.stat().st_size:
-        with open(part, "r+b") as f:
-            f.truncate(good)
+            pos += len(raw)
+            ends.append(pos)
+    if len(done.ids) > total:
+        raise UsageError(f"--resume: {part} has {len(done.ids)} rows, {scenarios} only {total}: the output "
+                         "belongs to another input (plan without --resume)")  # fmt: skip
     for i, (d, rid) in enumerate(zip(iter_rows(scenarios), done.ids)):
         if dumps(_row_id(d, i)) != dumps(rid):
             raise UsageError(f"--resume: line {i + 1} of {part} is row {rid!r}, but row {i + 1} of {scenarios} "
                              f"is {_row_id(d, i)!r}: the output belongs to another input (plan without --resume)")  # fmt: skip
-    if len(done.ids) > sum(1 for _ in iter_rows(scenarios)):
-        raise UsageError(f"--resume: {part} has more rows than {scenarios}: it belongs to another input")
-    return done
+    keep = len(done.ids) if len(done.ids) == total else len(done.ids) // block * block
+    size = ends[keep - 1] if keep else 0
+    if size < part.stat().st_size:
+        with open(part, "r+b") as f:
+            f.truncate(size)
+    return _Done(done.ids[:keep], done.status[:keep], done.fuel[:keep])
 
 
 def _append_lines(path: Path, rows):

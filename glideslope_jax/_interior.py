@@ -42,6 +42,7 @@ from ._plan import (
 from ._profile import ProfileTable
 from ._results import RESULTS
 from ._scenario import Scenario, dynamics
+from ._timing import ghost_mask
 
 GAP_FLOOR = 0.01
 """Smallest gap between impulses the Newton stage plans [s] (or 1 % of an equal gap, if
@@ -201,7 +202,7 @@ def ghost_constraints(N, count):
     # Interior points 1..N-2: point m is interior to the plan while m <= count - 2.
     knot_ghost = jnp.arange(1, N - 1) > count - 2
     fov = jnp.concatenate([jnp.repeat(arc_ghost, 2), knot_ghost])
-    return fov, arc_ghost, jnp.arange(N) >= count
+    return fov, arc_ghost, ghost_mask(N, count)
 
 
 class _State(NamedTuple):
@@ -314,8 +315,10 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed=None):
         w = jnp.maximum(jnp.abs(w), 1e-10 * jnp.maximum(jnp.max(jnp.abs(w)), 1.0))
         grad_phi = df - mu * (J.T @ (1.0 / c))
         dx = -(V @ ((V.T @ grad_phi) / w))
-        # G is positive semidefinite: a ridge of 1e-10 of its largest diagonal entry.
-        w1 = w1 + 1e-10 * jnp.maximum(jnp.max(jnp.diag(G)), 1e-300)
+        # G is positive semidefinite: a ridge of 1e-10 of its largest diagonal entry (of the
+        # free variables: the fixed ones' identity block is not part of the problem's scale).
+        g_diag = jnp.diag(G) if fixed is None else jnp.where(fixed, 0.0, jnp.diag(G))
+        w1 = w1 + 1e-10 * jnp.maximum(jnp.max(g_diag), 1e-300)
         dx1 = -(V1 @ ((V1.T @ (J1.T @ r1)) / w1))
         dx = jnp.where(feasible, dx, jnp.where(jnp.all(jnp.isfinite(dx1)), dx1, 0.0))
         if fixed is not None:

@@ -93,7 +93,9 @@ def trade_study(
     The rows of every N share one mixed-N program of the batch planner (ghost slots up to
     the largest N; N = 2 has its own), so a trade over N costs about as much to compile as
     one plan: its handful of rows cost less to plan in the largest N's slots than a second
-    compile.
+    compile. A row's random Newton starts are drawn for those slots, so a row can end in
+    another local optimum than :func:`glideslope_jax.plan` of its own N (as in a mixed
+    :func:`glideslope_jax.plan_batch`).
 
     ``progress``: a tqdm bar on stderr over the rows (default: when stderr is a terminal).
 

@@ -91,32 +91,51 @@ def test_sigkill_then_resume_gives_the_uninterrupted_rows(files):
     written = out.read_bytes().count(b"\n")
     assert 5 * FLUSH <= written < ROWS
     r = _run(src, out, "--resume")
-    assert f"--resume: {written} of {ROWS} rows already in" in r.stderr
+    assert f"--resume: {written // FLUSH * FLUSH} of {ROWS} rows kept from" in r.stderr
     assert out.read_bytes() == full.read_bytes()
 
 
-def test_resume_redoes_a_half_written_last_line(files):
+@pytest.mark.parametrize("complete", [700, 750])
+def test_resume_redoes_a_half_written_last_line(files, complete):
+    """A half-written last line is redone, and so is a part of a block (a block is planned
+    again whole: its rows share chunks, whose last rows can move by an ulp with their
+    neighbours)."""
     d, src, full = files
     lines = full.read_bytes().splitlines(keepends=True)
-    out = d / "half.jsonl"
-    out.write_bytes(b"".join(lines[:700]) + lines[700][: len(lines[700]) // 2])
+    out = d / f"half{complete}.jsonl"
+    out.write_bytes(b"".join(lines[:complete]) + lines[complete][: len(lines[complete]) // 2])
     r = _run(src, out, "--resume")
-    assert "--resume: 700 of 2000 rows already in" in r.stderr
+    assert "--resume: 700 of 2000 rows kept from" in r.stderr
     assert out.read_bytes() == full.read_bytes()
     # A finished output: nothing left to plan, the file unchanged.
     r = _run(src, out, "--resume")
-    assert "--resume: 2000 of 2000 rows already in" in r.stderr
+    assert "--resume: 2000 of 2000 rows kept from" in r.stderr
     assert out.read_bytes() == full.read_bytes()
 
 
-def test_resume_refuses_another_inputs_output(files):
+def _refused(*args):
+    r = subprocess.run(_cmd(*args), capture_output=True, text=True, timeout=600, env=os.environ.copy())
+    assert r.returncode == 2, r.stderr[-2000:]
+    return r.stderr
+
+
+def test_resume_refuses_what_is_not_this_inputs_output(files):
+    """Another input's results, a file that is not results, or the input itself as --out:
+    exit 2 and nothing written."""
     d, src, full = files
     other = d / "other.jsonl"
     other.write_text(src.read_text().replace('"r0000"', '"x0000"'))
-    r = subprocess.run(_cmd(other, full, "--resume"), capture_output=True, text=True, timeout=600,
-                       env=os.environ.copy())  # fmt: skip
-    assert r.returncode == 2
-    assert "the output belongs to another input" in r.stderr and "'x0000'" in r.stderr
+    before = full.read_bytes()
+    err = _refused(other, full, "--resume")
+    assert "the output belongs to another input" in err and "'x0000'" in err
+    assert full.read_bytes() == before
+    stranger = d / "stranger.jsonl"
+    stranger.write_text('{"id": "r0000", "total_dv": 3}\n' * 3)
+    assert "line 1 of" in _refused(src, stranger, "--resume") and stranger.read_text().count("\n") == 3
+    before = src.read_bytes()
+    for extra in ((), ("--resume",)):
+        assert "is the input file" in _refused(src, src, *extra)
+        assert src.read_bytes() == before
 
 
 def test_csv_output_streams_through_a_part_file(files):
