@@ -8,7 +8,7 @@ each run in a fresh process with an empty XLA compile cache (a new temporary
 
 - the library's buckets (the real ``glideslope batch`` command), then again with the cache
   it filled;
-- one bucket for N = 3..10 (``BUCKETS`` without 6);
+- two buckets for N = 3..10 (``BUCKETS`` with 6 added: 3..6 and 7..10), empty and filled cache;
 - one planner per N (every N its own bucket: what ``glideslope batch`` did before buckets).
 
 It also compares the rows' fuel between the buckets and one planner per N (the random
@@ -69,7 +69,7 @@ def main():
     import glideslope_jax as gs
 
     gl = [sys.executable, "-m", "glideslope_jax._cli"]
-    one = ",".join(str(b) for b in gs.BUCKETS if b != 6)
+    two = ",".join(map(str, sorted({*gs.BUCKETS, 6})))
     per_n = ",".join(map(str, range(2, 101)))
     git = ["git", "-C", str(ROOT)]
     commit = subprocess.run(git + ["rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
@@ -83,10 +83,10 @@ def main():
         Ns = [json.loads(x)["impulses"] for x in src.read_text().splitlines()]
         out["rows_per_N"] = {int(n): Ns.count(n) for n in sorted(set(Ns))}
         variants = [
-            ("buckets (glideslope batch), empty cache", gl + ["batch"], "a"),
-            ("buckets (glideslope batch), cache filled", gl + ["batch"], "a"),
-            ("one bucket for N <= 10, empty cache", [sys.executable, "-c", RUNNER, one, "batch"], "b"),
-            ("one bucket for N <= 10, cache filled", [sys.executable, "-c", RUNNER, one, "batch"], "b"),
+            ("glideslope batch (BUCKETS: N 3 to 10 in one), empty cache", gl + ["batch"], "a"),
+            ("glideslope batch (BUCKETS: N 3 to 10 in one), cache filled", gl + ["batch"], "a"),
+            ("two buckets (N <= 6, 7 to 10), empty cache", [sys.executable, "-c", RUNNER, two, "batch"], "b"),
+            ("two buckets (N <= 6, 7 to 10), cache filled", [sys.executable, "-c", RUNNER, two, "batch"], "b"),
             ("one planner per N, empty cache", [sys.executable, "-c", RUNNER, per_n, "batch"], "c"),
         ]
         timings = {}
