@@ -85,9 +85,10 @@ BUCKETS = (2, 10, 16, 24, 32, 48, 64, MAX_IMPULSES)
 """Slot counts of the mixed-N planner: a row with N impulses is planned by the program of
 the smallest bucket >= N, its slots after N ghosts (:func:`glideslope_jax.evaluate_on_table`),
 so sampled rows with N from 4 to 10 compile one planner, not seven. One bucket for N = 3..10
-rather than two (3..6, 7..10): ghost slots cost little to run, and a second program costs
-its compile and, even with the cache filled, its tracing (``benchmarks/bench_mixed_n.py``
-times both). :func:`plan_batch` takes other ``buckets``."""
+rather than two (3..6, 7..10): with an empty compile cache, ``glideslope batch`` on 1,000
+sampled rows took 82-86 s with one and 95-97 s with two, in two runs of
+``benchmarks/bench_mixed_n.py``; with the cache filled the order changed between the runs
+(56 against 60 s, 61 against 52 s). :func:`plan_batch` takes other ``buckets``."""
 
 
 def bucket_of(N, buckets=None) -> int:

@@ -5,6 +5,7 @@ stderr naming the field, no traceback) and through the Python API (ValueError na
 field); valid edge cases give finite numbers; a batch keeps every row; all JSON is strict.
 """
 
+import csv
 import json
 import math
 import re
@@ -540,6 +541,15 @@ def test_batch_csv_bad_lines(tmp_path, capsys):
     assert "impulses" in rows[1]["error"] and "impulses" in rows[2]["error"] and "UTF-8" in rows[3]["error"]
     for r in rows:
         _assert_honest_row(r)
+    # CSV out: streamed through a part file that is gone at the end.
+    dst = tmp_path / "out.csv"
+    assert main(["batch", str(src), "--out", str(dst)]) == 0
+    assert not (tmp_path / "out.csv.part.jsonl").exists()
+    with open(dst, newline="") as f:
+        got = list(csv.DictReader(f))
+    assert [r["id"] for r in got] == ["a", "b", "c", "d", "e"] and [r["status"] for r in got] == [
+        r["status"] for r in rows
+    ]
 
 
 # ---- the other commands: same checks, strict output ------------------------------------------

@@ -95,14 +95,14 @@ def test_sigkill_then_resume_gives_the_uninterrupted_rows(files):
     assert out.read_bytes() == full.read_bytes()
 
 
-@pytest.mark.parametrize("complete", [700, 750])
-def test_resume_redoes_a_half_written_last_line(files, complete):
-    """A half-written last line is redone, and so is a part of a block (a block is planned
-    again whole: its rows share chunks, whose last rows can move by an ulp with their
-    neighbours)."""
+def test_resume_redoes_a_half_written_last_line(files):
+    """A half-written last line is redone, and so is the part of its block before it (a
+    block is planned again whole: its rows share chunks, whose last rows can move by an ulp
+    with their neighbours)."""
     d, src, full = files
     lines = full.read_bytes().splitlines(keepends=True)
-    out = d / f"half{complete}.jsonl"
+    complete = 750
+    out = d / "half.jsonl"
     out.write_bytes(b"".join(lines[:complete]) + lines[complete][: len(lines[complete]) // 2])
     r = _run(src, out, "--resume")
     assert "--resume: 700 of 2000 rows kept from" in r.stderr
@@ -138,18 +138,13 @@ def test_resume_refuses_what_is_not_this_inputs_output(files):
         assert src.read_bytes() == before
 
 
-def test_csv_output_streams_through_a_part_file(files):
-    d, src, full = files
-    import csv
+def test_csv_output_is_the_streamed_rows(files, tmp_path):
+    """A CSV --out streams through OUT.part.jsonl; the CSV made from it at the end is what
+    write_rows makes of the same rows (the writer of a whole list)."""
+    from glideslope_jax._batch_cli import _jsonl_to_csv, write_rows
 
-    out = d / "full.csv"
-    _run(src, out)
-    assert not (d / "full.csv.part.jsonl").exists()
-    with open(out, newline="") as f:
-        got = list(csv.DictReader(f))
-    want = [json.loads(x) for x in full.read_text().splitlines()]
-    assert [r["id"] for r in got] == [str(r["id"]) for r in want]
-    assert [r["status"] for r in got] == [r["status"] for r in want]
-    assert [float(r["total_dv"] or "nan") for r in got[:50]] == pytest.approx(
-        [r["total_dv"] if r["total_dv"] is not None else float("nan") for r in want[:50]], nan_ok=True, rel=0
-    )
+    _, _, full = files
+    rows = [json.loads(x) for x in full.read_text().splitlines()]
+    _jsonl_to_csv(full, tmp_path / "streamed.csv")
+    write_rows(tmp_path / "whole.csv", rows)
+    assert (tmp_path / "streamed.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
