@@ -547,9 +547,9 @@ def test_batch_csv_bad_lines(tmp_path, capsys):
     assert not (tmp_path / "out.csv.part.jsonl").exists()
     with open(dst, newline="") as f:
         got = list(csv.DictReader(f))
-    assert [r["id"] for r in got] == ["a", "b", "c", "d", "e"] and [r["status"] for r in got] == [
-        r["status"] for r in rows
-    ]
+    # (a row whose line could not be read has its index as id)
+    assert [r["id"] for r in got] == [str(r["id"]) for r in rows] == ["a", "b", "2", "3", "e"]
+    assert [r["status"] for r in got] == [r["status"] for r in rows]
 
 
 # ---- the other commands: same checks, strict output ------------------------------------------
