@@ -21,7 +21,7 @@ from ._pipeline import STAGES, SolverConfig, _plan_core, bucket_supported
 from ._plan import FOV_SAMPLES, Plan, _evaluate, scenario_beta
 from ._results import RESULTS
 from ._scenario import Scenario
-from ._sharding import ROW_GROUP, device_mesh
+from ._sharding import ROW_GROUP, local_mesh
 from ._timing import MAX_IMPULSES
 
 
@@ -244,7 +244,9 @@ def plan_batch(
     and no arc; the returned plans are exact for the row's own N. Rows run in jitted,
     vmapped chunks of ``chunk`` (memory stays bounded whatever the batch size), each chunk
     laid out over ``devices`` (default: all JAX devices) with a NamedSharding, so a
-    multi-GPU machine is used whole. Every row uses the same random key, so with one N a
+    multi-GPU machine is used whole. In a multi-controller job (``jax.distributed``; every
+    process calls with the same batch) each process plans its share of the chunks on its own
+    devices and every process gets every row, bit for bit as one process would plan it. Every row uses the same random key, so with one N a
     row's answer equals :func:`glideslope_jax.plan` of that scenario with the same seed and
     config (to the Newton stage's tolerance: plan() runs the same core on one row); in a
     bucket its random starts are drawn for the bucket's slots, so it can end in another of
@@ -281,7 +283,7 @@ def plan_batch(
         raise ValueError("scenarios: the batch is empty")
     N = _check_impulses(N, B)
     config = SolverConfig() if config is None else config
-    mesh = device_mesh(devices)
+    mesh = local_mesh(devices)
     key = jax.random.PRNGKey(seed)
     optimize = method == "optimize"
     if np.ndim(N) == 0:
@@ -313,27 +315,70 @@ def plan_batch(
 def _plan_group(scenarios, counts, N, config, optimize, mesh, chunk, key, bar):
     """One compiled planner over every row of ``scenarios`` in chunks; ``counts`` (rows,)
     int32 impulse counts for a bucket's planner (ghost slots up to N), or None."""
-    ndev = mesh.devices.size
     B = int(np.shape(scenarios.r0)[0])
-    chunk, spans = _chunks(B, chunk, ndev)
+    chunk, spans = _chunks(B, chunk, mesh.devices.size)
     fn, shard = chunk_planner(int(N), config, optimize, mesh, counts is not None)
-    outs = []
-    for lo, hi in spans:
+
+    def run(lo, hi):
         if counts is None:
-            part = jax.device_put(_pad(scenarios, lo, hi, chunk), shard)
-            res = fn(part, key)
-        else:
-            part, c = jax.device_put(_pad((scenarios, counts), lo, hi, chunk), shard)
-            res = fn(part, key, c)
-        res = jax.tree_util.tree_map(lambda x, k=hi - lo: np.asarray(x)[:k], res)
+            return fn(jax.device_put(_pad(scenarios, lo, hi, chunk), shard), key)
+        part, c = jax.device_put(_pad((scenarios, counts), lo, hi, chunk), shard)
+        return fn(part, key, c)
+
+    outs = []
+    for (lo, hi), res in zip(spans, _run_chunks(run, spans, bar)):
         row = _batch_rows(res, optimize)
         if counts is not None:
             row = (*row[:-1], np.asarray(counts[lo:hi]))
         outs.append(row)
-        if bar is not None:
-            bar.update(hi - lo)
     cat = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *outs)
     return BatchResult(*cat)
+
+
+def _run_chunks(run, spans, bar):
+    """``run(lo, hi)`` of every chunk (lo, hi) as NumPy trees cut to the chunk's rows, in order.
+
+    In a multi-controller job (``jax.distributed``, P processes, every one calling with the
+    same batch) process p runs the chunks k with k % P == p on its own devices, and every
+    process gets every chunk's result (``multihost_utils.process_allgather``; on CPUs that
+    needs ``jax_cpu_collectives_implementation = "gloo"``). A chunk holds the same rows
+    either way, so a row's numbers do not depend on the process layout.
+    """
+    P, me = jax.process_count(), jax.process_index()
+    cut = lambda tree, lo, hi: jax.tree_util.tree_map(lambda x: np.asarray(x)[: hi - lo], tree)  # noqa: E731
+    if P == 1:
+        outs = []
+        for lo, hi in spans:
+            outs.append(cut(run(lo, hi), lo, hi))
+            if bar is not None:
+                bar.update(hi - lo)
+        return outs
+    from jax.experimental import multihost_utils
+
+    mine = spans[me::P]
+    local = []
+    for lo, hi in mine:
+        local.append(jax.tree_util.tree_map(np.asarray, run(lo, hi)))
+        if bar is not None:
+            bar.update(hi - lo)
+    # Every process sends as many (full, padded) chunks: a process short of one sends a
+    # copy of a chunk it was not given, which nobody reads.
+    per = -(-len(spans) // P)
+    while len(local) < per:
+        local.append(jax.tree_util.tree_map(np.asarray, run(*spans[0])))
+    stacked = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *local)
+    # As bytes: one dtype for the collective whatever the field's (bool, int32, float64).
+    as_bytes = lambda x: np.ascontiguousarray(x).view(np.uint8).reshape(*x.shape[:2], -1)  # noqa: E731
+    got = multihost_utils.process_allgather(jax.tree_util.tree_map(as_bytes, stacked), tiled=False)
+    every = jax.tree_util.tree_map(  # (P, per, chunk, ...)
+        lambda g, x: np.ascontiguousarray(g).view(x.dtype).reshape(P, *x.shape), got, stacked
+    )
+    if bar is not None:
+        bar.update(sum(hi - lo for lo, hi in spans) - sum(hi - lo for lo, hi in mine))
+    return [
+        jax.tree_util.tree_map(lambda x, k=k, n=hi - lo: np.asarray(x)[k % P, k // P][:n], every)
+        for k, (lo, hi) in enumerate(spans)
+    ]
 
 
 def _close(bar):
@@ -369,20 +414,14 @@ def evaluate_batch(
         raise ValueError(f"times: need shape (B, N) with 2 <= N <= {MAX_IMPULSES}, got {times.shape}")
     if times.shape[0] != np.shape(scenarios.r0)[0]:
         raise ValueError(f"times: {times.shape[0]} rows for {np.shape(scenarios.r0)[0]} scenarios")
-    mesh = device_mesh(devices)
+    mesh = local_mesh(devices)
     ndev = mesh.devices.size
     B = times.shape[0]
     chunk, spans = _chunks(B, chunk, ndev)
     fn, shard = _eval_fn(mesh, fov_samples)
-    outs = []
     bar = _progress(B, f"evaluating N={times.shape[1]}", progress)
-    for lo, hi in spans:
-        s, t = jax.device_put(_pad((scenarios, times), lo, hi, chunk), shard)
-        outs.append(jax.tree_util.tree_map(lambda x, k=hi - lo: np.asarray(x)[:k], fn(s, t)))
-        if bar is not None:
-            bar.update(hi - lo)
-    if bar is not None:
-        bar.close()
+    outs = _run_chunks(lambda lo, hi: fn(*jax.device_put(_pad((scenarios, times), lo, hi, chunk), shard)), spans, bar)
+    _close(bar)
     return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *outs)
 
 

@@ -22,3 +22,14 @@ def padded_size(count, ndev):
     """The smallest multiple of ROW_GROUP x ndev that holds ``count`` rows."""
     group = ROW_GROUP * ndev
     return max(group, -(-count // group) * group)
+
+
+def local_mesh(devices=None) -> Mesh:
+    """:func:`device_mesh` over this process's own devices among ``devices``: in a
+    multi-controller job (``jax.distributed``) each process runs its share of a batch's
+    chunks on them (see :func:`glideslope_jax.plan_batch`); in one process, every device."""
+    devices = jax.devices() if devices is None else list(devices)
+    mine = [d for d in devices if d.process_index == jax.process_index()]
+    if not mine:
+        raise ValueError(f"devices: none of them belongs to this process ({jax.process_index()})")
+    return Mesh(np.array(mine), ("batch",))
