@@ -24,7 +24,7 @@ from ._plan import (
 )  # fmt: skip
 from ._results import RESULTS
 from ._scenario import Scenario, input_flags, line
-from ._sharding import ROW_GROUP, device_mesh, padded_size
+from ._sharding import ROW_GROUP, local_mesh, padded_size
 from ._timing import logmap_times, logmap_valid
 
 PAPER_A = np.round(np.arange(11, 101) / 10.0, 10)
@@ -179,7 +179,7 @@ def grid_search(
     Every candidate is evaluated exactly (impulses by CW targeting, the continuous field-of-view
     maximum, gaps, impulse sizes) on one profile table shared by all of them; candidates that
     break a constraint, or eq. 10/11 when ``enforce_bounds`` (the default), are rejected.
-    The candidates are split over ``devices`` (default: every JAX device; on a CPU, set
+    The candidates are split over ``devices`` (default: every JAX device of this process; on a CPU, set
     ``--xla_force_host_platform_device_count`` to the core count to use every core) and run
     in vmapped chunks of ``chunk`` candidates per device.
 
@@ -201,7 +201,7 @@ def grid_search(
     n_grid = jnp.asarray(PAPER_N if n_values is None else n_values, dtype)
     if throw:
         _check_search_inputs(scn, N, a_grid, n_grid)
-    run = grid_program(int(N), bool(enforce_bounds), int(chunk), int(fov_samples), device_mesh(devices))
+    run = grid_program(int(N), bool(enforce_bounds), int(chunk), int(fov_samples), local_mesh(devices))
     res = run(scn, a_grid, n_grid)
     if throw:
         raise_for(res.plan.result, allow_infeasible=True)
