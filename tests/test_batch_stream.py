@@ -114,27 +114,31 @@ def test_resume_redoes_a_half_written_last_line(files):
 
 
 def _refused(*args):
-    r = subprocess.run(_cmd(*args), capture_output=True, text=True, timeout=600, env=os.environ.copy())
-    assert r.returncode == 2, r.stderr[-2000:]
-    return r.stderr
+    # In this process: a refusal exits before anything is planned (no subprocess start-up).
+    from glideslope_jax._cli import main
+
+    return main(_cmd(*args)[3:])
 
 
-def test_resume_refuses_what_is_not_this_inputs_output(files):
+def test_resume_refuses_what_is_not_this_inputs_output(files, capsys):
     """Another input's results, a file that is not results, or the input itself as --out:
     exit 2 and nothing written."""
     d, src, full = files
     other = d / "other.jsonl"
     other.write_text(src.read_text().replace('"r0000"', '"x0000"'))
     before = full.read_bytes()
-    err = _refused(other, full, "--resume")
+    assert _refused(other, full, "--resume") == 2
+    err = capsys.readouterr().err
     assert "the output belongs to another input" in err and "'x0000'" in err
     assert full.read_bytes() == before
     stranger = d / "stranger.jsonl"
     stranger.write_text('{"id": "r0000", "total_dv": 3}\n' * 3)
-    assert "line 1 of" in _refused(src, stranger, "--resume") and stranger.read_text().count("\n") == 3
+    assert _refused(src, stranger, "--resume") == 2
+    assert "line 1 of" in capsys.readouterr().err and stranger.read_text().count("\n") == 3
     before = src.read_bytes()
     for extra in ((), ("--resume",)):
-        assert "is the input file" in _refused(src, src, *extra)
+        assert _refused(src, src, *extra) == 2
+        assert "is the input file" in capsys.readouterr().err
         assert src.read_bytes() == before
 
 
