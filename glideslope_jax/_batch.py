@@ -241,7 +241,8 @@ def plan_batch(
     in N: with one N for every row one compiled planner serves the batch; with an N per row,
     rows are planned by the program of their bucket (:data:`BUCKETS`: N = 4..10 compile one
     program, not seven), whose slots after a row's own N impulses are ghosts with no impulse
-    and no arc; the returned plans are exact for the row's own N. Rows run in jitted,
+    and no arc; the returned plans are exact for the row's own N. A bucket whose rows all
+    have the same N runs that N's own program. Rows run in jitted,
     vmapped chunks of ``chunk`` (memory stays bounded whatever the batch size), each chunk
     laid out over ``devices`` (default: all JAX devices) with a NamedSharding, so a
     multi-GPU machine is used whole. In a multi-controller job (``jax.distributed``; every
@@ -299,11 +300,15 @@ def plan_batch(
     parts, width = [], int(N.max())
     for g in groups:
         idx = np.flatnonzero(slots == g)
+        # A bucket whose rows all have one N runs that N's own program: no ghost slots to
+        # carry, and the program plan_batch(scenarios, N) compiles (shared with it).
+        own = share and np.all(N[idx] == N[idx[0]])
+        size = int(N[idx[0]]) if own else int(g)
         if bar is not None:
-            bar.set_description(f"planning N<={g}" if share else f"planning N={g}")
+            bar.set_description(f"planning N<={g}" if share and not own else f"planning N={size}")
         sub = jax.tree_util.tree_map(lambda x, idx=idx: np.asarray(x)[idx], scenarios)
-        counts = N[idx].astype(np.int32) if share else None
-        res = _plan_group(sub, counts, int(g), config, optimize, mesh, chunk, key, bar)
+        counts = N[idx].astype(np.int32) if share and not own else None
+        res = _plan_group(sub, counts, size, config, optimize, mesh, chunk, key, bar)
         res = res._replace(best=widen_plan(res.best, N[idx], width), impulses=N[idx])
         parts.append((idx, res))
     _close(bar)

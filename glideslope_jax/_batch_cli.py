@@ -283,7 +283,7 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
     whole input (a row without an id gets its index as id). ``announced``: optional set of
     the planners already announced to ``log`` (updated; a streamed batch says it once).
     """
-    from ._batch import bucket_of, evaluate_batch, plan_batch, stack_scenarios, trim_plan
+    from ._batch import evaluate_batch, plan_batch, stack_scenarios, trim_plan
     from ._io import _f, failed_row, firing_times, parse_scenario, plan_to_dict
     from ._pipeline import STAGES, SolverConfig, bucket_supported
     from ._plan import Plan
@@ -313,16 +313,15 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
         key = ("plan", kind) if kind in ("search", "optimize") else ("eval", N)
         groups.setdefault(key, []).append((i, rid, scn, N, times, {"sensor": parsed.sensor,
                                                                     "fov_margin_deg": parsed.fov_margin_deg}))  # fmt: skip
-    share = bucket_supported(config)
-    planned = sorted({bucket_of(it[3]) if share else it[3] for k, v in groups.items() if k[0] == "plan" for it in v})
+    planned = _planners(groups, bucket_supported(config))
     if announced is not None:
         methods = tuple(sorted({k[1] for k in groups if k[0] == "plan"}))
-        planned = [n for n in planned if (n, share, methods) not in announced]
-        announced.update((n, share, methods) for n in planned)
+        planned = [n for n in planned if (n, methods) not in announced]
+        announced.update((n, methods) for n in planned)
     if log is not None and planned:
         from ._cli import compile_message
 
-        log(compile_message(planned, buckets=share))
+        log(compile_message(planned))
     for g, ((what, arg), items) in enumerate(groups.items(), 1):
         if log is not None:
             if what == "eval":
@@ -356,6 +355,23 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
             row["converged"] = bool(b.converged[j])
             out[i] = row
     return out
+
+
+def _planners(groups, share, buckets=None):
+    """Names of the planners plan_batch compiles for the planned groups ("N<=10" for a bucket,
+    "N=6" for a bucket whose rows share one N: it runs that N's program), in slot order."""
+    from ._batch import bucket_of
+
+    names = set()
+    for k, items in groups.items():
+        if k[0] != "plan":
+            continue
+        by = {}
+        for it in items:
+            by.setdefault(bucket_of(it[3], buckets) if share else it[3], set()).add(it[3])
+        for b, ns in by.items():
+            names.add((b, f"N<={b}") if len(ns) > 1 else (min(ns), f"N={min(ns)}"))
+    return [name for _, name in sorted(names)]
 
 
 def _line(e):
@@ -650,12 +666,12 @@ def cmd_trade(args):
             raise ValueError(f"--impulses: each N must be from 2 to {MAX_IMPULSES}, got {bad[0]}")
     except ValueError as e:
         raise UsageError(str(e)) from None
-    from ._batch import bucket_of
     from ._cli import compile_note
     from ._trade import trade_buckets
 
     # trade_study plans every N in one batch: one program per bucket of N.
-    compile_note([bucket_of(n, trade_buckets([N, *ns])) for n in (N, *ns)], buckets=True)
+    rows = [(None, None, None, n) for n in (N, *ns)]
+    compile_note(_planners({("plan", "optimize"): rows}, True, trade_buckets([N, *ns])))
     res = trade_study(scn, N, n_durations=args.durations, impulses=ns)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -56,16 +56,19 @@ def cache_dir():
 
 def compile_message(Ns, what="", buckets=False) -> str:
     """The line that tells the user the next call compiles the planner for the impulse counts
-    ``Ns`` (an int or a list), and where the compiled program is cached; ``what`` says which
-    configuration, when not the default one. ``buckets``: Ns are the slot counts of
-    mixed-N planners (each plans every N up to it)."""
-    Ns = sorted({int(n) for n in ([Ns] if isinstance(Ns, int) else Ns)})
-    each = " each" if len(Ns) > 1 else ""
+    ``Ns`` (an int or a list; or planner names such as "N<=10"), and where the compiled
+    program is cached; ``what`` says which configuration, when not the default one.
+    ``buckets``: Ns are the slot counts of mixed-N planners (each plans every N up to it)."""
+    if isinstance(Ns, (list, tuple)) and Ns and all(isinstance(n, str) for n in Ns):
+        names = list(Ns)
+    else:
+        Ns = sorted({int(n) for n in ([Ns] if isinstance(Ns, int) else Ns)})
+        names = [f"N<={n}" for n in Ns] if buckets else ["N=" + ", ".join(map(str, Ns))]
+    each = " each" if len(names) > 1 or (not buckets and "," in names[0]) else ""
     where = cache_dir()
     cached = f"cached in {where} afterwards" if where else "not cached: no JAX_COMPILATION_CACHE_DIR"
     what = f"{what}; " if what else ""
-    names = ", ".join(f"N<={n}" for n in Ns) if buckets else "N=" + ", ".join(map(str, Ns))
-    return f"compiling the planner for {names} ({what}about 20-40 s{each} the first time; {cached})"
+    return f"compiling the planner for {', '.join(names)} ({what}about 20-40 s{each} the first time; {cached})"
 
 
 def compile_note(Ns, what="", buckets=False):

@@ -48,7 +48,8 @@ def _fake_plan_batch(scns, Ns, **kw):
 
 def test_batch_announces_each_group(monkeypatch):
     """Planned rows of every N are one group (the batch planner buckets them: N = 4 and 6
-    share one program, 12 has the next); explicit firing is one group per N."""
+    share one program; 12, alone in the next bucket, runs its own); explicit firing is one
+    group per N."""
     log = []
 
     def planner(scns, Ns, **kw):
@@ -60,7 +61,7 @@ def test_batch_announces_each_group(monkeypatch):
             {**APPROACH, "id": "d", "firing": "equal"}]  # fmt: skip
     out = plan_rows(rows, progress=False, log=log.append)
     assert [r["id"] for r in out] == ["a", "b", "c", "d"]
-    assert log[0].startswith("compiling the planner for N<=10, N<=16 (about 20-40 s each the first time; cached in ")
+    assert log[0].startswith("compiling the planner for N<=10, N=12 (about 20-40 s each the first time; cached in ")
     assert log[1:] == ["N from 4 to 12: 3 rows (optimize; group 1 of 2)", "call [6, 4, 12]",
                        "N=6: 1 row (explicit firing, evaluated; group 2 of 2)"]  # fmt: skip
     assert [r["status"] for r in out] == ["not_converged"] * 3 + ["ok"]
