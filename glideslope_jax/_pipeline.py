@@ -206,7 +206,7 @@ def _newton_starts(scn, grid: GridResult, start: Plan, key, N, cfg: SolverConfig
         for i in idx[1:]:
             rows.append(logmap_times(T, N, aa.ravel()[i], nn.ravel()[i], count))
     # A ghost slot's gap is zero, so it sits at T.
-    real_gap = jnp.ones(N - 1, bool) if count is None else jnp.arange(N - 1) < count - 1
+    real_gap = None if count is None else jnp.arange(N - 1) < count - 1
     arcs = N - 1 if count is None else count - 1
 
     def from_gaps(gaps):
@@ -219,10 +219,12 @@ def _newton_starts(scn, grid: GridResult, start: Plan, key, N, cfg: SolverConfig
         spread = jnp.asarray(cfg.newton.spread, dtype)
         rows += from_gaps(jnp.diff(start.times) * jnp.exp(spread * jax.random.normal(k_pert, (n_pert, N - 1), dtype)))
     if n_uniform > 0:
-        w = jnp.where(real_gap, jax.random.exponential(k_uni, (n_uniform, N - 1), dtype), 0.0)
+        w = jax.random.exponential(k_uni, (n_uniform, N - 1), dtype)
+        w = w if count is None else jnp.where(real_gap, w, 0.0)
         w = w / fcumsum(w)[:, -1:]
         slack = jnp.maximum(T - arcs * scn.min_gap, 0.0)
-        rows += from_gaps(jnp.where(real_gap, jnp.where(slack > 0, scn.min_gap + slack * w, T * w), 0.0))
+        gaps = jnp.where(slack > 0, scn.min_gap + slack * w, T * w)
+        rows += from_gaps(gaps if count is None else jnp.where(real_gap, gaps, 0.0))
     return jnp.stack(rows[:K])
 
 

@@ -104,8 +104,11 @@ def impulses_on_table(scn: Scenario, times, table: ProfileTable, count=None):
     N = times.shape[0]
     u, rho_T, _, _ = line(scn)
     rho = sigma_at_times(table, times) * rho_T
-    at_end = jnp.arange(N) >= (N - 1 if count is None else count - 1)
-    pos = tuple(jnp.where(at_end, scn.rT[i], scn.r0[i] + rho * u[i]) for i in range(3))
+    if count is None:
+        pos = tuple((scn.r0[i] + rho * u[i]).at[-1].set(scn.rT[i]) for i in range(3))
+    else:
+        at_end = jnp.arange(N) >= count - 1
+        pos = tuple(jnp.where(at_end, scn.rT[i], scn.r0[i] + rho * u[i]) for i in range(3))
     arc = arc_slots(N, count)
     start, end = tuple(arc(p[:-1]) for p in pos), tuple(arc(p[1:]) for p in pos)
     t0s, dts = arc(times[:-1]), arc(jnp.diff(times))
@@ -140,9 +143,11 @@ def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov
     u, rho_T, rd0, rdT = line(scn)
     invalid, unreachable = input_flags(scn)
     dts = jnp.diff(times)
-    real_arc = jnp.arange(N - 1) < (N - 1 if count is None else count - 1)
-    invalid |= ~jnp.all(jnp.isfinite(times)) | ~jnp.all((dts > 0) | ~real_arc) | (times[0] != 0)
-    if count is not None:
+    if count is None:
+        invalid |= ~jnp.all(jnp.isfinite(times)) | ~jnp.all(dts > 0) | (times[0] != 0)
+    else:
+        real_arc = jnp.arange(N - 1) < count - 1
+        invalid |= ~jnp.all(jnp.isfinite(times)) | ~jnp.all((dts > 0) | ~real_arc) | (times[0] != 0)
         invalid |= ~jnp.all((dts == 0) | real_arc) | (count < 2) | (count > N)
     # Rows that are already invalid still run through the same arithmetic (batches), with
     # harmless stand-in numbers so nothing downstream divides by zero.
@@ -164,7 +169,7 @@ def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov
         fov_arc = jnp.where(real_arc, fov_arc, 0.0)
         theta = jnp.where(real_arc[:, None], theta, 0.0)
     max_fov = jnp.max(fov_arc)
-    min_gap = jnp.min(jnp.where(real_arc, dts, jnp.inf))
+    min_gap = jnp.min(dts) if count is None else jnp.min(jnp.where(real_arc, dts, jnp.inf))
     largest = jnp.max(dv_norm)
     fov_ok = max_fov <= 0.5 * scn.fov
     gap_ok = min_gap >= scn.min_gap
