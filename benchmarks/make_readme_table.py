@@ -1,7 +1,7 @@
 """Print Markdown tables of the benchmark results in benchmarks/results/*.json (for the README).
 
 Reads the files written by ``bench_grid.py``, ``bench_case3.py``, ``bench_compile.py``,
-``bench_batch.py``, ``bench_mixed_n.py`` and ``bench_first_calls.py``
+``bench_batch.py``, ``bench_mixed_n.py``, ``bench_first_calls.py`` and ``eccentric_study.py``
 (other JSON files there are listed on stderr and skipped). Run:
 ``python benchmarks/make_readme_table.py [RESULTS_DIR]``.
 """
@@ -175,11 +175,26 @@ def mixed_n_table(d):
     return "\n".join([head, "", _table(["run", "wall [s]"], rows), "", tail])
 
 
+def eccentric_table(d):
+    """``eccentric_study.py``: the approach planned per eccentricity, and the open-loop misses."""
+    rows = [[f"{r['eccentricity']:g}", f"{r['total_dv_mps']:.4f}", f"{r['max_fov_deg']:.3f}", r["best_stage"],
+             ", ".join(f"{t:.1f}" for t in r["times_s"]), f"{r['open_loop_miss_m']:.1f}"] for r in d["planned"]]  # fmt: skip
+    a = _table(["e", "fuel [m/s]", "largest FOV angle [deg]", "best stage", "firing times [s]",
+                "open-loop miss, nonlinear truth [m]"], rows)  # fmt: skip
+    m = d["misses_e0.3"]
+    rows = [[f"{r['range_m'] / 1e3:g} km", f"{r['ya_fuel_mps']:.4f}", f"{r['ya_miss_m']:.4g}", f"{r['cw_fuel_mps']:.4f}",
+             f"{r['cw_miss_m']:.4g}"] for r in m]  # fmt: skip
+    b = _table(
+        ["approach from", "YA plan fuel [m/s]", "YA plan miss [m]", "CW plan fuel [m/s]", "CW plan miss [m]"], rows
+    )
+    return a + "\n\n" + b + "\n\n" + machine_line(d["machine"])
+
+
 MAKERS = {
     "grid": grid_table, "case3": case3_table, "compile": compile_table, "bench_batch": batch_table,
-    "first_calls": first_calls_table, "mixed_n": mixed_n_table,
+    "first_calls": first_calls_table, "mixed_n": mixed_n_table, "eccentric": eccentric_table,
 }  # fmt: skip
-ORDER = ("grid", "case3", "compile", "bench_batch", "mixed_n", "first_calls")
+ORDER = ("grid", "case3", "compile", "bench_batch", "mixed_n", "first_calls", "eccentric")
 
 
 def main(argv=None):
@@ -197,7 +212,7 @@ def main(argv=None):
             kind = "mixed_n"
         if kind not in MAKERS:
             print(
-                f"skipped {path.name}: not a bench_grid/case3/compile/batch/mixed_n/first_calls result",
+                f"skipped {path.name}: not a bench_grid/case3/compile/batch/mixed_n/first_calls/eccentric result",
                 file=sys.stderr,
             )
             continue

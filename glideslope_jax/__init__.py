@@ -81,5 +81,9 @@ from ._timing import logmap_valid as logmap_valid
 from ._trade import TradeResult as TradeResult
 from ._trade import trade_study as trade_study
 from ._truth import propagate_truth as propagate_truth
+from ._ya import YA as YA
+from ._ya import TargetOrbit as TargetOrbit
+from ._ya import true_anomaly as true_anomaly
+from ._ya import ya_stm as ya_stm
 
 __version__ = "0.1.0"

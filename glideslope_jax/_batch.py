@@ -23,6 +23,7 @@ from ._results import RESULTS
 from ._scenario import Scenario
 from ._sharding import ROW_GROUP, local_mesh
 from ._timing import MAX_IMPULSES
+from ._ya import TargetOrbit
 
 
 class BatchResult(NamedTuple):
@@ -77,7 +78,18 @@ def summarize(status, total_dv) -> str:
 
 
 def stack_scenarios(scenarios) -> Scenario:
-    """Stack a list of Scenario objects into one with a leading batch axis."""
+    """Stack a list of Scenario objects into one with a leading batch axis.
+
+    If some targets are circular and some eccentric, the circular rows are given their orbit
+    as a :class:`glideslope_jax.TargetOrbit` with e = 0 (:meth:`TargetOrbit.circular`), so the
+    whole batch plans on Yamanaka-Ankersen dynamics, whose e = 0 numbers are the CW ones to
+    about 1e-12 relative. (``glideslope batch`` plans the two kinds apart.)
+    """
+    scenarios = list(scenarios)
+    if any(s.target is not None for s in scenarios) and any(s.target is None for s in scenarios):
+        scenarios = [
+            s if s.target is not None else s._replace(target=TargetOrbit.circular(s.mean_motion)) for s in scenarios
+        ]
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *scenarios)
 
 

@@ -28,9 +28,10 @@ or changes another row. Counts per status and fuel quantiles go to stderr at the
 
 Input: .jsonl, one scenario object per line as for "glideslope plan" plus an "id"; or
 .csv with columns id, r0_x, r0_y, r0_z, v0_x, ..., vT_z (m, m/s), duration (s), altitude
-(m), mean_motion (rad/s), impulses, fov_deg (deg), fov_margin_deg (deg), min_gap (s),
-max_dv (m/s), axis_angle_deg and firing (a word or a JSON object); leave optional cells
-empty. A row with fov_margin_deg is planned inside the cone of half-angle fov_deg / 2 -
+(m), mean_motion (rad/s), target_eccentricity, target_semi_major_axis (m) or
+target_perigee_altitude (m), target_true_anomaly_deg (deg) for an eccentric target,
+impulses, fov_deg (deg), fov_margin_deg (deg), min_gap (s), max_dv (m/s), axis_angle_deg
+and firing (a word or a JSON object); leave optional cells empty. A row with fov_margin_deg is planned inside the cone of half-angle fov_deg / 2 -
 fov_margin_deg and checked against the real one.
 Output: CSV if --out ends in .csv, else JSON lines: the plan (times [s], impulses [m/s],
 total_dv [m/s], max_fov_deg [deg], fov_margin_deg = the real half-angle less max_fov_deg
@@ -244,6 +245,11 @@ def _row_from_csv(r):
     for k in ("duration", "altitude", "mean_motion"):
         if r.get(k) not in (None, ""):
             d[k] = _num(r[k])
+    from ._scenario import TARGET_KEYS
+
+    target = {k: _num(r[f"target_{k}"]) for k in TARGET_KEYS if r.get(f"target_{k}") not in (None, "")}
+    if target:
+        d["target"] = target
     if r.get("impulses") not in (None, ""):
         d["impulses"] = _int("impulses", r["impulses"])
     cons = {k: _num(r[k]) for k in CSV_CONSTRAINTS if r.get(k) not in (None, "")}
@@ -309,8 +315,10 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
         except (ValueError, TypeError, OverflowError, RecursionError) as e:
             out[i] = {"id": rid, **failed_row(RESULTS.invalid_input.name, _line(e))}
             continue
-        # Planned rows of every N share one group (the batch planner buckets them by N).
-        key = ("plan", kind) if kind in ("search", "optimize") else ("eval", N)
+        # Planned rows of every N share one group (the batch planner buckets them by N);
+        # circular and eccentric targets are planned apart (CW and Yamanaka-Ankersen programs).
+        ecc = scn.target is not None
+        key = ("plan", kind, ecc) if kind in ("search", "optimize") else ("eval", N, ecc)
         groups.setdefault(key, []).append((i, rid, scn, N, times, {"sensor": parsed.sensor,
                                                                     "fov_margin_deg": parsed.fov_margin_deg}))  # fmt: skip
     planned = _planners(groups, bucket_supported(config))
@@ -322,15 +330,16 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
         from ._cli import compile_message
 
         log(compile_message(planned))
-    for g, ((what, arg), items) in enumerate(groups.items(), 1):
+    for g, ((what, arg, ecc), items) in enumerate(groups.items(), 1):
         if log is not None:
+            target = "eccentric target; " if ecc else ""
             if what == "eval":
                 log(f"N={arg}: {len(items)} row{'s' * (len(items) != 1)} (explicit firing, evaluated; "
-                    f"group {g} of {len(groups)})")  # fmt: skip
+                    f"{target}group {g} of {len(groups)})")  # fmt: skip
             else:
                 ns = sorted({it[3] for it in items})
                 span = f"N={ns[0]}" if len(ns) == 1 else f"N from {ns[0]} to {ns[-1]}"
-                log(f"{span}: {len(items)} row{'s' * (len(items) != 1)} ({arg}; group {g} of {len(groups)})")
+                log(f"{span}: {len(items)} row{'s' * (len(items) != 1)} ({arg}; {target}group {g} of {len(groups)})")
         scns = stack_scenarios([s for _, _, s, _, _, _ in items])
         if what == "eval":
             plans = evaluate_batch(scns, np.stack([t for _, _, _, _, t, _ in items]), progress=progress)
@@ -369,8 +378,9 @@ def _planners(groups, share, buckets=None):
         by = {}
         for it in items:
             by.setdefault(bucket_of(it[3], buckets) if share else it[3], set()).add(it[3])
+        tag = " (eccentric target)" if len(k) > 2 and k[2] else ""
         for b, ns in by.items():
-            names.add((b, f"N<={b}") if len(ns) > 1 else (min(ns), f"N={min(ns)}"))
+            names.add((b, f"N<={b}{tag}") if len(ns) > 1 else (min(ns), f"N={min(ns)}{tag}"))
     return [name for _, name in sorted(names)]
 
 
@@ -671,7 +681,7 @@ def cmd_trade(args):
 
     # trade_study plans every N in one batch: one program per bucket of N.
     rows = [(None, None, None, n) for n in (N, *ns)]
-    compile_note(_planners({("plan", "optimize"): rows}, True, trade_buckets([N, *ns])))
+    compile_note(_planners({("plan", "optimize", scn.target is not None): rows}, True, trade_buckets([N, *ns])))
     res = trade_study(scn, N, n_durations=args.durations, impulses=ns)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -67,8 +68,11 @@ def compile_message(Ns, what="", buckets=False) -> str:
     each = " each" if len(names) > 1 or (not buckets and "," in names[0]) else ""
     where = cache_dir()
     cached = f"cached in {where} afterwards" if where else "not cached: no JAX_COMPILATION_CACHE_DIR"
+    # The Yamanaka-Ankersen planner (an eccentric target) compiles about three times longer.
+    ecc = "eccentric" in what or any("eccentric" in n for n in names)
+    est = "about 1-1.5 min" if ecc else "about 20-40 s"
     what = f"{what}; " if what else ""
-    return f"compiling the planner for {', '.join(names)} ({what}about 20-40 s{each} the first time; {cached})"
+    return f"compiling the planner for {', '.join(names)} ({what}{est}{each} the first time; {cached})"
 
 
 def compile_note(Ns, what="", buckets=False):
@@ -126,6 +130,10 @@ def _plan_one(d, validate=True, seed=0, note=None):
     scn, N, (kind, payload) = parsed.scenario, parsed.N, parsed.firing
     fov = {"sensor": parsed.sensor, "fov_margin_deg": parsed.fov_margin_deg}
     out = {}
+    if scn.target is not None:
+        e, a, th = (float(x) for x in scn.target)
+        out["dynamics"] = {"model": "yamanaka-ankersen", "eccentricity": e, "semi_major_axis_m": a,
+                           "true_anomaly_deg": math.degrees(th), "period_s": 2 * math.pi / float(scn.mean_motion)}  # fmt: skip
     if kind in ("equal", "logmap", "times"):
         times = firing_times(scn, N, kind, payload)
         p = evaluate(scn, jnp.asarray(times, scn.r0.dtype), throw=False)
@@ -137,7 +145,7 @@ def _plan_one(d, validate=True, seed=0, note=None):
         out["method"] = kind
         return out
     if note is not None:
-        note(N)
+        note(N, "eccentric target" if scn.target is not None else "")
     res = plan(scn, N, method=kind, seed=seed, throw=False, progress=False)
     out.update(plan_to_dict(res.best, scn, status=res.result, **fov))
     out["method"] = kind
@@ -354,8 +362,10 @@ examples:
 
 SCENARIO_FORMAT = """\
 Scenario file (one JSON object): r0, v0, rT, vT (m, m/s; LVLH frame: x V-bar, z R-bar
-toward the Earth); altitude (m, default 400000) or mean_motion (rad/s); duration (s,
-default the b = 1 linear-profile time); impulses (N from 2 to 100, default 6);
+toward the Earth); altitude (m, default 400000) or mean_motion (rad/s) of a circular
+target orbit, or an eccentric one: target {eccentricity (0 <= e < 1), semi_major_axis (m)
+or perigee_altitude (m), true_anomaly_deg (at t = 0, deg, default 0)}, planned on the
+Yamanaka-Ankersen transition matrix; duration (s, default the b = 1 linear-profile time); impulses (N from 2 to 100, default 6);
 constraints {fov_deg (full cone angle, deg), fov_margin_deg (planning margin on the
 half-angle, deg, default 0), min_gap (s), max_dv (m/s), axis_angle_deg};
 firing: "equal" (default), "search", "optimize", {"logmap": {"a": .., "n": ..}} or

@@ -32,11 +32,11 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ._cw import cw_position, cw_target
+from ._cw import cw_target
 from ._fov import los_angle, safe_norm
 from ._jit import jit
 from ._plan import Plan, evaluate
-from ._scenario import Scenario
+from ._scenario import Scenario, dynamics
 from ._truth import _check_truth, truth_arc
 
 DEFAULT_STEPS_PER_ARC = 256
@@ -182,7 +182,7 @@ def measure(r, v, errors: GuidanceErrors, nav_pos, nav_vel):
     return r + errors.nav_pos_sigma * nav_pos, v + errors.nav_vel_sigma * nav_vel
 
 
-def retarget_impulse(n, dt, r_meas, v_meas, r_next):
+def retarget_impulse(n, dt, r_meas, v_meas, r_next, *, dynamics=None, t0=0.0):
     """Closed-loop glideslope burn: CW targeting from the measured position (MODEL.md section 5).
 
     v+ = Prv(dt)^-1 (r_next - Prr(dt) r_meas), dv = v+ - v_meas.
@@ -190,12 +190,19 @@ def retarget_impulse(n, dt, r_meas, v_meas, r_next):
     Args:
         n: () mean motion [rad/s]. dt: () time to the next planned burn [s].
         r_meas, v_meas: (3,) measured state [m, m/s]. r_next: (3,) next waypoint [m].
+        dynamics: the planner's dynamics (:class:`glideslope_jax.CW` or
+            :class:`glideslope_jax.YA`, whose targeting then replaces CW's; n unused).
+        t0: () the burn's time [s] (a time-varying model needs it).
 
     Returns:
         dv (3,) [m/s] and singular () bool.
     """
-    v_plus, _, singular = cw_target(n, dt, r_meas, r_next)
-    return v_plus - v_meas, singular
+    if dynamics is None:
+        v_plus, _, singular = cw_target(n, dt, r_meas, r_next)
+        return v_plus - v_meas, singular
+    comp = lambda a: (a[0], a[1], a[2])  # noqa: E731
+    v_plus, _, singular = dynamics.target(t0, dt, comp(r_meas), comp(r_next))
+    return jnp.stack(v_plus) - v_meas, singular
 
 
 def execute_burn(dv_cmd, scale_error, point_angle, point_dir):
@@ -242,14 +249,20 @@ def _simulate(scn, plan, errors, draws, radius, closed, truth, steps, samples):
         )
         return dv_cmd, dv, singular
 
+    dyn = None if scn.target is None else dynamics(scn)
+
     def arc(carry, xs):
         r, v = carry
-        dt, r_next, dv_nominal, d = xs
-        dv_cmd, dv, singular = burn(r, v, d, dv_nominal, lambda rm, vm: retarget_impulse(n, dt, rm, vm, r_next))
-        r1, v1, pos = truth_arc(n, dt, r, v + dv, truth=truth, steps=steps, samples=samples, radius=radius)
+        t0, dt, r_next, dv_nominal, d = xs
+        dv_cmd, dv, singular = burn(
+            r, v, d, dv_nominal, lambda rm, vm: retarget_impulse(n, dt, rm, vm, r_next, dynamics=dyn, t0=t0)
+        )
+        r1, v1, pos = truth_arc(
+            n, dt, r, v + dv, truth=truth, steps=steps, samples=samples, radius=radius, orbit=scn.target, t0=t0
+        )
         return (r1, v1), (r, dv_cmd, dv, singular, pos)
 
-    xs = (dts, plan.positions[1:], plan.dv[:-1], head)
+    xs = (plan.times[:-1], dts, plan.positions[1:], plan.dv[:-1], head)
     (r, v), (r_burn, dv_cmd, dv, singular, traj) = lax.scan(arc, (r_start, v_start), xs)
     # The last burn has no arc after it: it nulls the velocity to vT.
     dv_cmd_l, dv_l, _ = burn(r, v, last, plan.dv[-1], lambda rm, vm: (scn.vT - vm, jnp.zeros((), bool)))
@@ -461,9 +474,18 @@ class MonteCarloResult(NamedTuple):
                 "max_fov_deg": float(self.nominal.max_fov_deg),
             },
             "half_fov_deg": self.half_fov_deg,
+            "target": target_summary(self.scenario),
             "closed_loop": self.closed_loop.summary(),
             "open_loop": self.open_loop.summary(),
         }
+
+
+def target_summary(scn) -> dict:
+    """The target orbit of a (single) scenario as JSON-ready numbers, units in the keys."""
+    if scn.target is None:
+        return {"orbit": "circular", "mean_motion_rad_per_s": float(scn.mean_motion)}
+    e, a, th = (float(x) for x in scn.target)
+    return {"orbit": "eccentric", "eccentricity": e, "semi_major_axis_m": a, "true_anomaly_deg": math.degrees(th)}
 
 
 def terminal_statistics(pos_error, vel_error, fuel, max_fov_deg, singular, nominal_fuel, half_fov_deg):
@@ -701,10 +723,10 @@ def plot_monte_carlo(result: MonteCarloResult, out_dir, *, max_trajectories=50, 
 
 
 def _nominal_path(scn, plan, samples):
-    """(M * samples, 3) positions along the nominal CW trajectory (numpy)."""
+    """(M * samples, 3) positions along the nominal trajectory of the planner's model (numpy)."""
     dts = np.diff(np.asarray(plan.times))
     frac = np.linspace(0.0, 1.0, samples)
-    pos = cw_position(
-        scn.mean_motion, jnp.asarray(dts[:, None] * frac), plan.positions[:-1, None, :], plan.v_plus[:-1, None, :]
-    )
+    t0 = jnp.asarray(plan.times)[:-1, None]
+    tau = jnp.asarray(dts[:, None] * frac)
+    pos = dynamics(scn).state(t0, tau, plan.positions[:-1, None, :], plan.v_plus[:-1, None, :])[0]
     return np.asarray(pos).reshape(-1, 3)

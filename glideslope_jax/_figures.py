@@ -53,22 +53,23 @@ def _figure(figsize=(7.5, 5.0)):
 
 
 def trajectory(scn, plan, samples_per_arc=200):
-    """The coasting trajectory of a plan, by closed-form CW propagation along each arc.
+    """The coasting trajectory of a plan, by closed-form propagation along each arc (CW, or
+    Yamanaka-Ankersen for an eccentric target).
 
     Args:
-        scn: the scenario (its mean motion). plan: an evaluated :class:`Plan`.
+        scn: the scenario (its dynamics). plan: an evaluated :class:`Plan`.
         samples_per_arc: points per arc, both ends included.
 
     Returns:
         t (M * samples_per_arc,) [s] and r (M * samples_per_arc, 3) [m], M = N - 1 arcs.
     """
-    from ._cw import cw_position
+    from ._scenario import dynamics
 
     times = jnp.asarray(plan.times)
     dts = jnp.diff(times)
     frac = jnp.linspace(0.0, 1.0, samples_per_arc, dtype=dts.dtype)
     tau = dts[:, None] * frac  # (M, K)
-    r = cw_position(scn.mean_motion, tau, plan.positions[:-1, None, :], plan.v_plus[:-1, None, :])
+    r = dynamics(scn).state(times[:-1, None], tau, plan.positions[:-1, None, :], plan.v_plus[:-1, None, :])[0]
     t = times[:-1, None] + tau
     return np.asarray(t).ravel(), np.asarray(r).reshape(-1, 3)
 

@@ -1,7 +1,8 @@
 """Scenario files (JSON objects) to Scenario objects and results to JSON-ready dicts.
 
 The keys are those of ``glideslope plan`` (README): r0, v0, rT, vT [m, m/s]; altitude [m] or
-mean_motion [rad/s]; duration [s]; impulses (N); constraints {fov_deg, fov_margin_deg, min_gap,
+mean_motion [rad/s], or an eccentric target {eccentricity, semi_major_axis [m] |
+perigee_altitude [m], true_anomaly_deg [deg]}; duration [s]; impulses (N); constraints {fov_deg, fov_margin_deg, min_gap,
 max_dv, axis_angle_deg}; firing: "equal" | "search" | "optimize" | {"logmap": {"a", "n"}} |
 {"times": [...]}. Every error is a ValueError whose message starts with the field's name.
 
@@ -27,7 +28,7 @@ from ._results import RESULTS
 from ._scenario import Scenario, brief
 from ._timing import MAX_IMPULSES
 
-SCENARIO_KEYS = {"id", "r0", "v0", "rT", "vT", "altitude", "mean_motion", "duration", "impulses", "constraints",
+SCENARIO_KEYS = {"id", "r0", "v0", "rT", "vT", "altitude", "mean_motion", "target", "duration", "impulses", "constraints",
                  "firing"}  # fmt: skip
 CONSTRAINT_KEYS = {"fov_deg", "fov_margin_deg", "min_gap", "max_dv", "axis_angle_deg"}
 _SCENARIO_CONSTRAINTS = ("fov_deg", "min_gap", "max_dv", "axis_angle_deg")
@@ -177,6 +178,8 @@ def parse_scenario(d, validate=True, extra_keys=()) -> ParsedScenario:
     for k in ("altitude", "mean_motion"):
         if d.get(k) is not None:
             kw[k] = _number(k, d[k]) if validate else _loose(d[k])
+    if d.get("target") is not None:
+        kw["target"] = d["target"]
     sensor = Scenario.create(vec["r0"], vec["v0"], vec["rT"], vec["vT"], duration, validate=validate, **kw)
     scn = sensor
     if margin != 0:

@@ -5,7 +5,8 @@
         [--burn-point-sigma-deg DEG] [--truth {cw,nonlinear}]
 
 Scenario file (JSON): r0, v0, rT, vT (m, m/s, LVLH: x V-bar, z R-bar toward the Earth);
-altitude (m, default 400000) or mean_motion (rad/s); duration (s, default the b = 1 time);
+altitude (m, default 400000) or mean_motion (rad/s), or an eccentric target {eccentricity,
+semi_major_axis | perigee_altitude, true_anomaly_deg}; duration (s, default the b = 1 time);
 impulses (N, default 6); constraints {fov_deg, fov_margin_deg, min_gap, max_dv,
 axis_angle_deg}; firing: "equal" | "search" | "optimize" | {"logmap": {"a": .., "n": ..}} |
 {"times": [...]}; and optionally errors {nav_pos_sigma, nav_vel_sigma, burn_scale_sigma,
@@ -59,8 +60,8 @@ errors: re-targeting each burn from the measured state (closed loop) and flying 
 nominal impulses blind (open loop). Prints terminal-error, fuel and field-of-view
 statistics to stdout and writes PNGs and summary.json to --out.
 
-Scenario file (JSON): as for "glideslope plan" (r0, v0, rT, vT in m, m/s; altitude or
-mean_motion; duration; impulses; constraints; firing, default "equal"), and optionally
+Scenario file (JSON): as for "glideslope plan" (r0, v0, rT, vT in m, m/s; altitude,
+mean_motion or an eccentric target; duration; impulses; constraints; firing, default "equal"), and optionally
 errors {{nav_pos_sigma, nav_vel_sigma, burn_scale_sigma, burn_point_sigma_deg}}.
 With constraints.fov_margin_deg the nominal is planned inside the cone of half-angle
 fov_deg / 2 - fov_margin_deg, and P(leave FOV) is counted against the real cone.
@@ -89,7 +90,8 @@ burn pointing (all 1-sigma, Gaussian). Exit codes: 0 done, 2 bad input.""",
                         f"else {e.burn_point_sigma_deg:g} deg)")  # fmt: skip
     p.add_argument("--truth", choices=("cw", "nonlinear"), default="nonlinear",
                    help="truth dynamics the runs fly on: nonlinear = the exact relative motion of two "
-                        "bodies (RK4), cw = Clohessy-Wiltshire (default: %(default)s)")  # fmt: skip
+                        "bodies (RK4), cw = the planner's linear model (Clohessy-Wiltshire, or "
+                        "Yamanaka-Ankersen for an eccentric target) (default: %(default)s)")  # fmt: skip
     p.add_argument("--steps-per-arc", type=int, default=None, metavar="STEPS",
                    help=f"RK4 steps per arc of the nonlinear truth, a positive multiple of --fov-samples "
                         f"(default: {DEFAULT_STEPS_PER_ARC})")  # fmt: skip
@@ -321,6 +323,7 @@ def format_summary(res, planning_s=None, total_s=None, fov_margin_planned_deg=0.
         f"Monte Carlo: {res.runs} runs, {res.truth} truth, {wall}",
         f"errors (1-sigma): navigation {float(e.nav_pos_sigma):g} m, {float(e.nav_vel_sigma):g} m/s per axis; "
         f"burn scale {100 * float(e.burn_scale_sigma):g} %, pointing {float(e.burn_point_sigma_deg):g} deg",
+        *_target_line(res.scenario),
         f"nominal plan: fuel {float(p.total_dv):.4f} m/s, largest FOV angle {float(p.max_fov_deg):.3f} deg "
         f"(limit {res.half_fov_deg:.3f} deg)",
         f"nominal FOV margin [deg]: {margin:.3f} (the limit less the largest FOV angle{planned})",
@@ -378,3 +381,11 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def _target_line(scn):
+    if scn.target is None:
+        return []
+    e, a, th = (float(x) for x in scn.target)
+    return [f"target orbit: eccentric, e = {e:g}, a = {a / 1e3:.6g} km, true anomaly {math.degrees(th):g} deg at t = 0 "
+            "(planned and re-targeted on Yamanaka-Ankersen)"]  # fmt: skip

@@ -341,12 +341,12 @@ def _check_times(times):
 
 
 def singular_arcs(scn: Scenario, plan: Plan):
-    """Indices of the arcs of a (concrete, single) plan whose CW targeting is singular."""
-    from ._cw import cw_target
-
+    """Indices of the arcs of a (concrete, single) plan whose targeting is singular."""
     pos = jnp.asarray(plan.positions)
-    dts = jnp.diff(jnp.asarray(plan.times))
-    return np.nonzero(np.asarray(cw_target(scn.mean_motion, dts, pos[:-1], pos[1:])[2]))[0].tolist()
+    times = jnp.asarray(plan.times)
+    comp = lambda a: (a[:, 0], a[:, 1], a[:, 2])  # noqa: E731
+    singular = dynamics(scn).target(times[:-1], jnp.diff(times), comp(pos[:-1]), comp(pos[1:]))[2]
+    return np.nonzero(np.asarray(singular))[0].tolist()
 
 
 def describe_singular(scn: Scenario, plan: Plan) -> str:
@@ -363,7 +363,9 @@ def describe_singular(scn: Scenario, plan: Plan) -> str:
     period = 2 * np.pi / n
     dy = float(np.asarray(plan.positions)[m + 1, 1] - np.cos(x) * np.asarray(plan.positions)[m, 1])
     half = abs(x / np.pi - round(x / np.pi)) < 1e-6 and dy != 0 and round(x / np.pi) % 2 == 1
-    if abs(x / (2 * np.pi) - round(x / (2 * np.pi))) < 1e-6:
+    if scn.target is not None:
+        why = "the eccentric target's transition matrix cannot be inverted over this arc"
+    elif abs(x / (2 * np.pi) - round(x / (2 * np.pi))) < 1e-6:
         why = "the gap is a whole number of orbital periods"
     elif half:
         why = "the gap is an odd number of half orbital periods and the arc has out-of-plane motion"

@@ -14,10 +14,11 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from ._cw import CW
+from ._cw import CW, R_EARTH
 from ._cw import mean_motion as _mean_motion
 from ._numerics import dot3
 from ._profile import linear_transfer_time, reachable
+from ._ya import MAX_SEMI_MAJOR_AXIS, YA, TargetOrbit
 
 # Input limits (README, "Input limits and errors"): far beyond any rendezvous, and small
 # enough that no intermediate of the kernel (squares of positions, n t phases) overflows or
@@ -54,6 +55,10 @@ class Scenario(NamedTuple):
         min_gap: () smallest allowed gap between impulses tau [s]; 0 for none.
         max_dv: () largest allowed impulse [m/s]; inf for none.
         axis: (3,) unit vector of the sensor's approach axis, target to chaser.
+        target: None for a circular target orbit (Clohessy-Wiltshire dynamics, the paper's),
+            or a :class:`glideslope_jax.TargetOrbit` (Yamanaka-Ankersen dynamics; then
+            ``mean_motion`` is the orbit's mean motion). The choice is part of the pytree's
+            structure: a circular and an eccentric scenario compile different programs.
     """
 
     r0: jnp.ndarray
@@ -66,6 +71,7 @@ class Scenario(NamedTuple):
     min_gap: jnp.ndarray
     max_dv: jnp.ndarray
     axis: jnp.ndarray
+    target: TargetOrbit | None = None
 
     @classmethod
     def create(
@@ -83,6 +89,7 @@ class Scenario(NamedTuple):
         max_dv=None,
         axis_angle_deg=None,
         axis=None,
+        target=None,
         validate=True,
     ) -> Scenario:
         """Build and check a scenario; errors name the offending field.
@@ -96,6 +103,10 @@ class Scenario(NamedTuple):
             max_dv: largest impulse [m/s]; None for none.
             axis_angle_deg: approach axis in the x-z plane, angle A from +x toward +z [deg].
             axis: or the axis as a 3-vector. Default: toward the far end of the line.
+            target: an eccentric target orbit: a :class:`glideslope_jax.TargetOrbit`, or a
+                dict ``{"eccentricity": e, "semi_major_axis": m | "perigee_altitude": m,
+                "true_anomaly_deg": deg}`` (true anomaly at t = 0, default 0). Not with
+                ``altitude`` or ``mean_motion``.
             validate: raise ValueError on bad input (default). Batches pass False and read
                 the row's status instead.
 
@@ -109,7 +120,14 @@ class Scenario(NamedTuple):
         vec = {k: _vector(k, v, validate, limits[k]) for k, v in (("r0", r0), ("v0", v0), ("rT", rT), ("vT", vT))}
         if mean_motion is not None and altitude is not None and validate:
             raise ValueError("altitude, mean_motion: give one or the other, not both")
-        if mean_motion is None:
+        orbit = None
+        if target is not None:
+            both = altitude is not None or mean_motion is not None
+            if validate and both:
+                raise ValueError("target: give the target's orbit or altitude/mean_motion, not both")
+            orbit = _target_orbit(target if not both else "both", validate)
+            n = float(orbit.mean_motion)
+        elif mean_motion is None:
             alt = 400e3 if altitude is None else _scalar("altitude", altitude, validate, positive=False)
             if validate and alt < 0:
                 raise ValueError(f"altitude: {alt} m is below the Earth's surface; must be >= 0")
@@ -172,8 +190,44 @@ class Scenario(NamedTuple):
         arr = lambda v: jnp.asarray(v, dtype)  # noqa: E731
         return cls(
             arr(vec["r0"]), arr(vec["v0"]), arr(vec["rT"]), arr(vec["vT"]), arr(T), arr(n),
-            arr(fov), arr(gap), arr(dvm), arr(e),
+            arr(fov), arr(gap), arr(dvm), arr(e), orbit,
         )  # fmt: skip
+
+
+TARGET_KEYS = ("eccentricity", "semi_major_axis", "perigee_altitude", "true_anomaly_deg")
+"""Keys of a scenario's ``target`` object."""
+
+
+def _target_orbit(target, validate):
+    """A TargetOrbit from a TargetOrbit or a ``target`` dict; with validate=False a bad one
+    becomes NaNs (the row's status says invalid_input)."""
+    if isinstance(target, TargetOrbit):
+        orbit = TargetOrbit(*(jnp.asarray(x, jnp.result_type(float)) for x in target))
+        if validate:
+            e, a, th = (float(x) for x in orbit)
+            if not (math.isfinite(e) and math.isfinite(a) and math.isfinite(th)):
+                raise ValueError("target: the orbit's numbers must be finite")
+            TargetOrbit.create(e, semi_major_axis=a)
+        return orbit
+    try:
+        if not isinstance(target, dict):
+            raise ValueError(f"target: must be an object with keys {', '.join(TARGET_KEYS)}, got {brief(target)}")
+        unknown = sorted(set(target) - set(TARGET_KEYS))
+        if unknown:
+            raise ValueError(f"target: unknown key {unknown[0]!r}; the keys are {', '.join(TARGET_KEYS)}")
+        if "eccentricity" not in target:
+            raise ValueError("target.eccentricity: missing (0 <= e < 1)")
+        return TargetOrbit.create(
+            target["eccentricity"],
+            semi_major_axis=target.get("semi_major_axis"),
+            perigee_altitude=target.get("perigee_altitude"),
+            true_anomaly_deg=target.get("true_anomaly_deg", 0.0),
+        )
+    except ValueError:
+        if validate:
+            raise
+        nan = jnp.asarray(math.nan, jnp.result_type(float))
+        return TargetOrbit(nan, nan, nan)
 
 
 def default_axis(r0, rT):
@@ -278,10 +332,21 @@ def input_flags(scn: Scenario):
     finite &= ~jnp.isnan(scn.fov) & ~jnp.isnan(scn.min_gap) & ~jnp.isnan(scn.max_dv)
     invalid = ~finite | (rho_T <= 0) | ~(rd0 > 0) | ~(rdT > 0) | ~(scn.mean_motion > 0)
     invalid |= ~(scn.fov > 0) | ~(scn.min_gap >= 0) | ~(scn.max_dv > 0) | ~(scn.duration > 0)
+    if scn.target is not None:
+        e, a, th = scn.target
+        invalid |= ~jnp.isfinite(th) | ~(e >= 0) | ~(e < 1) | ~(a * (1 - e) >= R_EARTH) | ~(a <= MAX_SEMI_MAJOR_AXIS)
     unreachable = ~reachable(scn.duration, rd0, rdT, jnp.where(rho_T > 0, rho_T, 1.0))
     return invalid, unreachable & ~invalid
 
 
-def dynamics(scn: Scenario) -> CW:
-    """The relative dynamics of a scenario's target orbit (circular: Clohessy-Wiltshire)."""
-    return CW(scn.mean_motion)
+def dynamics(scn: Scenario) -> CW | YA:
+    """The relative dynamics of a scenario's target orbit: Clohessy-Wiltshire for a circular
+    one (``target`` None), Yamanaka-Ankersen for a :class:`glideslope_jax.TargetOrbit`."""
+    if scn.target is None:
+        return CW(scn.mean_motion)
+    # A NaN stand-in orbit (an invalid batch row) still runs through the arithmetic: give it
+    # harmless numbers, as the kernel does for every other invalid field.
+    e, a, th = scn.target
+    ok = (e >= 0) & (e < 1) & (a * (1 - e) >= R_EARTH) & (a <= MAX_SEMI_MAJOR_AXIS) & jnp.isfinite(th)
+    safe = TargetOrbit(jnp.where(ok, e, 0.0), jnp.where(ok, a, R_EARTH + 400e3), jnp.where(ok, th, 0.0))
+    return YA(safe)

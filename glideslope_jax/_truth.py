@@ -27,7 +27,8 @@ from jax import lax
 from ._cw import MU_EARTH, cw_position, cw_propagate
 
 TRUTH_MODELS = ("nonlinear", "cw")
-"""Names accepted by ``truth=``: exact two-body relative motion (RK4), or closed-form CW."""
+"""Names accepted by ``truth=``: exact two-body relative motion (RK4), or the planner's closed-form
+linear model (CW; Yamanaka-Ankersen for an eccentric target)."""
 
 
 def orbit_radius(n, mu=MU_EARTH):
@@ -101,6 +102,51 @@ def relative_acceleration(r, v, n, radius):
     return jnp.stack([ax, ay, az], axis=-1)
 
 
+def eccentric_relative_acceleration(r, v, rates):
+    """Exact relative acceleration of a chaser about a target on an eccentric Keplerian orbit.
+
+    As :func:`relative_acceleration` in a frame whose rate w = theta-dot about -y changes:
+    with w' = theta-ddot, m = mu / R^3 and R the target's radius at that moment,
+
+        a_x =  2 w v_z + w^2 x + w' z - m (1 + k) x
+        a_y =                          - m (1 + k) y
+        a_z = -2 w v_x + w^2 z - w' x - m (1 + k) z + m R k,    k = (R / |r_c|)^3 - 1
+
+    (the Euler term -w' x rho added to the circular case's; for e = 0, w = n, w' = 0 and
+    m = n^2, it is :func:`relative_acceleration`).
+
+    Args:
+        r: (..., 3) position relative to the target [m]. v: (..., 3) velocity [m/s].
+        rates: (w, w', m, R) of :meth:`glideslope_jax.TargetOrbit.rates` at that time.
+
+    Returns:
+        (..., 3) acceleration [m/s^2].
+    """
+    w, wd, m, radius = rates
+    x, y, z = r[..., 0], r[..., 1], r[..., 2]
+    q = (x * x + y * y + z * z - 2.0 * radius * z) / (radius * radius)
+    k = inverse_cube_ratio_minus_one(q)
+    w2 = w * w
+    ax = 2.0 * w * v[..., 2] + (w2 - m * (1.0 + k)) * x + wd * z
+    ay = -m * (1.0 + k) * y
+    az = -2.0 * w * v[..., 0] + (w2 - m * (1.0 + k)) * z - wd * x + m * radius * k
+    return jnp.stack([ax, ay, az], axis=-1)
+
+
+def _eccentric_rk4_step(state, t, h, orbit):
+    """One RK4 step of :func:`eccentric_relative_acceleration` from time t [s]."""
+
+    def f(s, tt):
+        acc = eccentric_relative_acceleration(s[..., :3], s[..., 3:], orbit.rates(tt))
+        return jnp.concatenate([s[..., 3:], acc], axis=-1)
+
+    k1 = f(state, t)
+    k2 = f(state + 0.5 * h * k1, t + 0.5 * h)
+    k3 = f(state + 0.5 * h * k2, t + 0.5 * h)
+    k4 = f(state + h * k3, t + h)
+    return state + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
 def rk4_step(state, h, n, radius):
     """One classical fourth-order Runge-Kutta step of :func:`relative_acceleration`.
 
@@ -121,22 +167,28 @@ def rk4_step(state, h, n, radius):
     return state + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-def truth_arc(n, dt, r0, v0, *, truth="nonlinear", steps=512, samples=32, radius=None):
+def truth_arc(n, dt, r0, v0, *, truth="nonlinear", steps=512, samples=32, radius=None, orbit=None, t0=0.0):
     """Coast one arc with the truth model, sampling the position along it.
 
     Args:
         n: () mean motion [rad/s]. dt: () arc duration [s].
         r0: (3,) position [m] and v0: (3,) velocity [m/s] at the arc's start (after a burn).
-        truth: static, "nonlinear" (RK4 of :func:`relative_acceleration`) or "cw".
+        truth: static, "nonlinear" (RK4 of :func:`relative_acceleration`) or "cw" (the
+            planner's linear model: CW, or Yamanaka-Ankersen with ``orbit``).
         steps: static RK4 steps on the arc (nonlinear only); must be a multiple of samples.
         samples: static number of equal sub-intervals at whose ends the position is sampled.
         radius: () orbit radius R [m]; default :func:`orbit_radius` of n (nonlinear only).
+        orbit: an eccentric target's :class:`glideslope_jax.TargetOrbit` (then n and radius
+            are unused, and the nonlinear truth is :func:`eccentric_relative_acceleration`).
+        t0: () the arc's start time [s] (with ``orbit``: where the target is on its orbit).
 
     Returns:
         r (3,) [m] and v (3,) [m/s] at the arc's end, and (samples + 1, 3) positions at
         t = j dt / samples, j = 0..samples [m] (the first is r0).
     """
     _check_truth(truth)
+    if orbit is not None:
+        return _eccentric_truth_arc(orbit, t0, dt, r0, v0, truth, steps, samples)
     if truth == "cw":
         frac = jnp.linspace(0.0, 1.0, samples + 1, dtype=jnp.result_type(dt, r0))
         pos = cw_position(n, dt * frac, r0[None, :], v0[None, :])
@@ -160,7 +212,33 @@ def truth_arc(n, dt, r0, v0, *, truth="nonlinear", steps=512, samples=32, radius
     return s_end[:3], s_end[3:], jnp.concatenate([r0[None], pos])
 
 
-def propagate_truth(n, t, r0, v0, *, truth="nonlinear", steps=512, radius=None):
+def _eccentric_truth_arc(orbit, t0, dt, r0, v0, truth, steps, samples):
+    from ._ya import YA
+
+    if truth == "cw":
+        frac = jnp.linspace(0.0, 1.0, samples + 1, dtype=jnp.result_type(dt, r0))
+        pos = YA(orbit).state(t0, dt * frac, r0[None, :], v0[None, :])[0]
+        r1, v1 = YA(orbit).state(t0, dt, r0, v0)
+        return r1, v1, pos.at[0].set(r0)
+    if steps % samples:
+        raise ValueError(f"steps: {steps} RK4 steps per arc must be a multiple of samples = {samples}")
+    per = steps // samples
+    h = dt / steps
+
+    def step(carry, _):
+        s, i = carry
+        return (_eccentric_rk4_step(s, t0 + i * h, h, orbit), i + 1), None
+
+    def chunk(carry, _):
+        carry, _ = lax.scan(step, carry, None, length=per, unroll=min(per, 8))
+        return carry, carry[0][:3]
+
+    init = (jnp.concatenate([r0, v0]), jnp.zeros((), jnp.result_type(dt)))
+    (s_end, _), pos = lax.scan(chunk, init, None, length=samples)
+    return s_end[:3], s_end[3:], jnp.concatenate([r0[None], pos])
+
+
+def propagate_truth(n, t, r0, v0, *, truth="nonlinear", steps=512, radius=None, orbit=None, t0=0.0):
     """Coast a relative state for time t with the truth model.
 
     Args:
@@ -169,6 +247,8 @@ def propagate_truth(n, t, r0, v0, *, truth="nonlinear", steps=512, radius=None):
         truth: static, "nonlinear" (exact two-body relative motion, fixed-step RK4) or "cw".
         steps: static number of RK4 steps (nonlinear only).
         radius: () target's orbit radius [m]; default from n by Kepler's third law.
+        orbit: an eccentric target's :class:`glideslope_jax.TargetOrbit` (n, radius unused).
+        t0: () start time [s] (with ``orbit``).
 
     Returns:
         r (3,) [m], v (3,) [m/s] at time t.
@@ -182,7 +262,7 @@ def propagate_truth(n, t, r0, v0, *, truth="nonlinear", steps=512, radius=None):
     -0.001415
     """
     r0, v0 = jnp.asarray(r0), jnp.asarray(v0)
-    r, v, _ = truth_arc(n, t, r0, v0, truth=truth, steps=steps, samples=1, radius=radius)
+    r, v, _ = truth_arc(n, t, r0, v0, truth=truth, steps=steps, samples=1, radius=radius, orbit=orbit, t0=t0)
     return r, v
 
 

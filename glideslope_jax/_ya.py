@@ -12,26 +12,36 @@ whose fundamental matrix Yamanaka & Ankersen give in closed form (their eqs. 82-
 integral J = k^2 (t - t0), k^2 = sqrt(mu / p^3)). Here: the true anomaly from time (a jitted
 Kepler solve with an implicit derivative), the in-plane fundamental matrix and its inverse,
 the transformation to and from physical coordinates, and the 6x6 state transition matrix.
-For e = 0 it is the CW matrix of :func:`glideslope_jax.cw_stm` (tests/test_ya.py). Not yet
-wired into planning (issue: eccentric target orbits).
+For e = 0 it is the CW matrix of :func:`glideslope_jax.cw_stm` (tests/test_ya.py).
+
+:class:`TargetOrbit` describes the target's orbit and :class:`YA` puts this motion behind the
+evaluation kernel's dynamics seam (the methods of :class:`glideslope_jax.CW`), so that
+``evaluate``, the solvers, batches and the Monte Carlo plan on an eccentric target unchanged.
 """
 
 from __future__ import annotations
 
+import functools
+import math
+import numbers
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from ._cw import MU_EARTH
+from ._cw import MU_EARTH, R_EARTH, sincos
+from ._numerics import fbroadcast
 
-KEPLER_ITERATIONS = 20
-"""Newton steps of the Kepler solve (tests/test_ya.py: rounding level for e up to 0.95 on
-every mean anomaly)."""
+KEPLER_ITERATIONS = 4
+"""Danby steps of the Kepler solve (fourth order: from Danby's starter, residuals at
+rounding level for e up to 0.99 on every mean anomaly, tests/test_ya.py)."""
 
 
 @jax.custom_jvp
 def eccentric_anomaly(M, e):
-    """E with E - e sin E = M (Kepler's equation) [rad], by Newton (from M + e sin M, or from
-    +-pi for e >= 0.8).
+    """E with E - e sin E = M (Kepler's equation) [rad], by Danby's quartic iteration from
+    Danby's starter E = M + 0.85 e sign(sin M).
 
     Args:
         M: (...) mean anomaly in (-pi, pi] [rad]. e: (...) eccentricity, 0 <= e < 1.
@@ -39,15 +49,20 @@ def eccentric_anomaly(M, e):
     Differentiated implicitly: dE/dM = 1 / (1 - e cos E), dE/de = sin E / (1 - e cos E).
     """
     M, e = jnp.broadcast_arrays(jnp.asarray(M, float), jnp.asarray(e, float))
-    # For M in (-pi, pi]: from M + e sin M Newton converges fast for moderate e; for e near 1
-    # and small M it can overshoot, while from +-pi f(E) = E - e sin E - M is convex and
-    # increasing on the way to the root, so Newton descends to it monotonically.
-    E = jnp.where(e < 0.8, M + e * jnp.sin(M), jnp.pi * jnp.sign(M))
+    E = M + 0.85 * e * jnp.sign(M)
 
+    # A loop, not unrolled steps: unrolled, the planner's program took a quarter longer to
+    # compile. sincos: polynomial sin and cos, a tenth of XLA's CPU cost; the kernel solves
+    # Kepler's equation at every field-of-view sample of every arc.
     def step(_, E):
-        return E - (E - e * jnp.sin(E) - M) / (1.0 - e * jnp.cos(E))
+        s, c = sincos(E)
+        f, f1, f2, f3 = E - e * s - M, 1.0 - e * c, e * s, e * c
+        d1 = -f / f1
+        d2 = -f / (f1 + 0.5 * d1 * f2)
+        return E - f / (f1 + 0.5 * d2 * f2 + d2 * d2 * f3 / 6.0)
 
-    return jax.lax.fori_loop(0, KEPLER_ITERATIONS, step, E)
+    E = jax.lax.fori_loop(0, KEPLER_ITERATIONS, step, E)
+    return E
 
 
 @eccentric_anomaly.defjvp
@@ -65,7 +80,18 @@ def true_anomaly(t, e, a, theta0, mu=MU_EARTH):
     Args:
         t: (...) time since t = 0 [s]. e: () eccentricity. a: () semi-major axis [m].
         theta0: () true anomaly at t = 0 [rad]. mu: gravitational parameter [m^3/s^2].
+
+    Differentiated in closed form (with rho = 1 + e cos theta, q = 1 - e^2):
+    d theta / dt = n rho^2 / q^(3/2), d theta / d theta0 = rho^2 / rho0^2,
+    d theta / da = -1.5 n t rho^2 / (a q^(3/2)) and
+    d theta / de = [sin theta (2 + e cos theta) - (rho / rho0)^2 sin theta0 (2 + e cos theta0)] / q,
+    so second derivatives (the Newton stage's) do not run through the solve's arithmetic.
     """
+    return _true_anomaly(t, e, a, theta0, mu)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(4,))
+def _true_anomaly(t, e, a, theta0, mu):
     n = jnp.sqrt(mu / a**3)
     # theta0's whole revolutions are kept apart (the half-angle formulas below need it in
     # (-pi, pi]); so are those the mean anomaly gains, so that theta is continuous in t.
@@ -75,12 +101,63 @@ def true_anomaly(t, e, a, theta0, mu=MU_EARTH):
     M = E0 - e * jnp.sin(E0) + n * t
     turns = jnp.floor((M + jnp.pi) / (2 * jnp.pi))
     E = eccentric_anomaly(M - 2 * jnp.pi * turns, e)
-    theta = 2.0 * jnp.arctan2(jnp.sqrt(1.0 + e) * jnp.sin(0.5 * E), jnp.sqrt(1.0 - e) * jnp.cos(0.5 * E))
+    sh, ch = sincos(0.5 * E)
+    theta = 2.0 * jnp.arctan2(jnp.sqrt(1.0 + e) * sh, jnp.sqrt(1.0 - e) * ch)
     return theta + 2 * jnp.pi * (turns + base)
+
+
+@_true_anomaly.defjvp
+def _true_anomaly_jvp(mu, primals, tangents):
+    t, e, a, theta0 = primals
+    dt, de, da, dth0 = tangents
+    theta = _true_anomaly(t, e, a, theta0, mu)
+    n = jnp.sqrt(mu / a**3)
+    q = 1.0 - e * e
+    sn, cs = sincos(theta)
+    sn0, cs0 = jnp.sin(theta0), jnp.cos(theta0)
+    rho, rho0 = 1.0 + e * cs, 1.0 + e * cs0
+    ratio = (rho / rho0) ** 2
+    rate = n * rho**2 / (q * jnp.sqrt(q))
+    d = rate * (dt - 1.5 * t * da / a) + ratio * dth0
+    d = d + (sn * (2.0 + e * cs) - ratio * sn0 * (2.0 + e * cs0)) / q * de
+    return theta, jnp.broadcast_to(d, theta.shape)
 
 
 def _k2(e, a, mu):
     return jnp.sqrt(mu / (a * (1.0 - e * e)) ** 3)
+
+
+def _fundamental_rows(theta, J, e):
+    # YA eq. 83, entry by entry (rows of arrays), shared by the matrix and the kernel's
+    # component-wise propagation.
+    rho = 1.0 + e * jnp.cos(theta)
+    s, c = rho * jnp.sin(theta), rho * jnp.cos(theta)
+    sp = jnp.cos(theta) + e * jnp.cos(2 * theta)
+    cp = -(jnp.sin(theta) + e * jnp.sin(2 * theta))
+    one, zero = jnp.ones_like(rho), jnp.zeros_like(rho)
+    return [
+        [one, -c * (1 + 1 / rho), s * (1 + 1 / rho), 3 * rho**2 * J],
+        [zero, s, c, 2 - 3 * e * s * J],
+        [zero, 2 * s, 2 * c - e, 3 * (1 - 2 * e * s * J)],
+        [zero, sp, cp, -3 * e * (sp * J + s / rho**2)],
+    ]
+
+
+def _fundamental_inverse_rows(theta, e):
+    # YA eq. 84 without its factor 1 / (1 - e^2).
+    rho = 1.0 + e * jnp.cos(theta)
+    s, c = rho * jnp.sin(theta), rho * jnp.cos(theta)
+    zero = jnp.zeros_like(rho)
+    return [
+        [1.0 - e * e + zero, 3 * e * s * (1 / rho + 1 / rho**2), -e * s * (1 + 1 / rho), -e * c + 2],
+        [zero, -3 * s * (1 / rho + e * e / rho**2), s * (1 + 1 / rho), c - 2 * e],
+        [zero, -3 * (c / rho + e), c * (1 + 1 / rho) + e, -s],
+        [zero, 3 * rho + e * e - 1, -(rho**2), e * s],
+    ]
+
+
+def _stack_rows(rows):
+    return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
 
 
 def ya_fundamental(theta, J, e):
@@ -92,18 +169,7 @@ def ya_fundamental(theta, J, e):
     Returns:
         (..., 4, 4) for the transformed state [x~, z~, x~', z~'].
     """
-    rho = 1.0 + e * jnp.cos(theta)
-    s, c = rho * jnp.sin(theta), rho * jnp.cos(theta)
-    sp = jnp.cos(theta) + e * jnp.cos(2 * theta)
-    cp = -(jnp.sin(theta) + e * jnp.sin(2 * theta))
-    one, zero = jnp.ones_like(rho), jnp.zeros_like(rho)
-    rows = [
-        [one, -c * (1 + 1 / rho), s * (1 + 1 / rho), 3 * rho**2 * J],
-        [zero, s, c, 2 - 3 * e * s * J],
-        [zero, 2 * s, 2 * c - e, 3 * (1 - 2 * e * s * J)],
-        [zero, sp, cp, -3 * e * (sp * J + s / rho**2)],
-    ]
-    return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
+    return _stack_rows(_fundamental_rows(theta, J, e))
 
 
 def ya_fundamental_inverse(theta, e):
@@ -112,17 +178,7 @@ def ya_fundamental_inverse(theta, e):
     Args:
         theta: (...) true anomaly [rad]. e: () eccentricity.
     """
-    rho = 1.0 + e * jnp.cos(theta)
-    s, c = rho * jnp.sin(theta), rho * jnp.cos(theta)
-    zero = jnp.zeros_like(rho)
-    q = 1.0 / (1.0 - e * e)
-    rows = [
-        [1.0 - e * e + zero, 3 * e * s * (1 / rho + 1 / rho**2), -e * s * (1 + 1 / rho), -e * c + 2],
-        [zero, -3 * s * (1 / rho + e * e / rho**2), s * (1 + 1 / rho), c - 2 * e],
-        [zero, -3 * (c / rho + e), c * (1 + 1 / rho) + e, -s],
-        [zero, 3 * rho + e * e - 1, -(rho**2), e * s],
-    ]
-    return q * jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
+    return _stack_rows(_fundamental_inverse_rows(theta, e)) / (1.0 - e * e)
 
 
 def _to_tilde(theta, e, k2):
@@ -187,3 +243,256 @@ def ya_stm(t0, t1, e, a, theta0, mu=MU_EARTH):
     out = jnp.array([[cd, sd], [-sd, cd]])
     prop = jnp.zeros((6, 6), inplane.dtype).at[:4, :4].set(inplane).at[4:, 4:].set(out)
     return _from_tilde(th1, e, k2) @ prop @ _to_tilde(th0, e, k2)
+
+
+class TargetOrbit(NamedTuple):
+    """The target's Keplerian orbit about the Earth (a point mass, mu = MU_EARTH).
+
+    A pytree of () arrays, traced like every physical number of a scenario (a new orbit does
+    not recompile). Build it with :meth:`create`, which checks the values.
+
+    Attributes:
+        eccentricity: () e, 0 <= e < 1.
+        semi_major_axis: () a [m]; the perigee radius a (1 - e) is at least the Earth's radius.
+        true_anomaly0: () the target's true anomaly at t = 0, the first firing time [rad].
+    """
+
+    eccentricity: jnp.ndarray
+    semi_major_axis: jnp.ndarray
+    true_anomaly0: jnp.ndarray
+
+    @classmethod
+    def create(cls, eccentricity, *, semi_major_axis=None, perigee_altitude=None, true_anomaly_deg=0.0):
+        """Build and check an orbit; errors name the field (``target.<name>``).
+
+        Args:
+            eccentricity: e, 0 <= e < 1.
+            semi_major_axis: a [m]; or give ``perigee_altitude`` [m] above the Earth's
+                equatorial radius (a = (R_EARTH + h_p) / (1 - e)).
+            true_anomaly_deg: true anomaly at t = 0 [deg].
+
+        >>> orbit = TargetOrbit.create(0.1, perigee_altitude=400e3)
+        >>> round(float(orbit.semi_major_axis))
+        7531263
+        """
+        e = _orbit_number("eccentricity", eccentricity)
+        if not 0.0 <= e < 1.0:
+            raise ValueError(f"target.eccentricity: must be in [0, 1) (a closed orbit), got {e}")
+        if (semi_major_axis is None) == (perigee_altitude is None):
+            raise ValueError("target.semi_major_axis, target.perigee_altitude: give exactly one of them")
+        if semi_major_axis is not None:
+            a = _orbit_number("semi_major_axis", semi_major_axis)
+            where = "semi_major_axis"
+        else:
+            a = (R_EARTH + _orbit_number("perigee_altitude", perigee_altitude)) / (1.0 - e)
+            where = "perigee_altitude"
+        if not a * (1.0 - e) >= R_EARTH:
+            raise ValueError(
+                f"target.{where}: the perigee radius a (1 - e) = {a * (1.0 - e):.6g} m is below the Earth's "
+                f"radius {R_EARTH:g} m"
+            )
+        if a > MAX_SEMI_MAJOR_AXIS:
+            raise ValueError(
+                f"target.{where}: the semi-major axis must be at most {MAX_SEMI_MAJOR_AXIS:g} m, got {a:.6g}"
+            )
+        th = np.radians(np.fmod(_orbit_number("true_anomaly_deg", true_anomaly_deg), 360.0))
+        dtype = jnp.result_type(float)
+        return cls(jnp.asarray(e, dtype), jnp.asarray(a, dtype), jnp.asarray(th, dtype))
+
+    @classmethod
+    def circular(cls, mean_motion):
+        """The circular orbit of a mean motion n [rad/s] (e = 0, a = (mu / n^2)^(1/3))."""
+        n = jnp.asarray(mean_motion)
+        zero = jnp.zeros_like(n)
+        return cls(zero, (MU_EARTH / n**2) ** (1.0 / 3.0), zero)
+
+    @property
+    def mean_motion(self):
+        """() the orbit's mean motion sqrt(mu / a^3) [rad/s]."""
+        return jnp.sqrt(MU_EARTH / self.semi_major_axis**3)
+
+    def anomaly(self, t):
+        """(...) the target's true anomaly at time t [s] (continuous in t) [rad]."""
+        return true_anomaly(t, self.eccentricity, self.semi_major_axis, self.true_anomaly0)
+
+    def k2(self):
+        """() k^2 = sqrt(mu / p^3), p = a (1 - e^2) [rad/s]; theta-dot = k^2 rho^2."""
+        return _k2(self.eccentricity, self.semi_major_axis, MU_EARTH)
+
+    def rates(self, t):
+        """The frame's motion at time t: theta-dot [rad/s], theta-ddot [rad/s^2] and
+        mu / R^3 [1/s^2], R the target's orbit radius, and R [m], each (...)."""
+        e, k2 = self.eccentricity, self.k2()
+        th = self.anomaly(t)
+        sn, cs = sincos(th)
+        rho = 1.0 + e * cs
+        k4 = k2 * k2
+        p = self.semi_major_axis * (1.0 - e * e)
+        return k2 * rho**2, -2.0 * k4 * e * sn * rho**3, k4 * rho**3, p / rho
+
+
+MAX_SEMI_MAJOR_AXIS = 1e9
+"""Largest semi-major axis of a target orbit [m]."""
+
+
+def _orbit_number(name, v):
+    if isinstance(v, (bool, str, bytes)) or not (isinstance(v, numbers.Real) or np.shape(v) == ()):
+        raise ValueError(f"target.{name}: must be a number, got {v!r}"[:200])
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"target.{name}: must be a number, got {v!r}"[:200]) from None
+    if not math.isfinite(x):
+        raise ValueError(f"target.{name}: must be finite, got {x}")
+    return x
+
+
+class YA(NamedTuple):
+    """Yamanaka-Ankersen dynamics about an eccentric target, behind the kernel's seam.
+
+    The same methods as :class:`glideslope_jax.CW`, with the arc's absolute start time
+    ``t0`` [s] used (the motion is time-varying). Each arc's start state is mapped once to
+    the constants of the Tschauner-Hempel solution; a position at any time of the arc is then
+    a Kepler solve and a few products. For e = 0 the numbers are CW's to rounding.
+
+    Attributes:
+        orbit: the :class:`TargetOrbit`.
+    """
+
+    orbit: TargetOrbit
+
+    @property
+    def mean_motion(self):
+        return self.orbit.mean_motion
+
+    def _constants(self, th0, r0, v0):
+        # [x~ z~ x~' z~'] at the arc's start through the inverse fundamental matrix (J = 0),
+        # and the out-of-plane pair (y~, y~').
+        e, k2 = self.orbit.eccentricity, self.orbit.k2()
+        sn, cs = sincos(th0)
+        rho = 1.0 + e * cs
+        es, w = -e * sn, 1.0 / (k2 * rho)
+        (x, y, z), (vx, vy, vz) = r0, v0
+        tilde = (rho * x, rho * z, es * x + w * vx, es * z + w * vz)
+        inv = _fundamental_inverse_rows(th0, e)
+        q = 1.0 / (1.0 - e * e)
+        c = tuple(q * (r[0] * tilde[0] + r[1] * tilde[1] + r[2] * tilde[2] + r[3] * tilde[3]) for r in inv)
+        return c, (rho * y, es * y + w * vy)
+
+    def _evaluate(self, th0, th1, J, consts, velocity=True):
+        e, k2 = self.orbit.eccentricity, self.orbit.k2()
+        c, (y0, yp0) = consts
+        # Positions need the first two rows only.
+        rows = _fundamental_rows(th1, J, e)[: 4 if velocity else 2]
+        tilde = [r[0] * c[0] + r[1] * c[1] + r[2] * c[2] + r[3] * c[3] for r in rows]
+        xt, zt = tilde[0], tilde[1]
+        sd, cd = sincos(th1 - th0)
+        yt = cd * y0 + sd * yp0
+        sn, cs = sincos(th1)
+        rho = 1.0 + e * cs
+        pos = (xt / rho, yt / rho, zt / rho)
+        if not velocity:
+            return pos, None
+        xp, zp = tilde[2], tilde[3]
+        ypt = -sd * y0 + cd * yp0
+        es, kr = k2 * e * sn, k2 * rho
+        return pos, (es * xt + kr * xp, es * yt + kr * ypt, es * zt + kr * zp)
+
+    def state_components(self, t0, tau, r0, v0):
+        """(r, v) after ``tau`` [s] from (r0, v0) at time ``t0``, as tuples of components."""
+        th0, th1 = self.orbit.anomaly(t0), self.orbit.anomaly(t0 + tau)
+        return self._evaluate(th0, th1, self.orbit.k2() * tau, self._constants(th0, r0, v0))
+
+    def state(self, t0, tau, r0, v0):
+        """(r, v) after ``tau`` [s] from (r0, v0) at time ``t0``: (..., 3) [m], (..., 3) [m/s]."""
+        comp = lambda a: (a[..., 0], a[..., 1], a[..., 2])  # noqa: E731
+        t0, tau = jnp.asarray(t0), jnp.asarray(tau)
+        r, v = self.state_components(t0, tau, comp(r0), comp(v0))
+        shape = jnp.broadcast_shapes(*(x.shape for x in r + v))
+        return (jnp.stack([jnp.broadcast_to(x, shape) for x in r], axis=-1),
+                jnp.stack([jnp.broadcast_to(x, shape) for x in v], axis=-1))  # fmt: skip
+
+    def phase(self, t0, tau):
+        """Nothing to precompute (see :meth:`state_near`): zeros of the broadcast shape."""
+        z = jnp.zeros(jnp.broadcast_shapes(jnp.shape(t0), jnp.shape(tau)), jnp.result_type(tau))
+        return z, z
+
+    def state_near(self, t0, tau, tau_ref, sin_ref, cos_ref, r0, v0):
+        """:meth:`state_components` (the reference sample buys nothing here)."""
+        del tau_ref, sin_ref, cos_ref
+        return self.state_components(t0, tau, r0, v0)
+
+    def acceleration(self, t, r, v):
+        """Acceleration of the linearised relative motion at time t [m/s^2], components.
+
+        In MODEL.md's frame, turning at theta-dot about -y: x'' = 2 w z' + w' z + (w^2 - m) x,
+        y'' = -m y, z'' = -2 w x' - w' x + (w^2 + 2 m) z, with w = theta-dot,
+        m = mu / R^3 (e = 0: the CW equations).
+        """
+        w, wd, m, _ = self.orbit.rates(t)
+        return (2 * w * v[2] + wd * r[2] + (w * w - m) * r[0], -m * r[1],
+                -2 * w * v[0] - wd * r[0] + (w * w + 2 * m) * r[2])  # fmt: skip
+
+    def sample_positions(self, t0, dts, r0, v0, samples):
+        """Positions at ``samples`` equal steps over each arc, both ends included.
+
+        Args:
+            t0: (M,) arc start times [s]. dts: (M,) durations [s]. r0, v0: start states as
+                (x, y, z) components, each (M,). samples: static count S >= 2.
+
+        Returns:
+            (x, y, z) position components, each (M, S) [m].
+        """
+        spread = lambda v: fbroadcast(v, samples, 1)  # noqa: E731
+        th0 = self.orbit.anomaly(t0)
+        c, (y0, yp0) = self._constants(th0, r0, v0)
+        tau = spread(dts / (samples - 1)) * jnp.arange(samples, dtype=dts.dtype)
+        th1 = self.orbit.anomaly(spread(t0) + tau)
+        consts = (tuple(map(spread, c)), (spread(y0), spread(yp0)))
+        return self._evaluate(spread(th0), th1, self.orbit.k2() * tau, consts, velocity=False)[0]
+
+    def target(self, t0, dt, r_start, r_end):
+        """Two-point targeting of arcs on components: (v_plus, v_minus, singular), as
+        :func:`glideslope_jax.cw_target` (the in-plane and out-of-plane blocks decouple here
+        too; singular: the block's condition is beyond working precision)."""
+        e, k2 = self.orbit.eccentricity, self.orbit.k2()
+        th0, th1 = self.orbit.anomaly(t0), self.orbit.anomaly(t0 + dt)
+        J = k2 * dt
+        # The position rows of the in-plane transition, F(th1, J)[:2] Finv(th0) (2 x 4, on
+        # [x~ z~ x~' z~'] at the start), formed once: both blocks of the targeting and the
+        # free motion come from it (second derivatives of this are the Newton stage's cost).
+        F = _fundamental_rows(th1, J, e)[:2]
+        inv = _fundamental_inverse_rows(th0, e)
+        q = 1.0 / (1.0 - e * e)
+        G = [
+            [q * (f[0] * inv[0][j] + f[1] * inv[1][j] + f[2] * inv[2][j] + f[3] * inv[3][j]) for j in range(4)]
+            for f in F
+        ]
+        sn0, cs0 = sincos(th0)
+        rho0 = 1.0 + e * cs0
+        es, w = -e * sn0, 1.0 / (k2 * rho0)
+        rho1 = 1.0 + e * sincos(th1)[1]
+        sd, cd = sincos(th1 - th0)
+        (x0, y0, z0) = r_start
+        # x = x~ / rho1; the start's x~ = rho0 x, x~' = es x + w vx (and z alike).
+        free = (
+            (G[0][0] * rho0 * x0 + G[0][1] * rho0 * z0 + G[0][2] * es * x0 + G[0][3] * es * z0) / rho1,
+            (cd * rho0 + sd * es) * y0 / rho1,
+            (G[1][0] * rho0 * x0 + G[1][1] * rho0 * z0 + G[1][2] * es * x0 + G[1][3] * es * z0) / rho1,
+        )
+        px, qx = G[0][2] * w / rho1, G[0][3] * w / rho1
+        pz, qz = G[1][2] * w / rho1, G[1][3] * w / rho1
+        py = sd * w / rho1
+        dx, dy, dz = (b - f for b, f in zip(r_end, free))
+        # In-plane block [[px, qx], [pz, qz]]; out-of-plane py.
+        det = px * qz - qx * pz
+        thresh = float(np.finfo(det.dtype).eps) ** (-2.0 / 3.0)
+        singular_in = (px * px + qx * qx + pz * pz + qz * qz) > thresh * jnp.abs(det)
+        safe_det = jnp.where(singular_in, 1.0, det)
+        vx = (qz * dx - qx * dz) / safe_det
+        vz = (px * dz - pz * dx) / safe_det
+        singular_out = (jnp.abs(dt) > thresh * jnp.abs(py)) & (dy != 0)
+        vy = dy / jnp.where(jnp.abs(py) > 0, py, 1.0)
+        v_plus = (vx, vy, vz)
+        _, v_minus = self._evaluate(th0, th1, J, self._constants(th0, r_start, v_plus))
+        return v_plus, v_minus, singular_in | singular_out

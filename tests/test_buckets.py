@@ -111,7 +111,7 @@ def test_masked_gradient_equals_own_size():
 
 def _rebuild(d):
     f = lambda v: jnp.asarray(math.inf if v is None else v, jnp.float64)  # noqa: E731
-    return Scenario(**{k: f(d[k]) for k in Scenario._fields})
+    return Scenario(**{k: f(d[k]) for k in Scenario._fields if k in d})
 
 
 @pytest.fixture(scope="module")

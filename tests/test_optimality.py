@@ -48,7 +48,7 @@ NAMED_BUILDERS = {
 def rebuild(d):
     """The Scenario stored in the reference (null = no constraint, i.e. inf)."""
     f = lambda v: jnp.asarray(math.inf if v is None else v, jnp.float64)  # noqa: E731
-    return Scenario(**{k: f(d[k]) for k in Scenario._fields})
+    return Scenario(**{k: f(d[k]) for k in Scenario._fields if k in d})
 
 
 @pytest.fixture(scope="module")
