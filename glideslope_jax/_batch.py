@@ -246,6 +246,7 @@ def plan_batch(
     devices=None,
     progress=None,
     buckets=None,
+    client=None,
 ) -> BatchResult:
     """Plan a batch of scenarios end to end (beta, grid, (a, n) refinement, time optimisation).
 
@@ -278,6 +279,11 @@ def plan_batch(
             yours to move (left open).
         buckets: slot counts of the mixed-N programs (default :data:`BUCKETS`; the largest
             impulse count is always one).
+        client: a ``distributed.Client``: each chunk of ``chunk`` rows is planned as a task on
+            its cluster's workers (each compiles the planner once), the rows coming back bit
+            for bit as here, in order; a lost worker's chunks are run again
+            (:mod:`glideslope_jax._dask`; ``pip install "glideslope_jax[dask]"``).
+            ``devices`` is then the workers' own.
 
     >>> import jax; jax.config.update("jax_enable_x64", True)
     >>> from glideslope_jax import paper_approach
@@ -301,7 +307,7 @@ def plan_batch(
     optimize = method == "optimize"
     if np.ndim(N) == 0:
         bar = _progress(B, f"planning N={N}", progress)
-        out = _plan_group(scenarios, None, N, config, optimize, mesh, chunk, key, bar)
+        out = _plan_group(scenarios, None, N, config, optimize, mesh, chunk, key, bar, client, seed)
         _close(bar)
         return out
     # One group per bucket (or per N, where the configuration cannot share a program).
@@ -320,7 +326,7 @@ def plan_batch(
             bar.set_description(f"planning N<={g}" if share and not own else f"planning N={size}")
         sub = jax.tree_util.tree_map(lambda x, idx=idx: np.asarray(x)[idx], scenarios)
         counts = N[idx].astype(np.int32) if share and not own else None
-        res = _plan_group(sub, counts, size, config, optimize, mesh, chunk, key, bar)
+        res = _plan_group(sub, counts, size, config, optimize, mesh, chunk, key, bar, client, seed)
         res = res._replace(best=widen_plan(res.best, N[idx], width), impulses=N[idx])
         parts.append((idx, res))
     _close(bar)
@@ -329,9 +335,14 @@ def plan_batch(
     return cat
 
 
-def _plan_group(scenarios, counts, N, config, optimize, mesh, chunk, key, bar):
+def _plan_group(scenarios, counts, N, config, optimize, mesh, chunk, key, bar, client=None, seed=0):
     """One compiled planner over every row of ``scenarios`` in chunks; ``counts`` (rows,)
-    int32 impulse counts for a bucket's planner (ghost slots up to N), or None."""
+    int32 impulse counts for a bucket's planner (ghost slots up to N), or None. With a Dask
+    ``client`` the chunks are its tasks (``key`` is then made from ``seed`` on the workers)."""
+    if client is not None:
+        from ._dask import plan_group_on
+
+        return plan_group_on(client, scenarios, counts, N, config, optimize, chunk, seed, bar)
     B = int(np.shape(scenarios.r0)[0])
     chunk, spans = _chunks(B, chunk, mesh.devices.size)
     fn, shard = chunk_planner(int(N), config, optimize, mesh, counts is not None)

@@ -114,6 +114,10 @@ def add_parser(sub):
                    help="continue a run that stopped (killed, out of time): keep the whole blocks of rows already in "
                         "--out, redo the rest (a half-written last line too); give the same --flush-every and "
                         "--chunk, and the file ends with exactly the rows of an uninterrupted run")  # fmt: skip
+    b.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a Dask scheduler (e.g. tcp://10.0.0.5:8786) whose workers plan the chunks as tasks, "
+                        "each compiling the planner once; rows come back in order, a lost worker's chunks are "
+                        "rerun; needs pip install \"glideslope_jax[dask]\" (default: plan here)")  # fmt: skip
     b.add_argument("--full", action="store_true",
                    help="no effect, kept so that old command lines still work: the default configuration "
                         "already plans every stage at full quality")  # fmt: skip
@@ -270,7 +274,7 @@ def _row_from_csv(r):
 
 
 def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=None, log=None, offset=0,
-              announced=None):  # fmt: skip
+              announced=None, client=None):  # fmt: skip
     """Plan scenario dicts; returns one result dict per row, in order, each with id and status.
 
     Search/optimize rows of every N go through one :func:`plan_batch` call per method (it
@@ -288,6 +292,7 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
     size and place (the CLI prints these to stderr). ``offset``: the first row's index in the
     whole input (a row without an id gets its index as id). ``announced``: optional set of
     the planners already announced to ``log`` (updated; a streamed batch says it once).
+    ``client``: a Dask client whose workers plan the chunks (:func:`glideslope_jax.plan_batch`).
     """
     from ._batch import evaluate_batch, plan_batch, stack_scenarios, trim_plan
     from ._io import _f, failed_row, firing_times, parse_scenario, plan_to_dict
@@ -348,7 +353,7 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
                 out[i] = {"id": rid, **plan_to_dict(p, scn, **fov), "method": "evaluate"}
             continue
         Ns = np.array([it[3] for it in items])
-        b = plan_batch(scns, Ns, method=arg, config=config, seed=seed, chunk=chunk, progress=progress)
+        b = plan_batch(scns, Ns, method=arg, config=config, seed=seed, chunk=chunk, progress=progress, client=client)
         for j, (i, rid, scn, N, _, fov) in enumerate(items):
             p = trim_plan(Plan(*(np.asarray(x)[j] for x in b.best)), N)
             row = {"id": rid, **plan_to_dict(p, scn, status=int(b.status[j]), **fov)}
@@ -466,6 +471,7 @@ def cmd_batch(args):
     for _ in range(len(done.ids)):
         next(rows)
     announced = set()
+    client = _dask_client(args.scheduler) if args.scheduler else None
     t0 = time.perf_counter()
     start = len(done.ids)
     while True:
@@ -474,7 +480,8 @@ def cmd_batch(args):
             break
         span = f"rows {start + 1}-{start + len(block)} of {total}: " if total > args.flush_every else ""
         res = plan_rows(block, args.method, args.chunk, args.seed, None, progress=bar,
-                        log=lambda m, span=span: _stderr(span + m), offset=start, announced=announced)  # fmt: skip
+                        log=lambda m, span=span: _stderr(span + m), offset=start, announced=announced,
+                        client=client)  # fmt: skip
         _append_lines(part, res)
         status += [RESULTS[r["status"]] for r in res]
         fuel += [r.get("total_dv") or np.nan for r in res]
@@ -482,6 +489,8 @@ def cmd_batch(args):
         if bar is not None:
             bar.update(start - bar.n)  # rows that failed their checks never reach a planner
     dt = time.perf_counter() - t0
+    if client is not None:
+        client.close()
     if bar is not None:
         bar.close()
     if part != out:
@@ -493,6 +502,25 @@ def cmd_batch(args):
           + (f", {len(done.ids)} from the earlier run" if done.ids else "") + f"; wrote {args.out}",
           file=sys.stderr)  # fmt: skip
     return 0
+
+
+def _dask_client(address):
+    """A ``distributed.Client`` of the scheduler at ``address``; a usage error if Dask is not
+    installed or the scheduler does not answer."""
+    from ._cli import UsageError
+
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UsageError('--scheduler: needs Dask: pip install "glideslope_jax[dask]"') from None
+    try:
+        # Dask's own connect timeout (distributed.comm.timeouts.connect, 30 s by default).
+        client = Client(address)
+    except (OSError, TimeoutError, ValueError) as e:
+        raise UsageError(f"--scheduler: cannot reach {address}: {_line(e)}") from None
+    workers = len(client.scheduler_info().get("workers", {}))
+    _stderr(f"--scheduler: {address}, {workers} worker{'s' * (workers != 1)}; chunks of rows are its tasks")
+    return client
 
 
 class _Done(NamedTuple):

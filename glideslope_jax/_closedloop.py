@@ -554,7 +554,8 @@ def monte_carlo(
         truth: static, "nonlinear" or "cw". steps_per_arc, fov_samples: static sizes, see
             :func:`simulate_closed_loop`. chunk_size: static largest runs per call.
         keep_trajectories: static number of runs whose sampled trajectories are returned.
-        radius: () orbit radius [m] for the nonlinear truth; default from the mean motion.
+        radius: () orbit radius [m] for the nonlinear truth; default from the mean motion
+            (unused for an eccentric target: its radius follows its orbit).
         progress: optional callable(done_chunks, n_chunks), called after each chunk.
 
     Returns:

@@ -182,7 +182,7 @@ def nominal_from_dict(data, note=None):
     from ._pipeline import plan
 
     if note is not None:
-        note(N, kind)
+        note(N, kind, scn.target is not None)
     try:
         return parsed.sensor, plan(scn, N, method=kind, progress=False).best.times, parsed.fov_margin_deg
     except ValueError as e:  # GlideslopeError: no stage found a feasible plan
@@ -231,9 +231,9 @@ def run(args) -> int:
     from ._plan import evaluate
     from ._results import GlideslopeError
 
-    def note(N, kind):
+    def note(N, kind, eccentric=False):
         if kind in ("search", "optimize"):
-            compile_note(N)
+            compile_note(N, "eccentric target" if eccentric else "")
             print(f"planning the nominal (firing {kind}, N={N}) ...", file=sys.stderr, flush=True)
         else:
             print(f"evaluating the nominal (firing {kind}, N={N}) ...", file=sys.stderr, flush=True)
@@ -379,13 +379,13 @@ def main(argv=None) -> int:
     return args.func(args)
 
 
-if __name__ == "__main__":
-    sys.exit(main())
-
-
 def _target_line(scn):
     if scn.target is None:
         return []
     e, a, th = (float(x) for x in scn.target)
     return [f"target orbit: eccentric, e = {e:g}, a = {a / 1e3:.6g} km, true anomaly {math.degrees(th):g} deg at t = 0 "
             "(planned and re-targeted on Yamanaka-Ankersen)"]  # fmt: skip
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -36,7 +36,7 @@ _MESSAGES = {
     RESULTS.infeasible_constraints: "no plan found that meets the field-of-view, gap and impulse constraints",
     RESULTS.invalid_input: "invalid input (non-finite numbers, r0 = rT, non-positive range rates, bad times)",
     RESULTS.singular_arc: (
-        "an arc's CW targeting matrix is singular (a gap near a whole orbital period, "
+        "an arc's targeting matrix is singular (a gap near a whole orbital period, "
         "or near half a period with out-of-plane motion)"
     ),
     RESULTS.not_converged: "the Newton solve for beta or the optimiser did not converge",

@@ -221,7 +221,7 @@ def _target_orbit(target, validate):
             target["eccentricity"],
             semi_major_axis=target.get("semi_major_axis"),
             perigee_altitude=target.get("perigee_altitude"),
-            true_anomaly_deg=target.get("true_anomaly_deg", 0.0),
+            true_anomaly_deg=0.0 if target.get("true_anomaly_deg") is None else target["true_anomaly_deg"],
         )
     except ValueError:
         if validate:
@@ -333,10 +333,18 @@ def input_flags(scn: Scenario):
     invalid = ~finite | (rho_T <= 0) | ~(rd0 > 0) | ~(rdT > 0) | ~(scn.mean_motion > 0)
     invalid |= ~(scn.fov > 0) | ~(scn.min_gap >= 0) | ~(scn.max_dv > 0) | ~(scn.duration > 0)
     if scn.target is not None:
-        e, a, th = scn.target
-        invalid |= ~jnp.isfinite(th) | ~(e >= 0) | ~(e < 1) | ~(a * (1 - e) >= R_EARTH) | ~(a <= MAX_SEMI_MAJOR_AXIS)
+        invalid |= ~orbit_ok(scn.target)
     unreachable = ~reachable(scn.duration, rd0, rdT, jnp.where(rho_T > 0, rho_T, 1.0))
     return invalid, unreachable & ~invalid
+
+
+def orbit_ok(orbit: TargetOrbit):
+    """Traceable: the orbit is one :meth:`TargetOrbit.create` accepts, or e = 0 exactly with
+    a finite a > 0 (a circular row given its orbit by :func:`glideslope_jax.stack_scenarios`,
+    which the mean-motion checks of a circular scenario already bound)."""
+    e, a, th = orbit
+    eccentric = (e > 0) & (e < 1) & (a * (1 - e) >= R_EARTH) & (a <= MAX_SEMI_MAJOR_AXIS)
+    return jnp.isfinite(th) & (eccentric | ((e == 0) & jnp.isfinite(a) & (a > 0)))
 
 
 def dynamics(scn: Scenario) -> CW | YA:
@@ -347,6 +355,6 @@ def dynamics(scn: Scenario) -> CW | YA:
     # A NaN stand-in orbit (an invalid batch row) still runs through the arithmetic: give it
     # harmless numbers, as the kernel does for every other invalid field.
     e, a, th = scn.target
-    ok = (e >= 0) & (e < 1) & (a * (1 - e) >= R_EARTH) & (a <= MAX_SEMI_MAJOR_AXIS) & jnp.isfinite(th)
+    ok = orbit_ok(scn.target)
     safe = TargetOrbit(jnp.where(ok, e, 0.0), jnp.where(ok, a, R_EARTH + 400e3), jnp.where(ok, th, 0.0))
     return YA(safe)

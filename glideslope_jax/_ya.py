@@ -35,7 +35,8 @@ from ._numerics import fbroadcast
 
 KEPLER_ITERATIONS = 4
 """Danby steps of the Kepler solve (fourth order: from Danby's starter, residuals at
-rounding level for e up to 0.99 on every mean anomaly, tests/test_ya.py)."""
+rounding level on every mean anomaly for e up to 0.95 in tests/test_ya.py, and measured to
+0.99)."""
 
 
 @jax.custom_jvp
@@ -342,6 +343,8 @@ def _orbit_number(name, v):
         x = float(v)
     except (TypeError, ValueError):
         raise ValueError(f"target.{name}: must be a number, got {v!r}"[:200]) from None
+    except OverflowError:  # an integer beyond float range
+        raise ValueError(f"target.{name}: must be finite, got an integer of {len(str(v))} digits") from None
     if not math.isfinite(x):
         raise ValueError(f"target.{name}: must be finite, got {x}")
     return x

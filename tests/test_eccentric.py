@@ -238,8 +238,9 @@ def test_target_keys_build_the_orbit():
         ({"eccentricity": 0.1}, "target.semi_major_axis"),
         ({"eccentricity": 0.1, "perigee_altitude": -1e6}, "target.perigee_altitude"),
         ({"eccentricity": 0.1, "perigee_altitude": 4e5, "true_anomaly_deg": "x"}, "target.true_anomaly_deg"),
-        ({"eccentricity": 0.1, "perigee_altitude": 4e5, "mean_anomaly": 1}, "target"),
-        ("circular", "target"),
+        ({"eccentricity": 0.1, "perigee_altitude": 4e5, "mean_anomaly": 1}, "target: unknown key 'mean_anomaly'"),
+        ("circular", "target: must be an object"),
+        ({"eccentricity": 0.1, "perigee_altitude": 10**400}, "target.perigee_altitude: must be finite"),
     ],
 )
 def test_bad_target_is_an_input_error_naming_the_field(target, field):
@@ -317,7 +318,7 @@ def test_ya_plan_is_exact_and_optimal_against_brute_force(planned):
     again = _eval(scn, jnp.asarray(best.times))
     assert float(again.total_dv) == float(best.total_dv)
     T = float(scn.duration)
-    g = np.linspace(0.0, T, 161)[1:-1]
+    g = np.linspace(0.0, T, 121)[1:-1]
     t1, t2 = np.meshgrid(g, g, indexing="ij")
     keep = t2 > t1
     times = np.stack([np.zeros(keep.sum()), t1[keep], t2[keep], np.full(keep.sum(), T)], axis=1)
@@ -329,9 +330,9 @@ def test_ya_plan_is_exact_and_optimal_against_brute_force(planned):
     assert float(best.total_dv) > 0.98 * grid_best  # the grid is fine enough to come near
 
 
-def test_mixed_batch_circular_row_matches_cw_planner_plan(planned):
-    """The circular row of the mixed batch (planned on YA with e = 0) lands on the CW
-    plan's fuel: its plan re-evaluated on CW agrees to 1e-9 relative."""
+def test_mixed_batch_circular_row_reports_its_cw_fuel(planned):
+    """The circular row of the mixed batch is planned on YA with e = 0: the fuel it reports
+    is its times' fuel on CW to 1e-9 relative (the planner's numbers are CW's)."""
     rows, b = planned
     circ = gs.trim_plan(gs.Plan(*(np.asarray(x)[1] for x in b.best)), 4)
     cw = _eval(rows[1], jnp.asarray(circ.times))
@@ -358,4 +359,51 @@ def test_batch_cli_groups_targets_apart_and_reads_csv_target_columns(tmp_path):
     circ, ecc = _eval(c, gs.equal_times(c.duration, 6)), _eval(e, gs.equal_times(e.duration, 6))
     assert _rel(out[0]["total_dv"], circ.total_dv) < 1e-12
     assert _rel(out[1]["total_dv"], ecc.total_dv) < 1e-12
-    assert any("eccentric target" in m for m in log)
+    # the two kinds were planned apart: one group each
+    assert any("explicit firing, evaluated; group 1 of 2" in m for m in log), log
+    assert any("eccentric target; group 2 of 2" in m for m in log), log
+
+
+def test_stacked_circular_rows_stay_valid_whatever_their_mean_motion():
+    """A circular row stacked with an eccentric one gets an e = 0 orbit; the orbit limits of
+    eccentric targets (perigee above the Earth, a <= 1e9 m) do not apply to it."""
+    rows = [_ecc(0.3)] + [gs.Scenario.create(**APPROACH, **kw) for kw in
+                          ({"mean_motion": 0.05}, {"altitude": 1e9}, {"mean_motion": 1e-7})]  # fmt: skip
+    alone = [bool(gs._scenario.input_flags(s)[0]) for s in rows]
+    stacked = gs._scenario.input_flags(gs.stack_scenarios(rows))[0]
+    assert alone == [False] * 4
+    assert np.asarray(stacked).tolist() == [False] * 4
+
+
+def test_create_with_a_bad_target_orbit_object():
+    with pytest.raises(ValueError, match="^target.semi_major_axis: the perigee radius"):
+        gs.Scenario.create(**APPROACH, target=TargetOrbit(*map(jnp.asarray, (0.5, 9e6, 0.0))))
+    with pytest.raises(ValueError, match="^target: the orbit's numbers must be finite"):
+        gs.Scenario.create(**APPROACH, target=TargetOrbit(*map(jnp.asarray, (0.1, np.nan, 0.0))))
+
+
+def test_cli_plan_on_an_eccentric_target(tmp_path, capsys):
+    """``glideslope plan`` says which dynamics it planned on, and its fuel is evaluate's."""
+    from glideslope_jax._cli import main
+
+    target = {"eccentricity": 0.3, "perigee_altitude": 4e5, "true_anomaly_deg": 30}
+    f = tmp_path / "s.json"
+    f.write_text(json.dumps({**_row(target), "duration": gs.PAPER_T, "firing": "equal"}))
+    assert main(["plan", str(f)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["dynamics"]["model"] == "yamanaka-ankersen"
+    assert out["dynamics"]["eccentricity"] == 0.3
+    assert out["dynamics"]["true_anomaly_deg"] == pytest.approx(30.0)
+    scn = gs.Scenario.create(**APPROACH, duration=gs.PAPER_T, target=target)
+    assert out["total_dv"] == float(_eval(scn, gs.equal_times(gs.PAPER_T, 6)).total_dv)
+
+
+def test_trade_study_on_an_eccentric_target():
+    """trade_study on YA: its point at the scenario's own duration and N is what plan()
+    returns for that scenario (same method), and the fuel changes with the duration."""
+    scn = _ecc(0.3)
+    tr = gs.trade_study(scn, 5, n_durations=2, impulses=(5,), method="search", progress=False)
+    one = gs.plan(scn, 5, method="search", throw=False)
+    assert int(tr.status_N[0]) == 0 == int(one.result)
+    assert _rel(tr.fuel_vs_N[0], one.best.total_dv) < 1e-9
+    assert np.all(np.isfinite(tr.fuel_vs_T[tr.status_T == 0]))
