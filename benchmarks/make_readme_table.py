@@ -190,11 +190,22 @@ def eccentric_table(d):
     return a + "\n\n" + b + "\n\n" + machine_line(d["machine"])
 
 
+def stream_table(d):
+    """``bench_batch.py --stream``: glideslope batch on files of growing size."""
+    rows = [[f"{r['rows']:,}", f"{r['seconds']:.1f}", f"{r['per_second']:.1f}", f"{r['ms_per_row']:.2f}",
+             f"{r['peak_rss_mb']:.0f}"] for r in d["results"]]  # fmt: skip
+    m = d.get("machine", {})
+    return (_table(["rows", "wall [s]", "rows/s", "ms per row", "peak RSS [MB]"], rows)
+            + f"\n\n_`glideslope batch --method {d['method']} --chunk {d['chunk']}`, N = 6, compile cache warm; "
+            f"{m.get('cpu', '?')}, {m.get('cores', '?')} cores; jax {d.get('jax', '?')}._")  # fmt: skip
+
+
 MAKERS = {
     "grid": grid_table, "case3": case3_table, "compile": compile_table, "bench_batch": batch_table,
     "first_calls": first_calls_table, "mixed_n": mixed_n_table, "eccentric": eccentric_table,
+    "bench_batch_stream": stream_table,
 }  # fmt: skip
-ORDER = ("grid", "case3", "compile", "bench_batch", "mixed_n", "first_calls", "eccentric")
+ORDER = ("grid", "case3", "compile", "bench_batch", "bench_batch_stream", "mixed_n", "first_calls", "eccentric")
 
 
 def main(argv=None):
@@ -212,7 +223,7 @@ def main(argv=None):
             kind = "mixed_n"
         if kind not in MAKERS:
             print(
-                f"skipped {path.name}: not a bench_grid/case3/compile/batch/mixed_n/first_calls/eccentric result",
+                f"skipped {path.name}: not a bench_grid/case3/compile/batch/stream/mixed_n/first_calls/eccentric result",
                 file=sys.stderr,
             )
             continue

@@ -118,6 +118,28 @@ def add_parser(sub):
                    help="a Dask scheduler (e.g. tcp://10.0.0.5:8786) whose workers plan the chunks as tasks, "
                         "each compiling the planner once; rows come back in order, a lost worker's chunks are "
                         "rerun; needs pip install \"glideslope_jax[dask]\" (default: plan here)")  # fmt: skip
+    b.add_argument("--distributed", action="store_true",
+                   help="run as one process of a jax.distributed job (start the same command in every process): "
+                        "each plans its share of the chunks on its own devices, process 0 writes --out; the "
+                        "coordinator comes from the launcher (SLURM, Open MPI) or --coordinator (default: one "
+                        "process)")  # fmt: skip
+    b.add_argument(
+        "--coordinator",
+        metavar="HOST:PORT",
+        help="with --distributed: the job's coordinator, process 0's address (default: from the launcher)",
+    )
+    b.add_argument(
+        "--num-processes",
+        type=int,
+        metavar="P",
+        help="with --distributed: the job's number of processes (default: from the launcher)",
+    )
+    b.add_argument(
+        "--process-id",
+        type=int,
+        metavar="I",
+        help="with --distributed: this process's index, 0 to P - 1 (default: from the launcher)",
+    )
     b.add_argument("--full", action="store_true",
                    help="no effect, kept so that old command lines still work: the default configuration "
                         "already plans every stage at full quality")  # fmt: skip
@@ -451,12 +473,17 @@ def cmd_batch(args):
         if p.exists() and src.exists() and p.samefile(src):
             raise UsageError(f"--out: {args.out} is the input file; write the results to another file")
     _x64()
+    if args.scheduler and args.distributed:
+        raise UsageError("--scheduler, --distributed: give one or the other (a Dask cluster or a jax.distributed job)")
+    # In a jax.distributed job every process reads the whole input and plans its share of
+    # each block's chunks; process 0 alone writes the output and the summary.
+    writer = _join_distributed(args) if args.distributed else True
     from ._batch import _progress, summarize
     from ._results import RESULTS
 
     total = sum(1 for _ in iter_rows(args.scenarios))
     done = _resume_point(part, args.scenarios, total, args.flush_every) if args.resume else _Done([], [], [])
-    if not args.resume or not part.exists():
+    if writer and (not args.resume or not part.exists()):
         part.parent.mkdir(parents=True, exist_ok=True)
         part.write_bytes(b"")
     status = [RESULTS[x] for x in done.status]
@@ -464,7 +491,7 @@ def cmd_batch(args):
     if args.resume:
         _stderr(f"--resume: {len(done.ids)} of {total} rows kept from {part}; planning the other "
                 f"{total - len(done.ids)}")  # fmt: skip
-    bar = _progress(total, "planning", None)
+    bar = _progress(total, "planning", None if writer else False)
     if bar is not None:
         bar.update(len(done.ids))
     rows = iter_rows(args.scenarios)
@@ -479,10 +506,11 @@ def cmd_batch(args):
         if not block:
             break
         span = f"rows {start + 1}-{start + len(block)} of {total}: " if total > args.flush_every else ""
-        res = plan_rows(block, args.method, args.chunk, args.seed, None, progress=bar,
-                        log=lambda m, span=span: _stderr(span + m), offset=start, announced=announced,
-                        client=client)  # fmt: skip
-        _append_lines(part, res)
+        log = (lambda m, span=span: _stderr(span + m)) if writer else None
+        res = plan_rows(block, args.method, args.chunk, args.seed, None, progress=bar, log=log, offset=start,
+                        announced=announced, client=client)  # fmt: skip
+        if writer:
+            _append_lines(part, res)
         status += [RESULTS[r["status"]] for r in res]
         fuel += [r.get("total_dv") or np.nan for r in res]
         start += len(block)
@@ -493,6 +521,8 @@ def cmd_batch(args):
         client.close()
     if bar is not None:
         bar.close()
+    if not writer:
+        return 0
     if part != out:
         _jsonl_to_csv(part, out)
         part.unlink()
@@ -502,6 +532,39 @@ def cmd_batch(args):
           + (f", {len(done.ids)} from the earlier run" if done.ids else "") + f"; wrote {args.out}",
           file=sys.stderr)  # fmt: skip
     return 0
+
+
+def _join_distributed(args):
+    """Join the jax.distributed job this process belongs to (the coordinator from the options,
+    else from the launcher's environment as jax.distributed.initialize finds it: SLURM, Open
+    MPI, ...); True for process 0, the one that writes. A usage error when no job is found."""
+    import jax
+
+    from ._cli import UsageError
+
+    # Before anything asks JAX for its devices: initialize() must come before the backend starts.
+    if not _distributed_ready():
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")  # CPU collectives
+        try:
+            jax.distributed.initialize(coordinator_address=args.coordinator, num_processes=args.num_processes,
+                                       process_id=args.process_id)  # fmt: skip
+        except (ValueError, RuntimeError) as e:
+            raise UsageError(f"--distributed: cannot join a jax.distributed job: {_line(e)}") from None
+    me, P = jax.process_index(), jax.process_count()
+    if me == 0:
+        _stderr(f"--distributed: process 0 of {P} ({len(jax.local_devices())} local device"
+                f"{'s' * (len(jax.local_devices()) != 1)} each); this process writes {args.out}")  # fmt: skip
+    return me == 0
+
+
+def _distributed_ready():
+    # jax.distributed already initialised in this process (a caller that set it up itself).
+    try:
+        from jax._src import distributed
+
+        return distributed.global_state.client is not None
+    except (ImportError, AttributeError):  # pragma: no cover - private API moved
+        return False
 
 
 def _dask_client(address):

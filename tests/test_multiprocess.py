@@ -3,9 +3,11 @@
 Two processes on localhost (CPU, gloo collectives) each call ``plan_batch`` and
 ``evaluate_batch`` with the same 200 sampled rows (N from 4 to 10); each plans its share of
 the chunks on its own device and gets every row back. Both results equal the
-single-process batch bit for bit, in order.
+single-process batch bit for bit, in order. Then the same job runs ``glideslope batch
+--distributed`` on those rows: process 0's output file is byte for byte a single process's.
 """
 
+import json
 import os
 import socket
 import subprocess
@@ -34,8 +36,12 @@ CODE = textwrap.dedent(
     b = t.plan(scns, Ns)
     p = t.evaluate(scns, times)
     np.savez(sys.argv[3], **t.flat(b, p))
+    # The CLI in the same job: each process plans its share of the chunks, process 0 writes.
+    from glideslope_jax._cli import main
+    assert main(["batch", sys.argv[5], "--out", sys.argv[6], *t.CLI, "--distributed"]) == 0
     """
 )
+CLI = ["--method", "search", "--chunk", "32"]
 
 
 def batch():
@@ -70,9 +76,21 @@ def test_two_processes_equal_one_process(tmp_path):
     addr = f"127.0.0.1:{_port()}"
     here = os.path.dirname(os.path.abspath(__file__))
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    src = tmp_path / "rows.jsonl"
+    src.write_text("".join(json.dumps(r) + "\n" for r in sample_scenarios(ROWS, seed=11)))
     procs = [
         subprocess.Popen(
-            [sys.executable, "-c", CODE, addr, str(i), str(tmp_path / f"p{i}.npz"), here],
+            [
+                sys.executable,
+                "-c",
+                CODE,
+                addr,
+                str(i),
+                str(tmp_path / f"p{i}.npz"),
+                here,
+                str(src),
+                str(tmp_path / f"cli{i}.jsonl"),
+            ],  # fmt: skip
             env=env,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -97,3 +115,9 @@ def test_two_processes_equal_one_process(tmp_path):
         for k, v in want.items():
             np.testing.assert_array_equal(got[k], v, err_msg=f"process {i}: {k}")
     assert np.any(want["batch.status"] == 0)  # some rows planned ok
+    # glideslope batch --distributed: process 0 wrote what one process writes, process 1 nothing
+    from glideslope_jax._cli import main
+
+    assert main(["batch", str(src), "--out", str(tmp_path / "one.jsonl"), *CLI]) == 0
+    assert (tmp_path / "cli0.jsonl").read_bytes() == (tmp_path / "one.jsonl").read_bytes()
+    assert not (tmp_path / "cli1.jsonl").exists()
