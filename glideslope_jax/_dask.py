@@ -4,9 +4,10 @@
 the task runs, in the worker's process, exactly what :func:`glideslope_jax.plan_batch` runs
 for a chunk on one machine (the same compiled planner, compiled once per worker process and
 cached there; with ``JAX_COMPILATION_CACHE_DIR`` set for the workers, also on disk), and
-sends back the chunk's rows as NumPy arrays. A row's numbers do not depend on the chunk it
-is planned in (whole row groups per device), so the rows come back bit for bit as one
-process plans them, in input order. A worker lost mid-task (killed, out of memory, its
+sends back the chunk's rows as NumPy arrays, in input order. A worker with as many devices as
+the calling process lays a chunk out the same way, and its rows are then bit for bit the
+ones a fresh process plans; another layout agrees to an ulp or so (as between any two
+device layouts: README, "Batches, GPUs and several hosts"). A worker lost mid-task (killed, out of memory, its
 machine gone) loses no row: the scheduler runs its tasks again elsewhere (``retries`` more
 times on an error), and each chunk's result is taken once, by its index.
 
