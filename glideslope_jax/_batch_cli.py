@@ -543,7 +543,7 @@ def _join_distributed(args):
     from ._cli import UsageError
 
     # Before anything asks JAX for its devices: initialize() must come before the backend starts.
-    if not _distributed_ready():
+    if not jax.distributed.is_initialized():
         jax.config.update("jax_cpu_collectives_implementation", "gloo")  # CPU collectives
         try:
             jax.distributed.initialize(coordinator_address=args.coordinator, num_processes=args.num_processes,
@@ -555,16 +555,6 @@ def _join_distributed(args):
         _stderr(f"--distributed: process 0 of {P} ({len(jax.local_devices())} local device"
                 f"{'s' * (len(jax.local_devices()) != 1)} each); this process writes {args.out}")  # fmt: skip
     return me == 0
-
-
-def _distributed_ready():
-    # jax.distributed already initialised in this process (a caller that set it up itself).
-    try:
-        from jax._src import distributed
-
-        return distributed.global_state.client is not None
-    except (ImportError, AttributeError):  # pragma: no cover - private API moved
-        return False
 
 
 def _dask_client(address):

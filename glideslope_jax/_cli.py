@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -131,9 +130,9 @@ def _plan_one(d, validate=True, seed=0, note=None):
     fov = {"sensor": parsed.sensor, "fov_margin_deg": parsed.fov_margin_deg}
     out = {}
     if scn.target is not None:
-        e, a, th = (float(x) for x in scn.target)
-        out["dynamics"] = {"model": "yamanaka-ankersen", "eccentricity": e, "semi_major_axis_m": a,
-                           "true_anomaly_deg": math.degrees(th), "period_s": 2 * math.pi / float(scn.mean_motion)}  # fmt: skip
+        from ._scenario import orbit_summary
+
+        out["dynamics"] = orbit_summary(scn)
     if kind in ("equal", "logmap", "times"):
         times = firing_times(scn, N, kind, payload)
         p = evaluate(scn, jnp.asarray(times, scn.r0.dtype), throw=False)

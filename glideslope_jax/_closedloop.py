@@ -36,7 +36,7 @@ from ._cw import cw_target
 from ._fov import los_angle, safe_norm
 from ._jit import jit
 from ._plan import Plan, evaluate
-from ._scenario import Scenario, dynamics
+from ._scenario import Scenario, dynamics, orbit_summary
 from ._truth import _check_truth, truth_arc
 
 DEFAULT_STEPS_PER_ARC = 256
@@ -474,18 +474,10 @@ class MonteCarloResult(NamedTuple):
                 "max_fov_deg": float(self.nominal.max_fov_deg),
             },
             "half_fov_deg": self.half_fov_deg,
-            "target": target_summary(self.scenario),
+            "target": orbit_summary(self.scenario),
             "closed_loop": self.closed_loop.summary(),
             "open_loop": self.open_loop.summary(),
         }
-
-
-def target_summary(scn) -> dict:
-    """The target orbit of a (single) scenario as JSON-ready numbers, units in the keys."""
-    if scn.target is None:
-        return {"orbit": "circular", "mean_motion_rad_per_s": float(scn.mean_motion)}
-    e, a, th = (float(x) for x in scn.target)
-    return {"orbit": "eccentric", "eccentricity": e, "semi_major_axis_m": a, "true_anomaly_deg": math.degrees(th)}
 
 
 def terminal_statistics(pos_error, vel_error, fuel, max_fov_deg, singular, nominal_fuel, half_fov_deg):

@@ -44,17 +44,14 @@ def plan_chunk_task(rows, counts, N, config, optimize, chunk, seed):
 def plan_group_on(client, scenarios, counts, N, config, optimize, chunk, seed, bar):
     """Every row of one planner group as Dask tasks of ``chunk`` rows; the BatchResult in
     input order (the progress bar moves as chunks finish, in any order)."""
-    try:
-        from distributed import as_completed
-    except ImportError:  # pragma: no cover - the client came from somewhere
-        raise ImportError('plan_batch(client=...) needs Dask: pip install "glideslope_jax[dask]"') from None
     import jax
+    from distributed import as_completed
 
-    from ._sharding import ROW_GROUP
+    from ._batch import _chunks
 
     B = int(np.shape(scenarios.r0)[0])
-    chunk = max(ROW_GROUP, (int(chunk) // ROW_GROUP) * ROW_GROUP)
-    spans = [(lo, min(lo + chunk, B)) for lo in range(0, B, chunk)]
+    # Whole row groups per chunk, as on one device here; each worker lays its chunk out itself.
+    chunk, spans = _chunks(B, chunk, 1)
     rows = lambda tree, lo, hi: jax.tree_util.tree_map(lambda x: np.asarray(x)[lo:hi], tree)  # noqa: E731
     futures = {}
     for k, (lo, hi) in enumerate(spans):
@@ -66,8 +63,6 @@ def plan_group_on(client, scenarios, counts, N, config, optimize, chunk, seed, b
     done = {}
     for fut in as_completed([f for _, f in futures.values()]):
         k = futures[fut.key][0]
-        if k in done:  # pragma: no cover - a future completes once; kept for the invariant
-            continue
         done[k] = jax.tree_util.tree_map(np.asarray, fut.result())
         if bar is not None:
             lo, hi = spans[k]

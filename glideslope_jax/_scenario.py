@@ -8,12 +8,12 @@ are passed separately, as static arguments.
 from __future__ import annotations
 
 import math
-import numbers
 from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 
+from ._checks import _is_number, _scalar, brief
 from ._cw import CW, R_EARTH
 from ._cw import mean_motion as _mean_motion
 from ._numerics import dot3
@@ -238,22 +238,6 @@ def default_axis(r0, rT):
     return far / nf if nf > 0 else np.array([1.0, 0.0, 0.0])
 
 
-def brief(v, width=80):
-    """repr of a value, cut to one short line for an error message."""
-    r = repr(v).replace("\n", " ")
-    return r if len(r) <= width else r[: width - 3] + "..."
-
-
-def _is_number(x):
-    """A real number that is not a bool or a string: Python and NumPy ints and floats, 0-d arrays."""
-    if isinstance(x, (bool, np.bool_, str, bytes)):
-        return False
-    if isinstance(x, numbers.Real):
-        return True
-    dt = getattr(x, "dtype", None)
-    return dt is not None and np.shape(x) == () and np.dtype(dt).kind in "iuf"
-
-
 def _vector(name, v, validate, limit):
     bound, unit = limit
     if isinstance(v, (list, tuple)):
@@ -276,22 +260,6 @@ def _vector(name, v, validate, limit):
     if validate and np.max(np.abs(a)) > bound:
         raise ValueError(f"{name}: each component must be at most {bound:g} {unit} in size, got {a.tolist()}")
     return a
-
-
-def _scalar(name, v, validate, positive):
-    x = math.nan
-    if _is_number(v):
-        try:
-            x = float(v)
-        except (TypeError, ValueError, OverflowError):
-            x = math.nan if not validate else math.inf
-    elif validate:
-        raise ValueError(f"{name}: must be a number, got {brief(v)}")
-    if validate and not math.isfinite(x):
-        raise ValueError(f"{name}: must be finite, got {brief(v)}")
-    if validate and positive and not x > 0:
-        raise ValueError(f"{name}: must be > 0, got {x}")
-    return x
 
 
 def check_reachable(T, rhodot_0, rhodot_T, rho_T):
@@ -358,3 +326,12 @@ def dynamics(scn: Scenario) -> CW | YA:
     ok = orbit_ok(scn.target)
     safe = TargetOrbit(jnp.where(ok, e, 0.0), jnp.where(ok, a, R_EARTH + 400e3), jnp.where(ok, th, 0.0))
     return YA(safe)
+
+
+def orbit_summary(scn: Scenario) -> dict:
+    """The target orbit of a (single) scenario as JSON-ready numbers, units in the keys."""
+    if scn.target is None:
+        return {"orbit": "circular", "model": "clohessy-wiltshire", "mean_motion_rad_per_s": float(scn.mean_motion)}
+    e, a, th = (float(x) for x in scn.target)
+    return {"orbit": "eccentric", "model": "yamanaka-ankersen", "eccentricity": e, "semi_major_axis_m": a,
+            "true_anomaly_deg": math.degrees(th), "period_s": 2 * math.pi / float(scn.mean_motion)}  # fmt: skip

@@ -187,49 +187,34 @@ def truth_arc(n, dt, r0, v0, *, truth="nonlinear", steps=512, samples=32, radius
         t = j dt / samples, j = 0..samples [m] (the first is r0).
     """
     _check_truth(truth)
-    if orbit is not None:
-        return _eccentric_truth_arc(orbit, t0, dt, r0, v0, truth, steps, samples)
     if truth == "cw":
+        if orbit is None:
+            positions = lambda tau: cw_position(n, tau, r0[None, :], v0[None, :])  # noqa: E731
+            r1, v1 = cw_propagate(n, dt, r0, v0)
+        else:
+            from ._ya import YA
+
+            positions = lambda tau: YA(orbit).state(t0, tau, r0[None, :], v0[None, :])[0]  # noqa: E731
+            r1, v1 = YA(orbit).state(t0, dt, r0, v0)
         frac = jnp.linspace(0.0, 1.0, samples + 1, dtype=jnp.result_type(dt, r0))
-        pos = cw_position(n, dt * frac, r0[None, :], v0[None, :])
-        r1, v1 = cw_propagate(n, dt, r0, v0)
-        return r1, v1, pos.at[0].set(r0)
-    if steps % samples:
-        raise ValueError(f"steps: {steps} RK4 steps per arc must be a multiple of samples = {samples}")
-    radius = orbit_radius(n) if radius is None else radius
-    per = steps // samples
-    h = dt / steps
-
-    def step(s, _):
-        return rk4_step(s, h, n, radius), None
-
-    def chunk(s, _):
-        # Unrolled: a handful of RK4 steps between samples is cheaper inline than as a loop.
-        s, _ = lax.scan(step, s, None, length=per, unroll=min(per, 8))
-        return s, s[:3]
-
-    s_end, pos = lax.scan(chunk, jnp.concatenate([r0, v0]), None, length=samples)
-    return s_end[:3], s_end[3:], jnp.concatenate([r0[None], pos])
-
-
-def _eccentric_truth_arc(orbit, t0, dt, r0, v0, truth, steps, samples):
-    from ._ya import YA
-
-    if truth == "cw":
-        frac = jnp.linspace(0.0, 1.0, samples + 1, dtype=jnp.result_type(dt, r0))
-        pos = YA(orbit).state(t0, dt * frac, r0[None, :], v0[None, :])[0]
-        r1, v1 = YA(orbit).state(t0, dt, r0, v0)
-        return r1, v1, pos.at[0].set(r0)
+        return r1, v1, positions(dt * frac).at[0].set(r0)
     if steps % samples:
         raise ValueError(f"steps: {steps} RK4 steps per arc must be a multiple of samples = {samples}")
     per = steps // samples
     h = dt / steps
+    if orbit is None:
+        radius = orbit_radius(n) if radius is None else radius
+        advance = lambda s, t: rk4_step(s, h, n, radius)  # noqa: E731
+    else:
+        # The frame's rate follows the target along its orbit: each step starts at its time.
+        advance = lambda s, t: _eccentric_rk4_step(s, t, h, orbit)  # noqa: E731
 
     def step(carry, _):
         s, i = carry
-        return (_eccentric_rk4_step(s, t0 + i * h, h, orbit), i + 1), None
+        return (advance(s, t0 + i * h), i + 1), None
 
     def chunk(carry, _):
+        # Unrolled: a handful of RK4 steps between samples is cheaper inline than as a loop.
         carry, _ = lax.scan(step, carry, None, length=per, unroll=min(per, 8))
         return carry, carry[0][:3]
 

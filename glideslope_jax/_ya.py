@@ -22,14 +22,13 @@ evaluation kernel's dynamics seam (the methods of :class:`glideslope_jax.CW`), s
 from __future__ import annotations
 
 import functools
-import math
-import numbers
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._checks import _scalar
 from ._cw import MU_EARTH, R_EARTH, sincos
 from ._numerics import fbroadcast
 
@@ -337,17 +336,7 @@ MAX_SEMI_MAJOR_AXIS = 1e9
 
 
 def _orbit_number(name, v):
-    if isinstance(v, (bool, str, bytes)) or not (isinstance(v, numbers.Real) or np.shape(v) == ()):
-        raise ValueError(f"target.{name}: must be a number, got {v!r}"[:200])
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"target.{name}: must be a number, got {v!r}"[:200]) from None
-    except OverflowError:  # an integer beyond float range
-        raise ValueError(f"target.{name}: must be finite, got an integer of {len(str(v))} digits") from None
-    if not math.isfinite(x):
-        raise ValueError(f"target.{name}: must be finite, got {x}")
-    return x
+    return _scalar(f"target.{name}", v, validate=True, positive=False)
 
 
 class YA(NamedTuple):

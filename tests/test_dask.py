@@ -68,7 +68,7 @@ def rows():
 def reference(tmp_path_factory):
     """The batch as a fresh process plans it: a process's numbers can move by an ulp with
     what it traced before (after a default-method batch in the same process the same chunk
-    program's rows differ at 1e-12), and this test's process has run other tests."""
+    program's rows differ by ulps), and this test's process has run other tests."""
     out = tmp_path_factory.mktemp("ref") / "ref.npz"
     here = os.path.dirname(os.path.abspath(__file__))
     r = subprocess.run([sys.executable, "-c", REFERENCE, str(out), here], env=_env(), capture_output=True, text=True)
