@@ -5,6 +5,8 @@ Spacecraft" (2009). Enable float64 yourself (``jax.config.update("jax_enable_x64
 the library never switches it on for you.
 """
 
+from importlib import metadata as _metadata
+
 from ._batch import BUCKETS as BUCKETS
 from ._batch import BatchResult as BatchResult
 from ._batch import evaluate_batch as evaluate_batch
@@ -86,4 +88,7 @@ from ._ya import TargetOrbit as TargetOrbit
 from ._ya import true_anomaly as true_anomaly
 from ._ya import ya_stm as ya_stm
 
-__version__ = "0.1.0"
+try:  # the installed distribution's version (pyproject.toml's), not a second copy of it
+    __version__ = _metadata.version("glideslope_jax")
+except _metadata.PackageNotFoundError:  # a source tree imported without being installed
+    __version__ = "0.0.0+unknown"
