@@ -8,73 +8,31 @@ and it cannot change another row: rows only meet inside elementwise vmapped arit
 from __future__ import annotations
 
 import functools
-import sys
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
+# The executor's pieces, importable from here as before.
+from ._executor import BatchResult as BatchResult
+from ._executor import _batch_rows as _batch_rows
+from ._executor import _Borrowed as _Borrowed
+from ._executor import _chunks as _chunks
+from ._executor import _close as _close
+from ._executor import _pad as _pad
+from ._executor import _progress as _progress
+from ._executor import _run_chunks as _run_chunks
+from ._executor import chunk_planner as chunk_planner
+from ._executor import plan_group as plan_group
+from ._executor import summarize as summarize
 from ._jit import jit
-from ._pipeline import STAGES, SolverConfig, _plan_core, bucket_supported
+from ._pipeline import STAGES, SolverConfig, bucket_supported
 from ._plan import FOV_SAMPLES, Plan, _evaluate, scenario_beta
-from ._results import RESULTS
 from ._scenario import Scenario
-from ._sharding import ROW_GROUP, local_mesh
+from ._sharding import local_mesh
 from ._timing import MAX_IMPULSES
 from ._ya import TargetOrbit
-
-
-class BatchResult(NamedTuple):
-    """One row per input scenario, in input order (NumPy arrays, leading axis B).
-
-    Attributes:
-        status: (B,) int32 result codes (RESULTS: ok, unreachable_duration,
-            infeasible_constraints, invalid_input, singular_arc, not_converged).
-        best: Plan with a leading (B,) axis: the best plan of each row.
-        stage: (B,) int32, which stage gave it (STAGES: equal, grid, refined, optimized).
-        stage_dv: (B, 4) total dv of each stage's plan [m/s] (NaN where not feasible).
-        grid_an: (B, 2) the grid's best (a, n). refined_an: (B, 2) after refinement.
-        iterations: (B,) optimiser steps of the last stage. final_penalty: (B,) its smoothed
-            penalty (``times_method="adam"``; NaN for Newton). kkt_residual: (B,) the Newton
-            stage's scaled KKT residual (NaN for Adam). converged: (B,) bool.
-        impulses: (B,) int, each row's N. With mixed N the per-impulse fields of ``best``
-            have the batch's largest N slots, NaN after a row's own N impulses (N - 1 arcs);
-            :func:`glideslope_jax.trim_plan` gives a row's plan at its own size.
-    """
-
-    status: np.ndarray
-    best: Plan
-    stage: np.ndarray
-    stage_dv: np.ndarray
-    grid_an: np.ndarray
-    refined_an: np.ndarray
-    iterations: np.ndarray
-    final_penalty: np.ndarray
-    kkt_residual: np.ndarray
-    converged: np.ndarray
-    impulses: np.ndarray
-
-    def summary(self) -> str:
-        """Counts per status and fuel quantiles of the ok rows, in words."""
-        return summarize(self.status, self.best.total_dv)
-
-
-def summarize(status, total_dv) -> str:
-    status = np.asarray(status)
-    lines = [f"{status.size} scenarios"]
-    for r in RESULTS:
-        k = int(np.sum(status == r))
-        if k:
-            lines.append(f"  {r.name:<24s}{k:8d}")
-    ok = np.asarray(total_dv)[status == RESULTS.ok]
-    if ok.size:
-        q = np.quantile(ok, [0.0, 0.05, 0.5, 0.95, 1.0])
-        lines.append(
-            "  total dv of ok rows [m/s]: min {:.4g}, 5% {:.4g}, median {:.4g}, 95% {:.4g}, max {:.4g}".format(*q)
-        )
-    return "\n".join(lines)
 
 
 def stack_scenarios(scenarios) -> Scenario:
@@ -108,22 +66,6 @@ def bucket_of(N, buckets=None) -> int:
     return next(b for b in sorted({*(BUCKETS if buckets is None else buckets), MAX_IMPULSES}) if b >= int(N))
 
 
-@functools.cache
-def chunk_planner(N, cfg, optimize, mesh, bucket=False):
-    """The compiled planner of one chunk: jit(vmap(_plan_core)) with rows sharded over ``mesh``.
-
-    With a multiple of ROW_GROUP rows per device, a row's result does not depend on the
-    chunk it is planned in. ``bucket``: the program takes each row's impulse count (ghost
-    slots up to N) as a third, (rows,) int32, argument.
-    """
-    shard = NamedSharding(mesh, PartitionSpec("batch"))
-    if bucket:
-        fn = jax.vmap(lambda s, k, c: _plan_core(s, k, N, cfg, optimize, c), in_axes=(0, None, 0))
-        return jit(fn, in_shardings=(shard, None, shard), out_shardings=shard), shard
-    fn = jax.vmap(lambda s, k: _plan_core(s, k, N, cfg, optimize), in_axes=(0, None))
-    return jit(fn, in_shardings=(shard, None), out_shardings=shard), shard
-
-
 # Plan fields with one entry per impulse and per arc (the rest are per row).
 _PER_IMPULSE = ("times", "positions", "v_minus", "v_plus", "dv", "dv_norm")
 _PER_ARC = ("fov_arc_deg",)
@@ -153,67 +95,6 @@ def trim_plan(plan: Plan, N: int) -> Plan:
         k: (np.asarray(x)[:N] if k in _PER_IMPULSE else np.asarray(x)[: N - 1] if k in _PER_ARC else x)
         for k, x in zip(Plan._fields, plan)
     })  # fmt: skip
-
-
-def _batch_rows(r, optimize):
-    """BatchResult fields from a chunk's PlanResult (NumPy arrays)."""
-    stage_dv = np.stack(
-        [
-            np.where(p.result == RESULTS.ok, p.total_dv, np.nan)
-            for p in (r.equal, r.grid.plan, r.refined.plan, r.optimized.plan)
-        ],
-        axis=1,
-    )
-    last = r.optimized if optimize else r.refined
-    nan = np.full(np.shape(last.iterations), np.nan)
-    return (
-        r.result, r.best, r.stage, stage_dv, np.stack([r.grid.best_a, r.grid.best_n], axis=1), r.refined.params[:, :2],
-        last.iterations, getattr(last, "final_penalty", nan), getattr(last, "kkt_residual", nan), last.converged,
-        np.full(np.shape(r.result), np.asarray(r.best.times).shape[-1]),
-    )  # fmt: skip
-
-
-def _chunks(B, chunk, ndev):
-    group = ROW_GROUP * ndev
-    chunk = max(group, (chunk // group) * group)
-    return chunk, [(i, min(i + chunk, B)) for i in range(0, B, chunk)]
-
-
-def _pad(tree, lo, hi, size):
-    # Short last chunk: pad with copies of its first row (discarded afterwards), so every
-    # chunk has the one compiled shape.
-    idx = np.arange(lo, hi)
-    idx = np.concatenate([idx, np.full(size - idx.size, lo)])
-    return jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], tree)
-
-
-class _Borrowed(NamedTuple):
-    """A caller's progress bar, used and left open (the caller's loop spans several calls)."""
-
-    bar: object
-
-    def update(self, n):
-        self.bar.update(n)
-
-    def set_description(self, desc):
-        self.bar.set_description(desc)
-
-    def close(self):
-        pass
-
-
-def _progress(total, desc, progress, unit="scenario"):
-    """A tqdm bar on stderr: ``progress`` True/False, None (when stderr is a terminal), or a
-    bar of the caller's to move (not closed here)."""
-    if hasattr(progress, "update"):
-        return _Borrowed(progress)
-    if progress is None:
-        progress = sys.stderr.isatty()
-    try:
-        from tqdm.auto import tqdm
-    except ImportError:  # tqdm is a dependency, but a bare loop is still correct
-        return None
-    return tqdm(total=total, desc=desc, unit=unit, disable=not progress, file=sys.stderr)
 
 
 def _check_impulses(N, B):
@@ -343,75 +224,7 @@ def _plan_group(scenarios, counts, N, config, optimize, mesh, chunk, key, bar, c
         from ._dask import plan_group_on
 
         return plan_group_on(client, scenarios, counts, N, config, optimize, chunk, seed, bar)
-    B = int(np.shape(scenarios.r0)[0])
-    chunk, spans = _chunks(B, chunk, mesh.devices.size)
-    fn, shard = chunk_planner(int(N), config, optimize, mesh, counts is not None)
-
-    def run(lo, hi):
-        if counts is None:
-            return fn(jax.device_put(_pad(scenarios, lo, hi, chunk), shard), key)
-        part, c = jax.device_put(_pad((scenarios, counts), lo, hi, chunk), shard)
-        return fn(part, key, c)
-
-    outs = []
-    for (lo, hi), res in zip(spans, _run_chunks(run, spans, bar)):
-        row = _batch_rows(res, optimize)
-        if counts is not None:
-            row = (*row[:-1], np.asarray(counts[lo:hi]))
-        outs.append(row)
-    cat = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *outs)
-    return BatchResult(*cat)
-
-
-def _run_chunks(run, spans, bar):
-    """``run(lo, hi)`` of every chunk (lo, hi) as NumPy trees cut to the chunk's rows, in order.
-
-    In a multi-controller job (``jax.distributed``, P processes, every one calling with the
-    same batch) process p runs the chunks k with k % P == p on its own devices, and every
-    process gets every chunk's result (``multihost_utils.process_allgather``; on CPUs that
-    needs ``jax_cpu_collectives_implementation = "gloo"``). A chunk holds the same rows
-    either way, so a row's numbers do not depend on the process layout.
-    """
-    P, me = jax.process_count(), jax.process_index()
-    cut = lambda tree, lo, hi: jax.tree_util.tree_map(lambda x: np.asarray(x)[: hi - lo], tree)  # noqa: E731
-    if P == 1:
-        outs = []
-        for lo, hi in spans:
-            outs.append(cut(run(lo, hi), lo, hi))
-            if bar is not None:
-                bar.update(hi - lo)
-        return outs
-    from jax.experimental import multihost_utils
-
-    mine = spans[me::P]
-    local = []
-    for lo, hi in mine:
-        local.append(jax.tree_util.tree_map(np.asarray, run(lo, hi)))
-        if bar is not None:
-            bar.update(hi - lo)
-    # Every process sends as many (full, padded) chunks: a process short of one sends a
-    # copy of a chunk it was not given, which nobody reads.
-    per = -(-len(spans) // P)
-    while len(local) < per:
-        local.append(jax.tree_util.tree_map(np.asarray, run(*spans[0])))
-    stacked = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *local)
-    # As bytes: one dtype for the collective whatever the field's (bool, int32, float64).
-    as_bytes = lambda x: np.ascontiguousarray(x).view(np.uint8).reshape(*x.shape[:2], -1)  # noqa: E731
-    got = multihost_utils.process_allgather(jax.tree_util.tree_map(as_bytes, stacked), tiled=False)
-    every = jax.tree_util.tree_map(  # (P, per, chunk, ...)
-        lambda g, x: np.ascontiguousarray(g).view(x.dtype).reshape(P, *x.shape), got, stacked
-    )
-    if bar is not None:
-        bar.update(sum(hi - lo for lo, hi in spans) - sum(hi - lo for lo, hi in mine))
-    return [
-        jax.tree_util.tree_map(lambda x, k=k, n=hi - lo: np.asarray(x)[k % P, k // P][:n], every)
-        for k, (lo, hi) in enumerate(spans)
-    ]
-
-
-def _close(bar):
-    if bar is not None:
-        bar.close()
+    return plan_group(scenarios, counts, N, config, optimize, mesh, chunk, key, bar)
 
 
 @functools.cache

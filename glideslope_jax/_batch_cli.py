@@ -11,6 +11,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ._sampling import sample_scenarios as sample_scenarios
+
 VEC_KEYS = ("r0", "v0", "rT", "vT")
 MAX_TRADE_DURATIONS = 1000
 """Most durations (and N values) ``glideslope trade`` sweeps."""
@@ -189,7 +191,7 @@ def read_rows(path):
 def iter_rows(path):
     """:func:`read_rows` one row at a time (memory bounded by a row, not the file); the file
     is opened before the first row is asked for, so an unreadable one fails at once."""
-    from ._cli import UsageError
+    from ._cli_common import UsageError
 
     p = Path(path)
     try:
@@ -354,7 +356,7 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
         planned = [n for n in planned if (n, methods) not in announced]
         announced.update((n, methods) for n in planned)
     if log is not None and planned:
-        from ._cli import compile_message
+        from ._cli_common import compile_message
 
         log(compile_message(planned))
     for g, ((what, arg, ecc), items) in enumerate(groups.items(), 1):
@@ -460,7 +462,7 @@ FLUSH_EVERY = 2048
 
 
 def cmd_batch(args):
-    from ._cli import UsageError, _x64
+    from ._cli_common import UsageError, _x64
 
     if args.flush_every < 1:
         raise UsageError(f"--flush-every: must be >= 1, got {args.flush_every}")
@@ -478,7 +480,7 @@ def cmd_batch(args):
     # In a jax.distributed job every process reads the whole input and plans its share of
     # each block's chunks; process 0 alone writes the output and the summary.
     writer = _join_distributed(args) if args.distributed else True
-    from ._batch import _progress, summarize
+    from ._executor import _progress, summarize
     from ._results import RESULTS
 
     total = sum(1 for _ in iter_rows(args.scenarios))
@@ -540,7 +542,7 @@ def _join_distributed(args):
     MPI, ...); True for process 0, the one that writes. A usage error when no job is found."""
     import jax
 
-    from ._cli import UsageError
+    from ._cli_common import UsageError
 
     # Before anything asks JAX for its devices: initialize() must come before the backend starts.
     if not jax.distributed.is_initialized():
@@ -560,7 +562,7 @@ def _join_distributed(args):
 def _dask_client(address):
     """A ``distributed.Client`` of the scheduler at ``address``; a usage error if Dask is not
     installed or the scheduler does not answer."""
-    from ._cli import UsageError
+    from ._cli_common import UsageError
 
     try:
         from distributed import Client
@@ -592,7 +594,7 @@ def _resume_point(part: Path, scenarios, total: int, block: int) -> _Done:
     another input, and nothing is changed), cut back to a whole number of ``block`` rows
     (the rest, and a last line a killed run left half written, are planned again), so that
     every block is planned with the same rows as in an uninterrupted run, bit for bit."""
-    from ._cli import UsageError
+    from ._cli_common import UsageError
     from ._io import dumps
     from ._results import RESULTS
 
@@ -667,50 +669,9 @@ def _stderr(message):
 # ------------------------------------------------------------------------------------- sample
 
 
-def sample_scenarios(count, seed=0):
-    """Random scenario dicts: approaches and departures in any in-plane direction, with
-    out-of-plane offsets, far ends 1-20 km, near ends 50-500 m, reachable durations, N 4-10,
-    constraints from none to tight. Deterministic for a seed."""
-    from ._profile import linear_transfer_time
-
-    rng = np.random.default_rng(seed)
-    rows = []
-    for i in range(count):
-        ang = rng.uniform(-np.pi, np.pi)
-        e = np.array([np.cos(ang), 0.0, np.sin(ang)])
-        far = rng.uniform(1e3, 20e3) * e + np.array([0, rng.normal(0, 0.02) * 1e3, 0])
-        near = rng.uniform(50, 500) * e + np.array([0, rng.normal(0, 10.0), 0])
-        approach = rng.random() < 0.6
-        r0, rT = (far, near) if approach else (near, far)
-        rho_T = np.linalg.norm(rT - r0)
-        u = (rT - r0) / rho_T
-        fast_rate = rho_T / rng.uniform(300, 2000)
-        slow_rate = rng.uniform(0.02, 0.3)
-        rd0, rdT = (fast_rate, slow_rate) if approach else (slow_rate, fast_rate)
-        t_lin = float(linear_transfer_time(rd0, rdT, rho_T))
-        t_lim = rho_T / rd0
-        if approach:
-            T = rng.uniform(max(1.05 * t_lim, 0.6 * t_lin), 1.6 * t_lin)
-        else:
-            T = rng.uniform(0.6 * t_lin, min(1.4 * t_lin, 0.95 * t_lim))
-        N = int(rng.integers(4, 11))
-        tight = rng.uniform()
-        cons = {}
-        if tight > 0.25:
-            cons["fov_deg"] = float(np.round(rng.uniform(30, 90) if tight < 0.7 else rng.uniform(20, 40), 2))
-            cons["min_gap"] = float(np.round(rng.uniform(0, 0.5) * T / (N - 1), 1))
-            cons["max_dv"] = float(np.round(rng.uniform(1.0, 3.0) * fast_rate, 3))
-        rows.append({
-            "id": f"s{i:06d}", "r0": np.round(r0, 3).tolist(), "v0": np.round(rd0 * u, 6).tolist(),
-            "rT": np.round(rT, 3).tolist(), "vT": np.round(rdT * u, 6).tolist(), "duration": round(float(T), 3),
-            "impulses": N, "constraints": cons,
-        })  # fmt: skip
-    return rows
-
-
 def cmd_sample(args):
     if args.count < 1:
-        from ._cli import UsageError
+        from ._cli_common import UsageError
 
         raise UsageError("--count: must be >= 1")
     rows = sample_scenarios(args.count, args.seed)
@@ -734,7 +695,7 @@ def cmd_sample(args):
 
 
 def cmd_trade(args):
-    from ._cli import UsageError, _load_json, _x64
+    from ._cli_common import UsageError, _load_json, _x64
 
     _x64()
     from ._io import dumps, scenario_from_dict
@@ -757,7 +718,7 @@ def cmd_trade(args):
             raise ValueError(f"--impulses: each N must be from 2 to {MAX_IMPULSES}, got {bad[0]}")
     except ValueError as e:
         raise UsageError(str(e)) from None
-    from ._cli import compile_note
+    from ._cli_common import compile_note
     from ._trade import trade_buckets
 
     # trade_study plans every N in one batch: one program per bucket of N.

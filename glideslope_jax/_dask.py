@@ -34,11 +34,11 @@ def plan_chunk_task(rows, counts, N, config, optimize, chunk, seed):
 
     if np.asarray(rows.r0).dtype == np.float64 and not jax.config.jax_enable_x64:
         jax.config.update("jax_enable_x64", True)
-    from ._batch import _plan_group
+    from ._executor import plan_group
     from ._sharding import local_mesh
 
     key = jax.random.PRNGKey(seed)
-    return _plan_group(rows, counts, N, config, optimize, local_mesh(None), chunk, key, None)
+    return plan_group(rows, counts, N, config, optimize, local_mesh(None), chunk, key, None)
 
 
 def plan_group_on(client, scenarios, counts, N, config, optimize, chunk, seed, bar):
@@ -47,7 +47,7 @@ def plan_group_on(client, scenarios, counts, N, config, optimize, chunk, seed, b
     import jax
     from distributed import as_completed
 
-    from ._batch import _chunks
+    from ._executor import _chunks
 
     B = int(np.shape(scenarios.r0)[0])
     # Whole row groups per chunk, as on one device here; each worker lays its chunk out itself.

@@ -3,6 +3,7 @@ help line stating its default, every subcommand an example, and ``--help`` runs.
 plans a scenario or compiles anything."""
 
 import argparse
+import importlib
 import subprocess
 import sys
 from types import SimpleNamespace
@@ -31,10 +32,16 @@ def test_every_registered_subcommand_is_present(subparsers):
     assert f"N from 2 to {MAX_IMPULSES}," in _cli.SCENARIO_FORMAT
 
 
-def test_a_broken_subcommand_module_fails_loudly(monkeypatch):
-    monkeypatch.setattr(_cli, "_COMMAND_MODULES", (*_cli._COMMAND_MODULES, "._no_such_module"))
-    with pytest.raises(ImportError):
-        _cli.build_parser()
+@pytest.mark.parametrize("broken", ["glideslope_jax._batch_cli", "glideslope_jax._montecarlo_cli"])
+def test_a_broken_subcommand_module_fails_loudly(monkeypatch, broken):
+    # The command modules are imported explicitly: one that cannot be imported fails the
+    # command line's own import (its commands never silently disappear).
+    package, _, name = broken.rpartition(".")
+    monkeypatch.setitem(sys.modules, broken, None)  # "import broken" now raises ImportError
+    monkeypatch.delattr(sys.modules[package], name)  # (or "from . import" finds the old one)
+    monkeypatch.delitem(sys.modules, "glideslope_jax._cli")
+    with pytest.raises(ImportError, match=name):
+        importlib.import_module("glideslope_jax._cli")
 
 
 @pytest.mark.parametrize("name", _cli.COMMANDS)

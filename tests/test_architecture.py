@@ -1,0 +1,170 @@
+"""The package's architecture, read from the source with ``ast`` (no imports run).
+
+* The intra-package import graph has no cycle: every ``import`` of one of the package's
+  own modules counts, at module level or inside a function, relative or absolute.
+* No module loads one of the package's own modules by name at run time
+  (``importlib.import_module`` / ``__import__``): those imports hide from the graph, and a
+  failing one is easy to swallow.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = "glideslope_jax"
+PKG_DIR = ROOT / PACKAGE
+
+
+def _modules() -> dict[str, Path]:
+    """Dotted module name -> file, for every module of the package."""
+    mods = {}
+    for path in sorted(PKG_DIR.rglob("*.py")):
+        parts = list(path.relative_to(ROOT).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        mods[".".join(parts)] = path
+    return mods
+
+
+def _resolve(name: str, mods: dict[str, Path]) -> str | None:
+    """The package module a dotted name refers to (a module, or a name inside one)."""
+    while name:
+        if name in mods:
+            return name
+        name = name.rpartition(".")[0]
+    return None
+
+
+def _imports(module: str, path: Path, mods: dict[str, Path]) -> list[tuple[str, int]]:
+    """(imported package module, line) for every import in the file, at any depth."""
+    is_pkg = path.name == "__init__.py"
+    base = module.split(".") if is_pkg else module.split(".")[:-1]
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                target = _resolve(alias.name, mods)
+                if target:
+                    found.append((target, node.lineno))
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                anchor = base[: len(base) - (node.level - 1)]
+                prefix = ".".join(anchor + ([node.module] if node.module else []))
+            else:
+                prefix = node.module or ""
+            if not (prefix == PACKAGE or prefix.startswith(PACKAGE + ".")):
+                continue
+            for alias in node.names:
+                # ``from pkg import _mod`` imports the module ``pkg._mod``; ``from pkg._mod
+                # import name`` imports ``pkg._mod``.
+                target = _resolve(f"{prefix}.{alias.name}", mods) or _resolve(prefix, mods)
+                if target:
+                    found.append((target, node.lineno))
+    return found
+
+
+def _graph() -> dict[str, dict[str, int]]:
+    mods = _modules()
+    graph = {}
+    for module, path in mods.items():
+        edges = {}
+        for target, line in _imports(module, path, mods):
+            if target != module:
+                edges.setdefault(target, line)
+        graph[module] = edges
+    return graph
+
+
+def _cycles(graph: dict[str, dict[str, int]]) -> list[list[str]]:
+    """One cycle per strongly connected component with more than one module (Tarjan)."""
+    index, low, on_stack, stack, comps = {}, {}, set(), [], []
+
+    def strong(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph[v]:
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                comps.append(set(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            strong(v)
+
+    cycles = []
+    for comp in sorted(comps, key=min):
+        start = min(comp)
+        # Shortest path back to ``start`` inside the component (breadth first).
+        prev, frontier = {start: None}, [start]
+        while frontier and start not in [w for v in frontier for w in graph[v]]:
+            nxt = []
+            for v in frontier:
+                for w in sorted(graph[v]):
+                    if w in comp and w not in prev:
+                        prev[w] = v
+                        nxt.append(w)
+            frontier = nxt
+        last = next(v for v in frontier if start in graph[v])
+        path = [last]
+        while prev[path[-1]] is not None:
+            path.append(prev[path[-1]])
+        cycles.append(list(reversed(path)) + [start])
+    return cycles
+
+
+def _describe(cycle: list[str], graph: dict[str, dict[str, int]]) -> str:
+    hops = [f"{a} (line {graph[a][b]}) -> {b}" for a, b in zip(cycle, cycle[1:])]
+    return "\n    ".join(hops)
+
+
+def test_the_graph_sees_the_package():
+    graph = _graph()
+    assert f"{PACKAGE}._cw" in graph and f"{PACKAGE}._pipeline" in graph[PACKAGE]
+
+
+def test_no_import_cycles():
+    graph = _graph()
+    cycles = _cycles(graph)
+    assert not cycles, "import cycles in the package:\n  " + "\n  ".join(
+        "cycle:\n    " + _describe(c, graph) for c in cycles
+    )
+
+
+def _dynamic_imports(path: Path) -> list[str]:
+    """Calls of ``importlib.import_module`` / ``__import__`` / ``importlib.__import__``
+    whose first argument names (or may name) one of the package's own modules."""
+    bad = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if not isinstance(node, ast.Call):
+            continue
+        func = node.func
+        name = func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else ""
+        if name not in ("import_module", "__import__"):
+            continue
+        arg = node.args[0] if node.args else None
+        literal = arg.value if isinstance(arg, ast.Constant) and isinstance(arg.value, str) else None
+        relative = any(k.arg == "package" for k in node.keywords) or len(node.args) > 1
+        # A computed module name (not a literal) may be one of ours: refuse it too.
+        if literal is None or literal.startswith((".", PACKAGE)) or relative:
+            bad.append(f"{path.relative_to(ROOT)}:{node.lineno}: {ast.unparse(node)}")
+    return bad
+
+
+def test_no_dynamic_imports_of_own_modules():
+    bad = [hit for path in sorted(PKG_DIR.rglob("*.py")) for hit in _dynamic_imports(path)]
+    assert not bad, "the package loads its own modules by name (import them explicitly):\n  " + "\n  ".join(bad)
