@@ -124,8 +124,9 @@ def _two_humps_loop(q):
 def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact=False):
     """The sampled cosines (M, S) of each arc and its two best local maxima of the angle,
     polished by Newton steps: [(x, y, z) components of hump 1, of hump 2] (see
-    :func:`arc_fov_max`), and their sample indices (k1, k2). ``compact`` runs the search and
-    the Newton steps as loops (same numbers, a much smaller program)."""
+    :func:`arc_fov_max`), their sample indices (k1, k2), and the refined times (M, 2) [s
+    from the arc's start]. ``compact`` runs the search and the Newton steps as loops (same
+    numbers, a much smaller program)."""
     px, py, pz = dyn.sample_positions(t_start, dts, r_start, v_plus, samples)
     re = px * axis[0] + py * axis[1] + pz * axis[2]
     r2 = px * px + py * py + pz * pz
@@ -135,21 +136,29 @@ def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_ste
     # The search only picks times; it is not differentiated. cos|cos| orders the samples as
     # cos does, without a square root.
     q = lax.stop_gradient(jnp.where(pos, re * jnp.abs(re) / safe, 1.0))
-    e = (axis[0], axis[1], axis[2])
+    ks = _two_humps_loop(q) if compact else _two_humps(q)
     h = lax.stop_gradient(dts) / (samples - 1)
+    # Both humps at once, as a trailing axis of 2: one copy of the polish in the program.
+    x1 = jnp.stack(ks, axis=-1) * h[:, None]
+    humps, t = _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, h, samples, newton_steps, compact)
+    return cos, ks, humps, t
+
+
+def _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, h, samples, newton_steps, compact):
+    """Newton steps on d cos(angle)/dt = 0 from the times x1 (M, 2) [s from each arc's start],
+    each clipped to x1 +- h (and to the arc); the points reached, as two (x, y, z) component
+    tuples (differentiable in the arc's start state, the times held fixed), and the times."""
+    e = (axis[0], axis[1], axis[2])
     dyn_c = lax.stop_gradient(dyn)
     t0c = lax.stop_gradient(t_start)
     r_comp, v_comp = tuple(r_start), tuple(v_plus)
     rs, vs = lax.stop_gradient(r_comp), lax.stop_gradient(v_comp)
-    ks = _two_humps_loop(q) if compact else _two_humps(q)
-    # Both humps at once, as a trailing axis of 2: one copy of the polish in the program.
     col = lambda v: v[:, None]  # noqa: E731
-    k = jnp.stack(ks, axis=-1)
     h2, t0c2 = col(h), col(t0c)
     rs2, vs2 = tuple(map(col, rs)), tuple(map(col, vs))
     # Newton from the bracket's sample, clipped to the bracket: quadratic convergence from a
     # sample spacing away.
-    x1 = k * h2
+    x1 = lax.stop_gradient(x1)
     lo, hi = jnp.maximum(x1 - h2, 0.0), jnp.minimum(x1 + h2, h2 * (samples - 1))
     s_ref, c_ref = dyn_c.phase(t0c2, x1)
 
@@ -178,7 +187,7 @@ def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_ste
     s1, c1 = dyn.phase(spread(t_start), x1)
     pts = dyn.state_near(spread(t_start), t, x1, s1, c1, tuple(map(spread, r_comp)), tuple(map(spread, v_comp)))[0]
     humps = [tuple(c[:, j] for c in pts) for j in range(2)]
-    return cos, ks, humps
+    return humps, t
 
 
 def _angle_parts(r, e):
@@ -208,11 +217,31 @@ def arc_fov_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_step
     maximum moving between them is no kink. ``compact`` (default) runs the search as loops:
     the same numbers as :func:`arc_fov_max`'s, a much smaller program to compile.
     """
-    _, (k1, k2), humps = _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact)
+    return arc_fov_humps_hinted(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact)[0]
+
+
+def arc_fov_humps_hinted(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps=3, compact=True, hint=None):
+    """:func:`arc_fov_humps`, and where its humps are: (angles (M, 2) [rad], fractions (M, 2)
+    of each arc's duration at the refined humps, in the angles' order; not differentiated).
+
+    ``hint``: fractions from a nearby point (an optimiser's current iterate) instead of the
+    sampled search: each hump is polished from there, within a sample spacing, with no
+    samples (a line search's trial points; a hump that appears far from both is missed, so
+    the caller must judge the point it accepts with the full search)."""
     e = (axis[0], axis[1], axis[2])
-    ang = [jnp.arctan2(*_angle_parts(h, e)) for h in humps]
-    early = k1 <= k2
-    return jnp.stack([jnp.where(early, ang[0], ang[1]), jnp.where(early, ang[1], ang[0])], axis=-1)
+    h = lax.stop_gradient(dts) / (samples - 1)
+    if hint is None:
+        _, (k1, k2), humps, t = _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact)
+        early = k1 <= k2
+        order = lambda a: jnp.stack([jnp.where(early, a[0], a[1]), jnp.where(early, a[1], a[0])], axis=-1)  # noqa: E731
+    else:
+        x1 = jnp.clip(hint, 0.0, 1.0) * lax.stop_gradient(dts)[:, None]
+        humps, t = _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, h, samples, newton_steps, compact)
+        order = lambda a: jnp.stack(a, axis=-1)  # noqa: E731
+    ang = [jnp.arctan2(*_angle_parts(p, e)) for p in humps]
+    dt_safe = jnp.where(dts > 0, lax.stop_gradient(dts), 1.0)[:, None]
+    frac = lax.stop_gradient(t) / dt_safe
+    return order(ang), order([frac[:, 0], frac[:, 1]])
 
 
 def arc_fov_max(dyn, t_start, dts, r_start, v_plus, r_end, axis, samples, newton_steps=3, compact=False):
@@ -240,7 +269,7 @@ def arc_fov_max(dyn, t_start, dts, r_start, v_plus, r_end, axis, samples, newton
         (M,) max angle [rad], and (M, samples) the sampled angles [rad] to first order about
         each arc's maximum (exact there, below it elsewhere), for smooth maxima.
     """
-    cos, _, cands = _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact)
+    cos, _, cands, _ = _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact)
     e = (axis[0], axis[1], axis[2])
     # Of the refined humps and the two ends, the smallest cosine is the largest angle.
     # Components throughout: arrays with a trailing axis of 3 vectorise poorly.

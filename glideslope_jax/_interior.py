@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ._fov import arc_fov_humps, norm3, point_angle
+from ._fov import arc_fov_humps_hinted, norm3, point_angle
 from ._jit import jit
 from ._numerics import fsum, psum, sym_eig
 from ._plan import (
@@ -168,15 +168,23 @@ def time_constraints(scn: Scenario, times, table: ProfileTable, fov_samples: int
     ``count``: optional () traced number of impulses <= N (ghost slots at T, see
     :func:`glideslope_jax.evaluate_on_table`): a ghost's constraints are the constant 1.
     """
+    return _time_constraints(scn, times, table, fov_samples, count)[:2]
+
+
+def _time_constraints(scn, times, table, fov_samples, count=None, hint=None):
+    """:func:`time_constraints`, and the fractions (N-1, 2) of each arc at its refined humps
+    (:func:`glideslope_jax._fov.arc_fov_humps_hinted`); with ``hint`` (such fractions from a nearby
+    point) the humps are polished from there instead of searched (trial points)."""
     N = times.shape[0]
     T = times[-1]
     pos, _, v_plus, dv, _ = impulses_on_table(scn, times, table, count)
     dv_norm = norm3(dv)
     arc = arc_slots(N, count)
     first = lambda v: tuple(arc(x[:-1]) for x in v)  # noqa: E731
-    humps = arc_fov_humps(
-        dynamics(scn), arc(times[:-1]), arc(jnp.diff(times)), first(pos), first(v_plus), scn.axis, fov_samples
-    )
+    humps, frac = arc_fov_humps_hinted(
+        dynamics(scn), arc(times[:-1]), arc(jnp.diff(times)), first(pos), first(v_plus), scn.axis, fov_samples,
+        hint=hint,
+    )  # fmt: skip
     knots = point_angle(tuple(x[1:-1] for x in pos), scn.axis)
     # An absent limit (inf) is a constant constraint, as an absent impulse limit below.
     lim = jnp.degrees(0.5 * scn.fov)
@@ -192,7 +200,7 @@ def time_constraints(scn: Scenario, times, table: ProfileTable, fov_samples: int
     dv_c = jnp.where(finite, jnp.where(finite, scn.max_dv, 0.0) - dv_norm, 1.0)
     if count is not None:
         fov, gap, dv_c = (jnp.where(g, 1.0, c) for g, c in zip(ghost_constraints(N, count), (fov, gap, dv_c)))
-    return fsum(dv_norm), (fov, gap, dv_c)
+    return fsum(dv_norm), (fov, gap, dv_c), frac
 
 
 def ghost_constraints(N, count):
@@ -224,7 +232,9 @@ class _State(NamedTuple):
 def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed=None):
     """Primal-dual interior-point Newton on min f(x) s.t. c(x) >= 0, from a strictly feasible x0.
 
-    ``fc(x) -> (f, c)`` with c of static size m. Newton steps on grad f - J^T lam = 0,
+    ``fc(x, hint) -> (f, c, hint)`` with c of static size m; ``hint`` (None: a full
+    evaluation) is what the full evaluation at the current iterate returns, for the cheaper
+    evaluation of the trial steps (the field of view's humps polished from the current ones). Newton steps on grad f - J^T lam = 0,
     lam c = mu with the exact Hessian of the Lagrangian (made positive definite by its
     eigenvalues' magnitudes); the barrier merit f - mu sum log c picks the step by a
     vectorised backtracking search that also keeps c > 0; mu falls superlinearly once the
@@ -253,16 +263,16 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed=None):
 
     def derivs(x, lam):
         def lagrangian(y):
-            f, c = fc(y)
-            return f - psum(lam * c), (f, c)
+            f, c, hint = fc(y, None)
+            return f - psum(lam * c), (f, c, hint)
 
         def outs(y):
-            g, (f, c) = jax.grad(lagrangian, has_aux=True)(y)
-            return g, f, c
+            g, (f, c, hint) = jax.grad(lagrangian, has_aux=True)(y)
+            return g, f, c, lax.stop_gradient(hint)
 
         prim, tang = jax.vmap(lambda v: jax.jvp(outs, (x,), (v,)))(eye)
-        (_, f, c), (H, df, Jt) = jax.tree_util.tree_map(lambda p: p[0], prim), tang
-        return f, c, df, Jt.T, 0.5 * (H + H.T)
+        (_, f, c, hint), (H, df, Jt, _) = jax.tree_util.tree_map(lambda p: p[0], prim), tang
+        return f, c, df, Jt.T, 0.5 * (H + H.T), hint
 
     def errors(df, J, lam, c, scale):
         """The KKT residual and the barrier problem's error as a function of mu."""
@@ -280,7 +290,7 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed=None):
         return jnp.where(jnp.all(jnp.isfinite(c)), 0.5 * psum(jnp.minimum(c - margin, 0.0) ** 2), jnp.inf)
 
     def body(s: _State):
-        f, c, df, J, H = derivs(s.x, s.lam)
+        f, c, df, J, H, hint = derivs(s.x, s.lam)
         feasible = jnp.all(c > 0) & jnp.isfinite(f) & jnp.all(jnp.isfinite(c))
         first = feasible & ~s.inside
         # The first point inside fixes the scale of mu and of the tolerance, and the first
@@ -325,7 +335,9 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed=None):
             dx = jnp.where(fixed, 0.0, dx)
         dlam = mu / c - lam - sig * (J @ dx)
         # The trial steps at once (one vmapped evaluation); the longest that passes Armijo.
-        fs, cs = jax.vmap(lambda a: fc(s.x + a * dx))(alphas)
+        # Trial points polish the current humps instead of searching (a third of the cost);
+        # the accepted point is judged with the full search at the next iteration.
+        fs, cs, _ = jax.vmap(lambda a: fc(s.x + a * dx, hint))(alphas)
         phis = jax.vmap(lambda f_, c_: merit(f_, c_, mu))(fs, cs)
         phi0 = merit(f, c, mu)
         ok = phis <= phi0 + 1e-4 * alphas * (grad_phi @ dx) + 10 * eps * jnp.abs(phi0)
@@ -347,8 +359,6 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed=None):
         # The accepted point's fuel is known from the search; at the iteration cap it is
         # not judged again, so take it here (its KKT residual is unknown).
         # (a phase-1 step that lands inside is judged at the next iteration)
-        newer = found & feasible & (fs[k] < best[1])
-        best = [jnp.where(newer, a, b) for a, b in zip((x_new, fs[k], c_new, lam_new, inf), best)]
         done = conv | ~found | (s.it + 1 >= max_iter)
         return _State(x_new, lam_new, mu, scale, s.inside | feasible, s.it + 1, done, conv, *best)
 
@@ -383,12 +393,12 @@ def _newton_core(
         t = jnp.concatenate([jnp.zeros(1, x.dtype), x * T, T[None]])
         return t if count is None else jnp.where(ghost_t, T, t)
 
-    def fc(x):
-        f, c = time_constraints(scn, times_of(x), table, fov_samples, count)
+    def fc(x, hint):
+        f, c, frac = _time_constraints(scn, times_of(x), table, fov_samples, count, hint)
         c = jnp.concatenate(c)
         if c_shift is not None:
             c = c - c_shift
-        return f, c
+        return f, c, frac
 
     x0s = starts_times[:, 1:-1] / T
     fixed = None if count is None else ghost_t[1:-1]
