@@ -356,9 +356,8 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed=None):
         c_pos = jnp.where(c_new > 0, c_new, 1.0)
         lam_new = jnp.clip(lam + a_lam * dlam, mu / (1e10 * c_pos), 1e10 * mu / c_pos)
         lam_new = jnp.where(found & feasible, lam_new, lam)
-        # The accepted point's fuel is known from the search; at the iteration cap it is
-        # not judged again, so take it here (its KKT residual is unknown).
-        # (a phase-1 step that lands inside is judged at the next iteration)
+        # The accepted point becomes the best only once the next iteration has judged it
+        # with the full field-of-view search (a trial's humps were only polished).
         done = conv | ~found | (s.it + 1 >= max_iter)
         return _State(x_new, lam_new, mu, scale, s.inside | feasible, s.it + 1, done, conv, *best)
 
