@@ -93,6 +93,7 @@ def add_parser(sub):
     """Add the ``batch``, ``sample`` and ``trade`` subcommands to an argparse subparsers object."""
     import argparse
 
+    from ._batch import BUCKETS
     from ._timing import MAX_IMPULSES
 
     fmt = argparse.RawDescriptionHelpFormatter
@@ -142,6 +143,10 @@ def add_parser(sub):
         metavar="I",
         help="with --distributed: this process's index, 0 to P - 1 (default: from the launcher)",
     )
+    b.add_argument("--buckets", metavar="N,N,...",
+                   help="slot counts of the mixed-N planners, comma-separated integers from 2 to "
+                        f"{MAX_IMPULSES}: rows with N impulses share the program of the smallest one >= N "
+                        f"(default: glideslope_jax.BUCKETS, {','.join(map(str, BUCKETS))})")  # fmt: skip
     b.add_argument("--full", action="store_true",
                    help="no effect, kept so that old command lines still work: the default configuration "
                         "already plans every stage at full quality")  # fmt: skip
@@ -298,7 +303,7 @@ def _row_from_csv(r):
 
 
 def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=None, log=None, offset=0,
-              announced=None, client=None):  # fmt: skip
+              announced=None, client=None, buckets=None):  # fmt: skip
     """Plan scenario dicts; returns one result dict per row, in order, each with id and status.
 
     Search/optimize rows of every N go through one :func:`plan_batch` call per method (it
@@ -317,6 +322,7 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
     whole input (a row without an id gets its index as id). ``announced``: optional set of
     the planners already announced to ``log`` (updated; a streamed batch says it once).
     ``client``: a Dask client whose workers plan the chunks (:func:`glideslope_jax.plan_batch`).
+    ``buckets``: the mixed-N planners' slot counts (default :data:`glideslope_jax.BUCKETS`).
     """
     from ._batch import evaluate_batch, plan_batch, stack_scenarios, trim_plan
     from ._io import _f, failed_row, firing_times, parse_scenario, plan_to_dict
@@ -350,7 +356,7 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
         key = ("plan", kind, ecc) if kind in ("search", "optimize") else ("eval", N, ecc)
         groups.setdefault(key, []).append((i, rid, scn, N, times, {"sensor": parsed.sensor,
                                                                     "fov_margin_deg": parsed.fov_margin_deg}))  # fmt: skip
-    planned = _planners(groups, bucket_supported(config))
+    planned = _planners(groups, bucket_supported(config), buckets)
     if announced is not None:
         methods = tuple(sorted({k[1] for k in groups if k[0] == "plan"}))
         planned = [n for n in planned if (n, methods) not in announced]
@@ -377,7 +383,8 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
                 out[i] = {"id": rid, **plan_to_dict(p, scn, **fov), "method": "evaluate"}
             continue
         Ns = np.array([it[3] for it in items])
-        b = plan_batch(scns, Ns, method=arg, config=config, seed=seed, chunk=chunk, progress=progress, client=client)
+        b = plan_batch(scns, Ns, method=arg, config=config, seed=seed, chunk=chunk, progress=progress, client=client,
+                       buckets=buckets)  # fmt: skip
         for j, (i, rid, scn, N, _, fov) in enumerate(items):
             p = trim_plan(Plan(*(np.asarray(x)[j] for x in b.best)), N)
             row = {"id": rid, **plan_to_dict(p, scn, status=int(b.status[j]), **fov)}
@@ -466,6 +473,7 @@ def cmd_batch(args):
 
     if args.flush_every < 1:
         raise UsageError(f"--flush-every: must be >= 1, got {args.flush_every}")
+    buckets = _buckets(args.buckets)
     out = Path(args.out)
     # Results stream to JSON lines as each block is planned (to OUT, or for a CSV to a part
     # file beside it, turned into the CSV at the end): a killed run keeps what it wrote.
@@ -510,7 +518,7 @@ def cmd_batch(args):
         span = f"rows {start + 1}-{start + len(block)} of {total}: " if total > args.flush_every else ""
         log = (lambda m, span=span: _stderr(span + m)) if writer else None
         res = plan_rows(block, args.method, args.chunk, args.seed, None, progress=bar, log=log, offset=start,
-                        announced=announced, client=client)  # fmt: skip
+                        announced=announced, client=client, buckets=buckets)  # fmt: skip
         if writer:
             _append_lines(part, res)
         status += [RESULTS[r["status"]] for r in res]
@@ -534,6 +542,23 @@ def cmd_batch(args):
           + (f", {len(done.ids)} from the earlier run" if done.ids else "") + f"; wrote {args.out}",
           file=sys.stderr)  # fmt: skip
     return 0
+
+
+def _buckets(text):
+    """``--buckets``: a tuple of slot counts, or None (the library's BUCKETS)."""
+    if text is None:
+        return None
+    from ._cli_common import UsageError
+    from ._timing import MAX_IMPULSES
+
+    try:
+        buckets = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise UsageError(f"--buckets: must be comma-separated integers, got {text!r}") from None
+    bad = [n for n in buckets if not 2 <= n <= MAX_IMPULSES]
+    if bad:
+        raise UsageError(f"--buckets: each slot count must be from 2 to {MAX_IMPULSES}, got {bad[0]}")
+    return buckets
 
 
 def _join_distributed(args):

@@ -67,6 +67,29 @@ def test_batch_announces_each_group(monkeypatch):
     assert [r["status"] for r in out] == ["not_converged"] * 3 + ["ok"]
 
 
+def test_batch_buckets_option(monkeypatch, tmp_path, capsys):
+    """``glideslope batch --buckets``: the planners' slot counts, passed to plan_batch and named
+    in the compile note (N = 4 and 6 share the 6-slot program); a bad list is a usage error."""
+    seen = []
+
+    def planner(scns, Ns, **kw):
+        seen.append(kw["buckets"])
+        return _fake_plan_batch(scns, Ns, **kw)
+
+    monkeypatch.setattr(_batch, "plan_batch", planner)
+    src, out = tmp_path / "s.jsonl", tmp_path / "r.jsonl"
+    src.write_text("".join(json.dumps({**APPROACH, "id": k, "impulses": n}) + "\n" for k, n in (("a", 4), ("b", 6))))
+    assert main(["batch", str(src), "--out", str(out), "--buckets", "2,6,100"]) == 0
+    assert seen == [(2, 6, 100)]
+    assert "compiling the planner for N<=6 (" in capsys.readouterr().err
+    assert main(["batch", str(src), "--out", str(out)]) == 0
+    assert seen[-1] is None  # the library's BUCKETS
+    for bad, msg in (("2,x", "comma-separated integers"), ("1,6", "from 2 to 100, got 1")):
+        assert main(["batch", str(src), "--out", str(out), "--buckets", bad]) == 2
+        err = capsys.readouterr().err
+        assert "glideslope batch: error: --buckets: " in err and msg in err, err
+
+
 def test_montecarlo_reports_planning_and_total_time(tmp_path, capsys):
     src = tmp_path / "s.json"
     src.write_text(json.dumps({**APPROACH, "firing": "equal"}))
