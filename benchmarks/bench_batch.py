@@ -28,9 +28,9 @@ import resource
 import time
 from pathlib import Path
 
-from glideslope_jax._cli import _host_devices
+from glideslope_jax import split_host_devices
 
-_host_devices()  # before JAX starts its CPU backend: one device per core, as the CLI
+split_host_devices()  # before JAX starts its CPU backend: one device per core, as the CLI
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
@@ -38,8 +38,7 @@ import numpy as np  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 import glideslope_jax as gs  # noqa: E402
-from glideslope_jax._batch_cli import sample_scenarios  # noqa: E402
-from glideslope_jax._io import scenario_from_dict  # noqa: E402
+from glideslope_jax import sample_scenarios, scenario_from_dict  # noqa: E402
 
 
 def _cpu():
@@ -68,7 +67,7 @@ def stream(sizes, method, chunk):
             with open(src, "w") as f:
                 for i in range(k):
                     f.write(json.dumps({**base[i % len(base)], "id": i}) + "\n")
-            cmd = [sys.executable, "-m", "glideslope_jax._cli", "batch", str(src), "--out", str(out),
+            cmd = [sys.executable, "-m", "glideslope_jax", "batch", str(src), "--out", str(out),
                    "--method", method, "--chunk", str(chunk)]  # fmt: skip
             t0 = time.perf_counter()
             proc = subprocess.run(cmd, env=env, capture_output=True, text=True)

@@ -42,13 +42,20 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import glideslope_jax as gs  # noqa: E402
-from glideslope_jax._pipeline import SolverConfig, _plan_core, _single_planner  # noqa: E402
-from glideslope_jax._plan import _evaluate_jit  # noqa: E402
-from glideslope_jax._profile import _solve_beta_jit  # noqa: E402
-from glideslope_jax._refine import _optimize_jit, _refine_logmap_jit  # noqa: E402
-from glideslope_jax._scenario import line  # noqa: E402
-from glideslope_jax._search import PAPER_A, PAPER_N, grid_program  # noqa: E402
-from glideslope_jax._sharding import device_mesh  # noqa: E402
+from glideslope_jax import (  # noqa: E402
+    PAPER_A,
+    PAPER_N,
+    SolverConfig,
+    device_mesh,
+    evaluate_jit,
+    grid_program,
+    line,
+    optimize_jit,
+    plan_core,
+    refine_logmap_jit,
+    single_planner,
+    solve_beta_jit,
+)
 
 
 def _clock(fn):
@@ -70,7 +77,7 @@ def entry_points():
     """(name, jitted function, all arguments, dynamic arguments) of every jitted entry point."""
     scn = gs.paper_approach()
     _, rho_T, rd0, rdT = line(scn)
-    yield ("solve_beta", _solve_beta_jit, (scn.duration, rd0, rdT, rho_T, 100), (scn.duration, rd0, rdT, rho_T))
+    yield ("solve_beta", solve_beta_jit, (scn.duration, rd0, rdT, rho_T, 100), (scn.duration, rd0, rdT, rho_T))
     # Only now (solve_beta measured cold) the root is solved for the other entry points.
     beta = gs.scenario_beta(scn)
     times = gs.equal_times(scn.duration, 6)
@@ -82,14 +89,14 @@ def entry_points():
     grid = grid_program(6, True, 4096, 32, device_mesh())
     # plan()'s own program (one row), and the same with XLA's default CPU options (plain
     # jax.jit), for the README's note on COMPILER_OPTIONS.
-    planner = _single_planner(6, SolverConfig(), True)
-    default_xla = jax.jit(lambda s, k: _plan_core(s, k, 6, SolverConfig(), True))
+    planner = single_planner(6, SolverConfig(), True)
+    default_xla = jax.jit(lambda s, k: plan_core(s, k, 6, SolverConfig(), True))
     yield from [
-        ("evaluate", _evaluate_jit, (scn, times, beta, False, 32), (scn, times, beta)),
+        ("evaluate", evaluate_jit, (scn, times, beta, False, 32), (scn, times, beta)),
         ("grid_search", grid, (scn, a, n), (scn, a, n)),
-        ("refine_logmap", _refine_logmap_jit, (scn, beta, a0, n0, 6, True, 300, f(0.02), 32),
+        ("refine_logmap", refine_logmap_jit, (scn, beta, a0, n0, 6, True, 300, f(0.02), 32),
          (scn, beta, a0, n0, f(0.02))),
-        ("optimize_times", _optimize_jit, (scn, beta, times0, key, 6, 8, 600, f(0.01), f(0.5), None, f(0.0), 32),
+        ("optimize_times", optimize_jit, (scn, beta, times0, key, 6, 8, 600, f(0.01), f(0.5), None, f(0.0), 32),
          (scn, beta, times0, key, f(0.01), f(0.5), f(0.0))),
         ("plan", planner, (scn, key), (scn, key)),
         ("plan, XLA defaults", default_xla, (scn, key), (scn, key)),

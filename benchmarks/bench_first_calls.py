@@ -49,7 +49,7 @@ print(float(best.best.total_dv))
 
 def commands(work: Path):
     """(name, argv) of every timed command, in the order a newcomer meets them."""
-    gl = [sys.executable, "-m", "glideslope_jax._cli"]
+    gl = [sys.executable, "-m", "glideslope_jax"]
     scn = str(work / "approach.json")
     return [
         ("README snippet (plan() in a script)", [sys.executable, "-c", SNIPPET]),

@@ -29,9 +29,9 @@ import sys
 import time
 from pathlib import Path
 
-from glideslope_jax._cli import _host_devices
+from glideslope_jax import split_host_devices
 
-_host_devices()  # before JAX starts its CPU backend: one device per core, as the CLI
+split_host_devices()  # before JAX starts its CPU backend: one device per core, as the CLI
 
 import jax  # noqa: E402
 

@@ -8,8 +8,10 @@ each run in a fresh process with an empty XLA compile cache (a new temporary
 
 - the library's buckets (the real ``glideslope batch`` command), then again with the cache
   it filled;
-- two buckets for N = 3..10 (``BUCKETS`` with 6 added: 3..6 and 7..10), empty and filled cache;
-- one planner per N (every N its own bucket: what ``glideslope batch`` did before buckets).
+- two buckets for N = 3..10 (``BUCKETS`` with 6 added: 3..6 and 7..10; ``glideslope batch
+  --buckets``), empty and filled cache;
+- one planner per N (every N its own bucket, ``--buckets 2,3,...,100``: what ``glideslope
+  batch`` did before buckets).
 
 It also compares the rows' fuel between the buckets and one planner per N (the random
 starts of the Newton stage are drawn for the bucket's slots, so a row can end in another
@@ -35,15 +37,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS_DIR = ROOT / "benchmarks" / "results"
 
-# Runs the CLI with the batch planner's buckets replaced (the benchmark's variants only).
-RUNNER = """
-import sys
-import glideslope_jax._batch as b
-b.BUCKETS = tuple(int(x) for x in sys.argv[1].split(","))
-from glideslope_jax._cli import main
-sys.exit(main(sys.argv[2:]))
-"""
-
 
 def run(argv, cache):
     env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(cache)}
@@ -68,7 +61,7 @@ def main():
     args = ap.parse_args()
     import glideslope_jax as gs
 
-    gl = [sys.executable, "-m", "glideslope_jax._cli"]
+    gl = [sys.executable, "-m", "glideslope_jax"]
     two = ",".join(map(str, sorted({*gs.BUCKETS, 6})))
     per_n = ",".join(map(str, range(2, 101)))
     git = ["git", "-C", str(ROOT)]
@@ -85,9 +78,9 @@ def main():
         variants = [
             ("glideslope batch (BUCKETS: N 3 to 10 in one), empty cache", gl + ["batch"], "a"),
             ("glideslope batch (BUCKETS: N 3 to 10 in one), cache filled", gl + ["batch"], "a"),
-            ("two buckets (N <= 6, 7 to 10), empty cache", [sys.executable, "-c", RUNNER, two, "batch"], "b"),
-            ("two buckets (N <= 6, 7 to 10), cache filled", [sys.executable, "-c", RUNNER, two, "batch"], "b"),
-            ("one planner per N, empty cache", [sys.executable, "-c", RUNNER, per_n, "batch"], "c"),
+            ("two buckets (N <= 6, 7 to 10), empty cache", gl + ["batch", "--buckets", two], "b"),
+            ("two buckets (N <= 6, 7 to 10), cache filled", gl + ["batch", "--buckets", two], "b"),
+            ("one planner per N, empty cache", gl + ["batch", "--buckets", per_n], "c"),
         ]
         timings = {}
         for name, argv, cache in variants:

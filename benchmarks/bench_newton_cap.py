@@ -18,9 +18,9 @@ import json
 import time
 from pathlib import Path
 
-from glideslope_jax._cli import _host_devices
+from glideslope_jax import split_host_devices
 
-_host_devices()  # before JAX starts its CPU backend: one device per core, as the CLI
+split_host_devices()  # before JAX starts its CPU backend: one device per core, as the CLI
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
@@ -28,8 +28,7 @@ import numpy as np  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 import glideslope_jax as gs  # noqa: E402
-from glideslope_jax._batch_cli import sample_scenarios  # noqa: E402
-from glideslope_jax._io import scenario_from_dict  # noqa: E402
+from glideslope_jax import sample_scenarios, scenario_from_dict  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results" / "bench_newton_cap.json"
 DEFAULT_VARIANTS = ["max_iter=15", "max_iter=20", "max_iter=30", "max_iter=40", "starts=6"]

@@ -4,7 +4,7 @@ Part 1, no errors: the paper's log-map plan (Table 1, a = 8.6, n = 1.3) is plann
 flown open loop on the exact two-body relative motion it misses rT by the CW model's error,
 flown closed loop (each burn re-targeted by CW from the current state) it misses by what the
 last arc alone accumulates.
-Part 2: a Monte Carlo of both loops with glideslope_jax._closedloop.DEFAULT_ERRORS, with its
+Part 2: a Monte Carlo of both loops with glideslope_jax.DEFAULT_ERRORS, with its
 wall time (first call, compilation included, and a second, warm call).
 
     python benchmarks/closed_loop_terminal_error.py [--out benchmarks/results/closed_loop.json]
@@ -26,13 +26,13 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 import glideslope_jax as gs  # noqa: E402
-from glideslope_jax._closedloop import (  # noqa: E402
+from glideslope_jax import (  # noqa: E402
     DEFAULT_ERRORS,
+    format_summary,
     monte_carlo,
     simulate_closed_loop,
     simulate_open_loop,
 )
-from glideslope_jax._montecarlo_cli import format_summary  # noqa: E402
 
 
 def zero_error_runs(scn, plan):

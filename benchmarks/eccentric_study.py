@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_grid import RESULTS_DIR, machine_info  # noqa: E402
 
 import glideslope_jax as gs  # noqa: E402
-from glideslope_jax._figures import trajectory  # noqa: E402
+from glideslope_jax import trajectory  # noqa: E402
 
 FIGURE = Path(__file__).resolve().parent.parent / "docs" / "figures" / "eccentric_trajectories.png"
 APPROACH = dict(r0=[10000.0, 0, 0], v0=[-10.0, 0, 0], rT=[150.0, 0, 0], vT=[-0.1, 0, 0])

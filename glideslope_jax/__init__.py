@@ -17,6 +17,7 @@ from ._cases import PAPER_T as PAPER_T
 from ._cases import TABLE1 as TABLE1
 from ._cases import paper_approach as paper_approach
 from ._cases import paper_departure as paper_departure
+from ._cli_common import split_host_devices as split_host_devices
 from ._closedloop import DEFAULT_ERRORS as DEFAULT_ERRORS
 from ._closedloop import NO_ERRORS as NO_ERRORS
 from ._closedloop import GuidanceErrors as GuidanceErrors
@@ -33,6 +34,10 @@ from ._cw import cw_stm as cw_stm
 from ._cw import cw_target as cw_target
 from ._cw import mean_motion as mean_motion
 from ._cw import sincos as sincos
+from ._executor import summarize as summarize
+from ._figures import FIG3_CASES as FIG3_CASES
+from ._figures import trajectory as trajectory
+from ._figures import write_figures as write_figures
 from ._fov import arc_fov_humps as arc_fov_humps
 from ._fov import arc_fov_max as arc_fov_max
 from ._fov import los_angle as los_angle
@@ -42,7 +47,9 @@ from ._interior import NewtonConfig as NewtonConfig
 from ._interior import NewtonResult as NewtonResult
 from ._interior import newton_times as newton_times
 from ._interior import time_constraints as time_constraints
+from ._io import scenario_from_dict as scenario_from_dict
 from ._jit import COMPILER_OPTIONS as COMPILER_OPTIONS
+from ._mc_report import format_summary as format_summary
 from ._pipeline import ADAM_CONFIG as ADAM_CONFIG
 from ._pipeline import PAPER_CONFIG as PAPER_CONFIG
 from ._pipeline import STAGES as STAGES
@@ -65,6 +72,12 @@ from ._profile import rhodot as rhodot
 from ._profile import sigma_at as sigma_at
 from ._profile import solve_beta as solve_beta
 from ._profile import transfer_time as transfer_time
+from ._programs import evaluate_jit as evaluate_jit
+from ._programs import optimize_jit as optimize_jit
+from ._programs import plan_core as plan_core
+from ._programs import refine_logmap_jit as refine_logmap_jit
+from ._programs import single_planner as single_planner
+from ._programs import solve_beta_jit as solve_beta_jit
 from ._refine import RefineResult as RefineResult
 from ._refine import constraint_penalty as constraint_penalty
 from ._refine import optimize_times as optimize_times
@@ -72,10 +85,15 @@ from ._refine import refine_logmap as refine_logmap
 from ._refine import smooth_max as smooth_max
 from ._results import RESULTS as RESULTS
 from ._results import GlideslopeError as GlideslopeError
+from ._sampling import sample_scenarios as sample_scenarios
 from ._scenario import Scenario as Scenario
 from ._scenario import line as line
+from ._search import PAPER_A as PAPER_A
+from ._search import PAPER_N as PAPER_N
 from ._search import GridResult as GridResult
+from ._search import grid_program as grid_program
 from ._search import grid_search as grid_search
+from ._sharding import device_mesh as device_mesh
 from ._timing import equal_times as equal_times
 from ._timing import logmap_n_bound as logmap_n_bound
 from ._timing import logmap_times as logmap_times

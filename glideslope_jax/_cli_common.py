@@ -17,8 +17,9 @@ def split_host_devices():
 
     XLA runs one device's vmapped chunk on about one core, so a batch sharded over one host
     device per core uses the whole machine (about twice the throughput on two cores). Only
-    the command-line tool does this, before JAX starts its CPU backend; a library user keeps
-    their own setting. GLIDESLOPE_HOST_DEVICES=1 turns it off.
+    the command-line tool (and the benchmarks, as it) does this, before JAX starts its CPU
+    backend (call it before the first computation); a library user keeps their own setting.
+    GLIDESLOPE_HOST_DEVICES=1 turns it off.
     """
     import os
 

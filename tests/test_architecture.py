@@ -5,11 +5,14 @@
 * No module loads one of the package's own modules by name at run time
   (``importlib.import_module`` / ``__import__``): those imports hide from the graph, and a
   failing one is easy to swallow.
+* Notebooks and benchmarks use only the public API (no ``glideslope_jax._private`` module).
 """
 
 from __future__ import annotations
 
 import ast
+import json
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -168,3 +171,46 @@ def _dynamic_imports(path: Path) -> list[str]:
 def test_no_dynamic_imports_of_own_modules():
     bad = [hit for path in sorted(PKG_DIR.rglob("*.py")) for hit in _dynamic_imports(path)]
     assert not bad, "the package loads its own modules by name (import them explicitly):\n  " + "\n  ".join(bad)
+
+
+# ``glideslope_jax._x`` / ``from glideslope_jax._x import`` / ``gs._x`` (the notebooks' alias).
+PRIVATE = re.compile(r"\bglideslope_jax\._|\bgs\._")
+
+
+def _sources():
+    """(file, [(line number, text)]) for every benchmark script and notebook code cell."""
+    for path in sorted((ROOT / "benchmarks").glob("*.py")):
+        if path.name == "numpy_model.py":  # the independent NumPy baseline (no package code)
+            continue
+        yield path, list(enumerate(path.read_text().splitlines(), 1))
+    for path in sorted((ROOT / "notebooks").glob("*.ipynb")):
+        cells = json.loads(path.read_text())["cells"]
+        lines = []
+        for i, cell in enumerate(cells):
+            if cell["cell_type"] != "code":
+                continue
+            src = cell["source"]
+            src = "".join(src) if isinstance(src, list) else src
+            lines += [(f"cell {i} line {j}", text) for j, text in enumerate(src.splitlines(), 1)]
+        yield path, lines
+
+
+def test_notebooks_and_benchmarks_use_the_public_api():
+    bad = [
+        f"{path.relative_to(ROOT)}:{where}: {text.strip()}"
+        for path, lines in _sources()
+        for where, text in lines
+        if PRIVATE.search(text)
+    ]
+    assert not bad, "private modules used outside the package (export the names from glideslope_jax):\n  " + (
+        "\n  ".join(bad)
+    )
+
+
+def test_numpy_baseline_is_independent():
+    """benchmarks/numpy_model.py is the independent NumPy baseline: no package code in it."""
+    path = ROOT / "benchmarks" / "numpy_model.py"
+    tree = ast.parse(path.read_text())
+    names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    names += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+    assert not [n for n in names if n.split(".")[0] == PACKAGE]
