@@ -47,9 +47,11 @@ from glideslope_jax import (  # noqa: E402
     PAPER_N,
     SolverConfig,
     device_mesh,
-    evaluate_jit,
     grid_program,
     line,
+)
+from glideslope_jax.programs import (  # noqa: E402
+    evaluate_jit,
     optimize_jit,
     plan_core,
     refine_logmap_jit,

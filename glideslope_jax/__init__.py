@@ -72,12 +72,6 @@ from ._profile import rhodot as rhodot
 from ._profile import sigma_at as sigma_at
 from ._profile import solve_beta as solve_beta
 from ._profile import transfer_time as transfer_time
-from ._programs import evaluate_jit as evaluate_jit
-from ._programs import optimize_jit as optimize_jit
-from ._programs import plan_core as plan_core
-from ._programs import refine_logmap_jit as refine_logmap_jit
-from ._programs import single_planner as single_planner
-from ._programs import solve_beta_jit as solve_beta_jit
 from ._refine import RefineResult as RefineResult
 from ._refine import constraint_penalty as constraint_penalty
 from ._refine import optimize_times as optimize_times

@@ -1,4 +1,5 @@
-"""The compiled programs behind the public entry points, under public names.
+"""The compiled programs behind the public entry points, under public names
+(``glideslope_jax.programs``: kept out of the top-level namespace).
 
 For benchmarks that time their tracing and compilation apart (``jit(...).lower(...)
 .compile()``, ``benchmarks/bench_compile.py``): ``evaluate_jit`` is what
