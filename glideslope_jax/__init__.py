@@ -23,7 +23,6 @@ from ._closedloop import NO_ERRORS as NO_ERRORS
 from ._closedloop import GuidanceErrors as GuidanceErrors
 from ._closedloop import MonteCarloResult as MonteCarloResult
 from ._closedloop import monte_carlo as monte_carlo
-from ._closedloop import plot_monte_carlo as plot_monte_carlo
 from ._closedloop import simulate_closed_loop as simulate_closed_loop
 from ._closedloop import simulate_open_loop as simulate_open_loop
 from ._cw import CW as CW
@@ -62,6 +61,7 @@ from ._plan import evaluate as evaluate
 from ._plan import evaluate_on_table as evaluate_on_table
 from ._plan import plan_table as plan_table
 from ._plan import scenario_beta as scenario_beta
+from ._plots import plot_monte_carlo as plot_monte_carlo
 from ._profile import PROFILE_NODES as PROFILE_NODES
 from ._profile import ProfileTable as ProfileTable
 from ._profile import linear_transfer_time as linear_transfer_time

@@ -724,8 +724,9 @@ def cmd_trade(args):
 
     _x64()
     from ._io import dumps, scenario_from_dict
+    from ._plots import plot_trade
     from ._timing import MAX_IMPULSES
-    from ._trade import plot_trade, trade_study
+    from ._trade import trade_study
 
     d = _load_json(args.scenario)
     try:

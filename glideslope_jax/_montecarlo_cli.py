@@ -231,8 +231,9 @@ def run(args) -> int:
     from ._cli_common import _x64, compile_note
 
     _x64()
-    from ._closedloop import DEFAULT_CHUNK, DEFAULT_FOV_SAMPLES, DEFAULT_STEPS_PER_ARC, monte_carlo, plot_monte_carlo
+    from ._closedloop import DEFAULT_CHUNK, DEFAULT_FOV_SAMPLES, DEFAULT_STEPS_PER_ARC, monte_carlo
     from ._plan import evaluate
+    from ._plots import plot_monte_carlo
     from ._results import GlideslopeError
 
     def note(N, kind, eccentric=False):

@@ -8,6 +8,7 @@ import numpy as np
 
 from ._batch import plan_batch, stack_scenarios
 from ._pipeline import SolverConfig
+from ._plots import plot_trade as plot_trade  # moved to the plotting module; the old name
 from ._results import RESULTS
 from ._scenario import Scenario, line
 
@@ -120,34 +121,3 @@ def trade_study(
     status_T = b.status[: len(Ts)]
     return TradeResult(Ts, fuel_T, status_T, np.asarray(impulses), np.asarray(fuel_N), np.asarray(stat_N),
                        pareto_front(Ts, fuel_T), int(N))  # fmt: skip
-
-
-def plot_trade(res: TradeResult, out_dir) -> list:
-    """Write trade_T.png (fuel against T with the Pareto front) and trade_N.png."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    ax.plot(res.durations, res.fuel_vs_T, "o-", color="0.6", label=f"best plan, N = {res.N}")
-    ax.plot(res.durations[res.pareto], res.fuel_vs_T[res.pareto], "s", color="C3", label="Pareto front")
-    ax.set_xlabel("transfer time T [s]")
-    ax.set_ylabel("total Δv [m/s]")
-    ax.set_title("Fuel against transfer time")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(f"{out_dir}/trade_T.png", dpi=120)
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    ax.plot(res.impulses, res.fuel_vs_N, "o-", color="C0", label="best plan at the scenario's T")
-    ax.set_xlabel("number of impulses N")
-    ax.set_ylabel("total Δv [m/s]")
-    ax.set_title("Fuel against the number of impulses")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(f"{out_dir}/trade_N.png", dpi=120)
-    plt.close(fig)
-    return ["trade_T.png", "trade_N.png"]

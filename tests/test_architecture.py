@@ -6,6 +6,9 @@
   (``importlib.import_module`` / ``__import__``): those imports hide from the graph, and a
   failing one is easy to swallow.
 * Notebooks and benchmarks use only the public API (no ``glideslope_jax._private`` module).
+* Plotting stays in the plotting modules: no other module imports matplotlib (the core runs
+  without it), none uses pyplot, and nothing switches matplotlib's backend
+  (``matplotlib.use``), which would disturb a notebook's or a user's own plotting.
 """
 
 from __future__ import annotations
@@ -171,6 +174,45 @@ def _dynamic_imports(path: Path) -> list[str]:
 def test_no_dynamic_imports_of_own_modules():
     bad = [hit for path in sorted(PKG_DIR.rglob("*.py")) for hit in _dynamic_imports(path)]
     assert not bad, "the package loads its own modules by name (import them explicitly):\n  " + "\n  ".join(bad)
+
+
+PLOTTING = {f"{PACKAGE}._figures", f"{PACKAGE}._plots"}
+"""The plotting modules (object-oriented matplotlib, imported lazily inside their functions).
+Only the command-line modules sit above them in the layering."""
+
+
+def _matplotlib_uses(path: Path) -> tuple[list[str], list[str]]:
+    """(imports of matplotlib, pyplot imports and ``matplotlib.use`` calls) in one file."""
+    imports, bad = [], []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level:
+            names = [f"{node.module}.{a.name}" for a in node.names]
+        where = f"{path.relative_to(ROOT)}:{getattr(node, 'lineno', 0)}"
+        for name in names:
+            if name.split(".")[0] == "matplotlib":
+                imports.append(f"{where}: import {name}")
+            if "pyplot" in name.split("."):
+                bad.append(f"{where}: import {name} (use matplotlib.figure.Figure)")
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "use":
+            owner = node.func.value
+            if isinstance(owner, ast.Name) and owner.id in ("matplotlib", "mpl"):
+                bad.append(f"{where}: {ast.unparse(node)} (a global backend switch)")
+    return imports, bad
+
+
+def test_only_the_plotting_modules_import_matplotlib():
+    mods = _modules()
+    assert PLOTTING <= set(mods)
+    wrong = [hit for m, path in mods.items() if m not in PLOTTING for hit in _matplotlib_uses(path)[0]]
+    assert not wrong, "matplotlib outside the plotting modules (move the plot to _plots.py):\n  " + "\n  ".join(wrong)
+
+
+def test_no_pyplot_and_no_backend_switch():
+    bad = [hit for path in sorted(PKG_DIR.rglob("*.py")) for hit in _matplotlib_uses(path)[1]]
+    assert not bad, "pyplot state or a backend switch in the package:\n  " + "\n  ".join(bad)
 
 
 # ``glideslope_jax._x`` / ``from glideslope_jax._x import`` / ``gs._x`` (the notebooks' alias).
