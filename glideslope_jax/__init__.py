@@ -18,13 +18,6 @@ from ._cases import TABLE1 as TABLE1
 from ._cases import paper_approach as paper_approach
 from ._cases import paper_departure as paper_departure
 from ._cli_common import split_host_devices as split_host_devices
-from ._closedloop import DEFAULT_ERRORS as DEFAULT_ERRORS
-from ._closedloop import NO_ERRORS as NO_ERRORS
-from ._closedloop import GuidanceErrors as GuidanceErrors
-from ._closedloop import MonteCarloResult as MonteCarloResult
-from ._closedloop import monte_carlo as monte_carlo
-from ._closedloop import simulate_closed_loop as simulate_closed_loop
-from ._closedloop import simulate_open_loop as simulate_open_loop
 from ._cw import CW as CW
 from ._cw import cw_blocks as cw_blocks
 from ._cw import cw_position as cw_position
@@ -41,6 +34,9 @@ from ._fov import arc_fov_humps as arc_fov_humps
 from ._fov import arc_fov_max as arc_fov_max
 from ._fov import los_angle as los_angle
 from ._fov import point_angle as point_angle
+from ._guidance_errors import DEFAULT_ERRORS as DEFAULT_ERRORS
+from ._guidance_errors import NO_ERRORS as NO_ERRORS
+from ._guidance_errors import GuidanceErrors as GuidanceErrors
 from ._interior import Multipliers as Multipliers
 from ._interior import NewtonConfig as NewtonConfig
 from ._interior import NewtonResult as NewtonResult
@@ -49,6 +45,8 @@ from ._interior import time_constraints as time_constraints
 from ._io import scenario_from_dict as scenario_from_dict
 from ._jit import COMPILER_OPTIONS as COMPILER_OPTIONS
 from ._mc_report import format_summary as format_summary
+from ._montecarlo import MonteCarloResult as MonteCarloResult
+from ._montecarlo import monte_carlo as monte_carlo
 from ._pipeline import ADAM_CONFIG as ADAM_CONFIG
 from ._pipeline import PAPER_CONFIG as PAPER_CONFIG
 from ._pipeline import STAGES as STAGES
@@ -88,6 +86,8 @@ from ._search import GridResult as GridResult
 from ._search import grid_program as grid_program
 from ._search import grid_search as grid_search
 from ._sharding import device_mesh as device_mesh
+from ._simulate import simulate_closed_loop as simulate_closed_loop
+from ._simulate import simulate_open_loop as simulate_open_loop
 from ._timing import equal_times as equal_times
 from ._timing import logmap_n_bound as logmap_n_bound
 from ._timing import logmap_times as logmap_times

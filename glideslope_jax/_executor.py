@@ -3,7 +3,8 @@ ROW_GROUP per device), one compiled chunk planner per configuration, the chunks 
 multi-controller job shared among its processes, and the progress bar.
 
 :mod:`._batch` (the public batch API) and :mod:`._dask` (chunks as cluster tasks) both run
-on it; it imports neither.
+on it, and :mod:`._montecarlo` runs its chunks of runs through :func:`run_local_chunks`; it
+imports none of them.
 """
 
 from __future__ import annotations
@@ -175,6 +176,18 @@ def plan_group(scenarios, counts, N, config, optimize, mesh, chunk, key, bar):
     return BatchResult(*cat)
 
 
+def run_local_chunks(run, spans, bar):
+    """``run(lo, hi)`` of every chunk (lo, hi), in order, on this process alone: each result
+    as a NumPy tree cut to the chunk's hi - lo rows, ``bar.update(hi - lo)`` after each (the
+    batch in a single process, and the Monte Carlo)."""
+    outs = []
+    for lo, hi in spans:
+        outs.append(jax.tree_util.tree_map(lambda x, n=hi - lo: np.asarray(x)[:n], run(lo, hi)))
+        if bar is not None:
+            bar.update(hi - lo)
+    return outs
+
+
 def _run_chunks(run, spans, bar):
     """``run(lo, hi)`` of every chunk (lo, hi) as NumPy trees cut to the chunk's rows, in order.
 
@@ -185,14 +198,8 @@ def _run_chunks(run, spans, bar):
     either way, so a row's numbers do not depend on the process layout.
     """
     P, me = jax.process_count(), jax.process_index()
-    cut = lambda tree, lo, hi: jax.tree_util.tree_map(lambda x: np.asarray(x)[: hi - lo], tree)  # noqa: E731
     if P == 1:
-        outs = []
-        for lo, hi in spans:
-            outs.append(cut(run(lo, hi), lo, hi))
-            if bar is not None:
-                bar.update(hi - lo)
-        return outs
+        return run_local_chunks(run, spans, bar)
     from jax.experimental import multihost_utils
 
     mine = spans[me::P]

@@ -50,7 +50,9 @@ def add_parser(subparsers):
     The parser's ``func`` default is :func:`run`, which takes the parsed args and returns an
     exit code.
     """
-    from ._closedloop import DEFAULT_CHUNK, DEFAULT_ERRORS, DEFAULT_FOV_SAMPLES, DEFAULT_STEPS_PER_ARC
+    from ._guidance_errors import DEFAULT_ERRORS
+    from ._montecarlo import DEFAULT_CHUNK
+    from ._simulate import DEFAULT_FOV_SAMPLES, DEFAULT_STEPS_PER_ARC
 
     e = DEFAULT_ERRORS
     p = subparsers.add_parser(
@@ -195,7 +197,7 @@ def nominal_from_dict(data, note=None):
 
 def errors_from(data, args):
     """GuidanceErrors: command-line options over the file's "errors" object over the defaults."""
-    from ._closedloop import DEFAULT_ERRORS, GuidanceErrors
+    from ._guidance_errors import DEFAULT_ERRORS, GuidanceErrors
 
     fe = data.get("errors", {}) or {}
     if not isinstance(fe, dict):
@@ -231,10 +233,11 @@ def run(args) -> int:
     from ._cli_common import _x64, compile_note
 
     _x64()
-    from ._closedloop import DEFAULT_CHUNK, DEFAULT_FOV_SAMPLES, DEFAULT_STEPS_PER_ARC, monte_carlo
+    from ._montecarlo import DEFAULT_CHUNK, monte_carlo
     from ._plan import evaluate
     from ._plots import plot_monte_carlo
     from ._results import GlideslopeError
+    from ._simulate import DEFAULT_FOV_SAMPLES, DEFAULT_STEPS_PER_ARC
 
     def note(N, kind, eccentric=False):
         if kind in ("search", "optimize"):
