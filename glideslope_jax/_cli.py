@@ -7,7 +7,7 @@ import csv
 import sys
 from pathlib import Path
 
-from . import _batch_cli, _montecarlo_cli
+from . import _batch_cli, _montecarlo_cli, _sample_cli, _trade_cli
 from ._cli_common import UsageError as UsageError
 from ._cli_common import _host_devices as _host_devices
 from ._cli_common import _load_json as _load_json
@@ -227,10 +227,11 @@ def cmd_reproduce(args):
 # ------------------------------------------------------------------------------------------ main
 
 
-_COMMAND_MODULES = (_batch_cli, _montecarlo_cli)
-"""Modules that add subcommands, each through ``add_parser(subparsers)``. They are imported
-explicitly at the top of this module: a broken one fails the import of the command line
-itself, so its commands cannot silently disappear."""
+_COMMAND_MODULES = (_batch_cli, _sample_cli, _trade_cli, _montecarlo_cli)
+"""Modules that add subcommands (batch, sample, trade, montecarlo, in this order), each
+through ``add_parser(subparsers)``. They are imported explicitly at the top of this module:
+a broken one fails the import of the command line itself, so its commands cannot silently
+disappear."""
 
 COMMANDS = ("reproduce", "plan", "batch", "sample", "trade", "montecarlo")
 """Every subcommand :func:`build_parser` registers."""

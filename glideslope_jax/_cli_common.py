@@ -1,8 +1,9 @@
 """What every ``glideslope`` command shares: float64 and the compile cache, the host-device
 split, the compile note, the usage error and the JSON reader.
 
-The command modules (:mod:`._cli`, :mod:`._batch_cli`, :mod:`._montecarlo_cli`) import these
-from here, so no command module imports another one's helpers back.
+The command modules (:mod:`._cli`, :mod:`._batch_cli`, :mod:`._sample_cli`, :mod:`._trade_cli`,
+:mod:`._montecarlo_cli`) import these from here, so no command module imports another one's
+helpers back.
 """
 
 from __future__ import annotations

@@ -32,7 +32,15 @@ def test_every_registered_subcommand_is_present(subparsers):
     assert f"N from 2 to {MAX_IMPULSES}," in _cli.SCENARIO_FORMAT
 
 
-@pytest.mark.parametrize("broken", ["glideslope_jax._batch_cli", "glideslope_jax._montecarlo_cli"])
+@pytest.mark.parametrize(
+    "broken",
+    [
+        "glideslope_jax._batch_cli",
+        "glideslope_jax._sample_cli",
+        "glideslope_jax._trade_cli",
+        "glideslope_jax._montecarlo_cli",
+    ],
+)
 def test_a_broken_subcommand_module_fails_loudly(monkeypatch, broken):
     # The command modules are imported explicitly: one that cannot be imported fails the
     # command line's own import (its commands never silently disappear).
