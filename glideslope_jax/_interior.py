@@ -41,7 +41,7 @@ from ._plan import (
 )
 from ._profile import ProfileTable
 from ._results import RESULTS
-from ._scenario import Scenario, dynamics
+from ._scenario import Scenario, check_reachable, dynamics, line
 from ._timing import ghost_mask
 
 GAP_FLOOR = 0.01
@@ -109,6 +109,10 @@ class NewtonResult(NamedTuple):
         multipliers: :class:`Multipliers` at the returned plan (NaN if the start won).
         active_fov, active_gap, active_dv: bool masks of the active constraints.
         result: () int32 code (``ok``; ``infeasible_constraints`` without a feasible start).
+        duration_multipliers: (2,) m/s per s of the duration bounds (T_min, T_max) of a
+            free-duration solve (:func:`newton_times` with ``duration_bounds``): raising
+            T_min by 1 s costs ``[0]``, lowering T_max by 1 s costs ``[1]`` (objective units:
+            fuel + time_weight * T); None for a fixed duration.
     """
 
     plan: Plan
@@ -123,6 +127,7 @@ class NewtonResult(NamedTuple):
     active_gap: jnp.ndarray
     active_dv: jnp.ndarray
     result: jnp.ndarray
+    duration_multipliers: jnp.ndarray | None = None
 
     def __repr__(self):
         if isinstance(self.iterations, jax.core.Tracer) or np.ndim(self.iterations) != 0:
@@ -136,6 +141,9 @@ class NewtonResult(NamedTuple):
             lines.append(f"    minimum gap {float(np.sum(m.gap)):.6g} m/s per s (by gap: "
                          + " ".join(f"{v:.3g}" for v in np.asarray(m.gap)) + ")")  # fmt: skip
             lines.append(f"    impulse limit {float(np.sum(m.dv)):.6g} m/s per m/s")
+            if self.duration_multipliers is not None:
+                d = np.asarray(self.duration_multipliers)
+                lines.append(f"    duration bounds {d[0]:.6g} (T_min), {d[1]:.6g} (T_max) m/s per s")
             act = [f"FOV arc {i}" for i in np.flatnonzero(self.active_fov)]
             act += [f"gap {i}" for i in np.flatnonzero(self.active_gap)]
             act += [f"impulse {i}" for i in np.flatnonzero(self.active_dv)]
@@ -373,33 +381,57 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed=None):
 
 
 def _newton_core(
-    scn, table, starts_times, N, cfg_static, cfg_traced, fov_samples, c_shift=None, start_plan=None, count=None
-):
+    scn, table, starts_times, N, cfg_static, cfg_traced, fov_samples, c_shift=None, start_plan=None, count=None,
+    free=None,
+):  # fmt: skip
     """Traceable: the interior-point solver from each row of ``starts_times`` (K, N) [s]
     (vmapped), the best exactly feasible result. Row 0 is the start the result is judged
     against; ``start_plan`` is its exact Plan if the caller has it (else it is evaluated
     here). ``c_shift`` (m,) tightens each constraint by that much (sensitivity tests).
     ``count``: optional () traced number of impulses <= N (ghost slots at T, see
-    :func:`glideslope_jax.evaluate_on_table`); the ghosts' times are held fixed."""
+    :func:`glideslope_jax.evaluate_on_table`); the ghosts' times are held fixed.
+
+    ``free``: optional (T_min, T_max, time_weight), traced: T is a variable too (each start's
+    own last time is its start), the objective fuel + time_weight * T, T_min <= T <= T_max
+    two more constraints; each trial builds its own profile table (beta by the root's
+    implicit derivative), so this is for single scenarios, not batches."""
     max_iter, line_search, _ = cfg_static
     mu0, tol, _ = cfg_traced
-    T = scn.duration
+    T_ref = scn.duration
     m_fov = 3 * N - 4
-    m = m_fov + 2 * N - 1
+    m = m_fov + 2 * N - 1 + (2 if free is not None else 0)
     ghost_t = None if count is None else jnp.arange(N) >= count - 1
+    if free is not None and count is not None:
+        raise ValueError("a free duration with ghost slots is not supported")
+
+    def duration(x):
+        return T_ref if free is None else x[-1] * T_ref
 
     def times_of(x):
-        t = jnp.concatenate([jnp.zeros(1, x.dtype), x * T, T[None]])
+        T = duration(x)
+        inner = x if free is None else x[:-1]
+        t = jnp.concatenate([jnp.zeros(1, x.dtype), inner * T, T[None]])
         return t if count is None else jnp.where(ghost_t, T, t)
 
+    def table_of(T):
+        return table if free is None else plan_table(scn, scenario_beta(scn, T), T)
+
     def fc(x, hint):
-        f, c, frac = _time_constraints(scn, times_of(x), table, fov_samples, count, hint)
+        T = duration(x)
+        f, c, frac = _time_constraints(scn, times_of(x), table_of(T), fov_samples, count, hint)
         c = jnp.concatenate(c)
+        if free is not None:
+            lo, hi, w = free
+            f = f + w * T
+            c = jnp.concatenate([c, jnp.stack([T - lo, hi - T]) / T_ref])
         if c_shift is not None:
             c = c - c_shift
         return f, c, frac
 
-    x0s = starts_times[:, 1:-1] / T
+    if free is None:
+        x0s = starts_times[:, 1:-1] / T_ref
+    else:
+        x0s = jnp.concatenate([starts_times[:, 1:-1] / starts_times[:, -1:], starts_times[:, -1:] / T_ref], axis=1)
     fixed = None if count is None else ghost_t[1:-1]
     runs = jax.vmap(lambda x0: _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed))(x0s)
     k = jnp.argmin(runs.best_f)
@@ -407,18 +439,27 @@ def _newton_core(
     # The winner (and the start, unless given), evaluated exactly: default sampling, the
     # beta root checked; compact, since it runs once.
     win = jnp.where(found, times_of(runs.best_x[k]), starts_times[0])
-    exact = jax.vmap(lambda t: evaluate_on_table(scn, t, table, True, FOV_SAMPLES, compact=True, count=count)[0])
+
+    def exact_one(t):
+        tab = table_of(t[-1])
+        return evaluate_on_table(scn, t, tab, True, FOV_SAMPLES, compact=True, count=count)[0]
+
+    exact = jax.vmap(exact_one)
     if start_plan is None:
         both = exact(jnp.stack([starts_times[0], win]))
         start_plan = jax.tree_util.tree_map(lambda x: x[0], both)
         plan = jax.tree_util.tree_map(lambda x: x[1], both)
     else:
         plan = jax.tree_util.tree_map(lambda x: x[0], exact(win[None]))
-    start_fuel = jnp.where(start_plan.feasible, start_plan.total_dv, jnp.inf)
-    improved = found & plan.feasible & (plan.total_dv < start_fuel)
+    w = 0.0 if free is None else free[2]
+    start_fuel = jnp.where(start_plan.feasible, start_plan.total_dv + w * start_plan.times[-1], jnp.inf)
+    improved = found & plan.feasible & (plan.total_dv + w * plan.times[-1] < start_fuel)
     keep_start = ~improved & start_plan.feasible
     plan = jax.tree_util.tree_map(lambda a, b: jnp.where(keep_start, a, b), start_plan, plan)
     lam, c = runs.best_lam[k], runs.best_c[k]
+    T_win = T_ref if free is None else plan.times[-1]
+    if free is not None:
+        lam_T, lam, c = lam[-2:], lam[:-2], c[:-2]
     if count is not None:
         # A ghost's constant constraint keeps a multiplier of about mu: it costs nothing.
         ghost_c = jnp.concatenate(ghost_constraints(N, count))
@@ -428,7 +469,7 @@ def _newton_core(
     # Per arc: its two humps and its end point (the last arc ends at rT, a constant).
     fov = lf[0 : 2 * (N - 1) : 2] + lf[1 : 2 * (N - 1) : 2] + jnp.concatenate([lf[2 * (N - 1) :], zero1])
     nan = jnp.where(keep_start | ~found, jnp.nan, 1.0)
-    mult = Multipliers(fov * nan, lg / T * nan, ld * nan)
+    mult = Multipliers(fov * nan, lg / T_win * nan, ld * nan)
     # Active: the multiplier outweighs the slack (at a KKT point lam c = mu, so the two
     # split at sqrt(mu); a constant constraint has no multiplier to speak of).
     act = (lam > c) & ~keep_start & found
@@ -440,14 +481,14 @@ def _newton_core(
     )
     return NewtonResult(
         plan, start_plan, plan.times[1:-1], improved, runs.converged[k] & improved, runs.it[k],
-        runs.best_kkt[k], mult, af, ag, ad, code.astype(jnp.int32),
+        runs.best_kkt[k], mult, af, ag, ad, code.astype(jnp.int32), None if free is None else lam_T / T_ref * nan,
     )  # fmt: skip
 
 
 @functools.partial(jit, static_argnums=(3, 4, 6))
-def _newton_jit(scn, beta, starts_times, N, cfg_static, cfg_traced, fov_samples, c_shift):
+def _newton_jit(scn, beta, starts_times, N, cfg_static, cfg_traced, fov_samples, c_shift, free=None):
     table = plan_table(scn, beta, scn.duration)
-    return _newton_core(scn, table, starts_times, N, cfg_static, cfg_traced, fov_samples, c_shift)
+    return _newton_core(scn, table, starts_times, N, cfg_static, cfg_traced, fov_samples, c_shift, free=free)
 
 
 def newton_times(
@@ -457,6 +498,8 @@ def newton_times(
     more_starts=None,
     config: NewtonConfig | None = None,
     fov_samples: int = FOV_SAMPLES,
+    duration_bounds=None,
+    time_weight: float = 0.0,
     throw: bool = True,
 ) -> NewtonResult:
     """Optimise the interior firing times by interior-point Newton steps (exact Hessian).
@@ -471,6 +514,11 @@ def newton_times(
             meet every constraint strictly (starts that do not are skipped).
         more_starts: optional (K, N) further start times [s].
         config: :class:`NewtonConfig`. fov_samples: static samples per arc in the search.
+        duration_bounds: optional (T_min, T_max) [s]: the duration is a variable too (each
+            start's last time is where it starts; traced, so new bounds do not recompile),
+            and the objective is fuel + ``time_weight`` * T [m/s; time_weight in m/s per s].
+            The returned plan's last time is its duration; ``duration_multipliers`` says
+            what each bound costs. beta follows T through the root's implicit derivative.
 
     >>> import jax; jax.config.update("jax_enable_x64", True)
     >>> from glideslope_jax import paper_approach, logmap_times
@@ -489,10 +537,42 @@ def newton_times(
         starts = jnp.concatenate([starts, jnp.asarray(more_starts, times0.dtype).reshape(-1, N)])
     if throw and not np.all(np.diff(np.asarray(starts), axis=1) > 0):
         raise ValueError("times0: must be strictly increasing")
+    free, extra = None, 0
+    if duration_bounds is not None:
+        free = _duration_bounds(scn, starts, duration_bounds, time_weight, times0.dtype, throw)
+        extra = 2
     beta = scenario_beta(scn)
     res = _newton_jit(
-        scn, beta, starts, N, cfg.static(), cfg.traced(times0.dtype), fov_samples, jnp.zeros(5 * N - 5, times0.dtype)
-    )
+        scn, beta, starts, N, cfg.static(), cfg.traced(times0.dtype), fov_samples,
+        jnp.zeros(5 * N - 5 + extra, times0.dtype), free,
+    )  # fmt: skip
     if throw:
         raise_for(res.result)
     return res
+
+
+def _duration_bounds(scn, starts, bounds, time_weight, dtype, throw):
+    """(T_min, T_max, time_weight) as traced arrays, checked: T_min < T_max, both reachable
+    (the profile needs T > the time at the initial range rate), every start inside."""
+    try:
+        lo, hi = (float(v) for v in bounds)
+        w = float(time_weight)
+    except (TypeError, ValueError):
+        raise ValueError(f"duration_bounds: need two numbers (T_min, T_max) [s], got {bounds!r}") from None
+    if throw:
+        if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo < hi):
+            raise ValueError(f"duration_bounds: need 0 < T_min < T_max, finite, got ({lo}, {hi})")
+        if not np.isfinite(w):
+            raise ValueError(f"time_weight: must be finite, got {w}")
+        rho_T, rd0, rdT = (float(v) for v in line(scn)[1:])
+        for name, T in (("T_min", lo), ("T_max", hi)):
+            try:
+                check_reachable(T, rd0, rdT, rho_T)
+            except ValueError as err:
+                raise ValueError(f"duration_bounds: {name} = {T:.6g} s: {err}") from None
+        T0 = np.asarray(starts)[:, -1]
+        if not np.all((T0 > lo) & (T0 < hi)):
+            raise ValueError(
+                f"duration_bounds: every start's duration (its last time) must lie strictly inside ({lo}, {hi})"
+            )
+    return tuple(jnp.asarray(v, dtype) for v in (lo, hi, w))

@@ -126,3 +126,80 @@ def test_never_worse_than_its_start_and_infeasible_starts_restored(cases):
     assert not bool(none.improved)
     np.testing.assert_array_equal(np.asarray(none.plan.times), starts_of(tiny)[0])
     assert np.all(np.isnan(np.asarray(none.multipliers.fov)))
+
+
+# --------------------------------------------------------------------------------------------
+# Free duration: T is a variable of the same interior-point method (one compiled program; the
+# bounds and the time weight are traced).
+
+BOUNDS = (4000.0, 6000.0)
+
+
+@pytest.fixture(scope="module")
+def free_T(cases):
+    scn, fixed = cases["case3"]
+
+    def run(bounds=BOUNDS, w=0.0):
+        return g.newton_times(scn, fixed.plan.times, duration_bounds=bounds, time_weight=w, throw=False)
+
+    return scn, fixed, run
+
+
+def test_free_duration_is_exact_and_never_worse_than_fixed(free_T):
+    scn, fixed, run = free_T
+    r = run()
+    assert int(r.result) == g.RESULTS.ok and bool(r.converged), r.stop_reason
+    assert float(r.kkt_residual) <= 1e-8
+    T = float(r.plan.times[-1])
+    assert BOUNDS[0] <= T <= BOUNDS[1]
+    # Longer is cheaper for this approach: the upper bound binds, and the fuel falls well
+    # below the fixed-duration optimum (17.616 m/s at 4581.91 s).
+    assert T == pytest.approx(BOUNDS[1], abs=1e-3)
+    assert float(r.plan.total_dv) < float(fixed.plan.total_dv) - 1.0
+    # The plan is exact for the scenario with its own duration (an independent evaluation,
+    # its own beta root and profile table).
+    scn_T = scn._replace(duration=jnp.asarray(T))
+    again = g.evaluate(scn_T, r.plan.times)
+    assert bool(again.feasible)
+    assert float(again.total_dv) == pytest.approx(float(r.plan.total_dv), rel=1e-12)
+    # A second implementation of the optimum at that T: the fixed-duration solver from the
+    # free solve's times (and from the log-mapping times) reaches the same fuel.
+    fixed_T = solve(scn_T, np.stack([np.asarray(r.plan.times), np.asarray(g.logmap_times(T, N, 8.6, 1.3))]))
+    assert float(fixed_T.plan.total_dv) == pytest.approx(float(r.plan.total_dv), rel=1e-8)
+
+
+def test_duration_multipliers_are_the_fuel_sensitivity_of_the_bounds(free_T):
+    """Each duration bound's multiplier against a central difference of the optimal
+    objective in that bound: T_max binds without a time weight, T_min with 1 mm/s per s."""
+    _, _, run = free_T
+    h = 5.0
+    r = run()
+    lam = float(r.duration_multipliers[1])
+    fd = (
+        float(run((BOUNDS[0], BOUNDS[1] - h)).plan.total_dv) - float(run((BOUNDS[0], BOUNDS[1] + h)).plan.total_dv)
+    ) / (2 * h)
+    assert lam > 1e-4 and lam == pytest.approx(fd, rel=2e-2)
+    assert abs(float(r.duration_multipliers[0])) < 1e-8
+
+    w = 1e-3
+
+    def objective(bounds):
+        p = run(bounds, w).plan
+        return float(p.total_dv) + w * float(p.times[-1])
+
+    r = run(w=w)
+    assert float(r.plan.times[-1]) == pytest.approx(BOUNDS[0], abs=1e-3)
+    lam = float(r.duration_multipliers[0])
+    fd = (objective((BOUNDS[0] + h, BOUNDS[1])) - objective((BOUNDS[0] - h, BOUNDS[1]))) / (2 * h)
+    assert lam > 1e-5 and lam == pytest.approx(fd, rel=2e-2)
+
+
+@pytest.mark.parametrize(
+    "bounds, field",
+    [((6000.0, 4000.0), "duration_bounds"), ((100.0, 6000.0), "T_min"), (("a", 6000.0), "duration_bounds"),
+     ((5000.0, 6000.0), "inside")],
+)  # fmt: skip
+def test_bad_duration_bounds_name_the_field(bounds, field):
+    scn = g.paper_approach()
+    with pytest.raises(ValueError, match=field):
+        g.newton_times(scn, g.logmap_times(scn.duration, N, 8.6, 1.3), duration_bounds=bounds)
