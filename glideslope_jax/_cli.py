@@ -30,21 +30,21 @@ def _plan_one(d, validate=True, seed=0, note=None):
     input error it finds stays the only line on stderr."""
     import jax.numpy as jnp
 
-    from ._io import firing_times, parse_scenario, plan_to_dict
+    from ._io import explicit_times, parse_scenario, plan_to_dict
     from ._pipeline import STAGES, plan
     from ._plan import describe_failure, evaluate
     from ._results import RESULTS
 
     parsed = parse_scenario(d, validate=validate)
-    scn, N, (kind, payload) = parsed.scenario, parsed.N, parsed.firing
+    scn, N, (kind, _) = parsed.scenario, parsed.N, parsed.firing
     fov = {"sensor": parsed.sensor, "fov_margin_deg": parsed.fov_margin_deg}
     out = {}
     if scn.target is not None:
         from ._scenario import orbit_summary
 
         out["dynamics"] = orbit_summary(scn)
-    if kind in ("equal", "logmap", "times"):
-        times = firing_times(scn, N, kind, payload)
+    times = explicit_times(parsed)
+    if times is not None:
         p = evaluate(scn, jnp.asarray(times, scn.r0.dtype), throw=False)
         code = RESULTS(int(p.result))
         if validate and code in (RESULTS.singular_arc, RESULTS.invalid_input, RESULTS.unreachable_duration):

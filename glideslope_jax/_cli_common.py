@@ -88,8 +88,12 @@ def compile_note(Ns, what="", buckets=False):
     print(compile_message(Ns, what, buckets), file=sys.stderr, flush=True)
 
 
-class UsageError(Exception):
-    """Bad input file or argument: exit code 2 with a one-line message."""
+class UsageError(ValueError):
+    """Bad input file or argument: exit code 2 with a one-line message naming the field.
+
+    The one error class of every command (``glideslope montecarlo``'s ``InputError`` is this
+    class under its old name). A ValueError, as the library's input errors are.
+    """
 
 
 def _load_json(path):

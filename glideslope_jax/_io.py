@@ -23,6 +23,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from ._checks import _scalar
 from ._plan import Plan, describe_failure
 from ._results import RESULTS
 from ._scenario import Scenario, brief
@@ -76,15 +77,12 @@ def parse_firing(firing):
 
 
 def _number(name, v):
+    """A finite number of a JSON object (int or float, not bool) as a float; a ValueError
+    naming ``name`` otherwise. The one number check of every command's input: the model's
+    (:func:`glideslope_jax._checks._scalar`) after the JSON type check."""
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ValueError(f"{name}: must be a number, got {brief(v)}")
-    try:
-        x = float(v)
-    except OverflowError:
-        x = math.inf
-    if not math.isfinite(x):
-        raise ValueError(f"{name}: must be finite, got {brief(v)}")
-    return x
+    return _scalar(name, v, validate=True, positive=False)
 
 
 def _vec(name, v):
@@ -228,6 +226,21 @@ def _vec_loose(name, v):
     if not isinstance(v, list) or len(v) != 3:
         raise ValueError(f"{name}: must be a list of 3 numbers, got {brief(v)}")
     return [_loose(x) for x in v]
+
+
+EXPLICIT_FIRINGS = ("equal", "logmap", "times")
+"""Firing kinds whose times are given (evaluated, not planned); the others, "search" and
+"optimize", are planned."""
+
+
+def explicit_times(parsed: ParsedScenario) -> np.ndarray | None:
+    """The (N,) firing times [s] of a parsed scenario's explicit firing (equal, logmap,
+    times), checked by :func:`firing_times`; None for a firing the planner plans (search,
+    optimize). What every command does with a scenario's firing."""
+    kind, payload = parsed.firing
+    if kind not in EXPLICIT_FIRINGS:
+        return None
+    return firing_times(parsed.scenario, parsed.N, kind, payload)
 
 
 def firing_times(scn: Scenario, N: int, kind: str, payload) -> np.ndarray:

@@ -25,6 +25,7 @@ import math
 import os
 import sys
 
+from ._cli_common import UsageError
 from ._mc_report import _target_line as _target_line
 from ._mc_report import format_summary as format_summary
 from ._mc_report import nominal_fov_margin as nominal_fov_margin
@@ -32,8 +33,9 @@ from ._mc_report import nominal_fov_margin as nominal_fov_margin
 ERROR_KEYS = ("nav_pos_sigma", "nav_vel_sigma", "burn_scale_sigma", "burn_point_sigma_deg")
 
 
-class InputError(ValueError):
-    """A scenario-file or option error; the message starts with the offending field."""
+InputError = UsageError
+"""A scenario-file or option error; the message starts with the offending field (the
+commands' one error class, :class:`glideslope_jax._cli_common.UsageError`, by its old name)."""
 
 
 _EPILOG = """\
@@ -173,13 +175,14 @@ def nominal_from_dict(data, note=None):
     ``constraints.fov_margin_deg`` [deg], 0 when not given)."""
     import jax.numpy as jnp
 
-    from ._io import firing_times, parse_scenario
+    from ._io import explicit_times, parse_scenario
 
     try:
         parsed = parse_scenario(data, extra_keys=("errors",))
-        scn, N, (kind, payload) = parsed.scenario, parsed.N, parsed.firing
-        if kind in ("equal", "logmap", "times"):
-            times = jnp.asarray(firing_times(scn, N, kind, payload), scn.r0.dtype)
+        scn, N, (kind, _) = parsed.scenario, parsed.N, parsed.firing
+        times = explicit_times(parsed)
+        if times is not None:
+            times = jnp.asarray(times, scn.r0.dtype)
             if note is not None:
                 note(N, kind)
             return parsed.sensor, times, parsed.fov_margin_deg
@@ -198,6 +201,7 @@ def nominal_from_dict(data, note=None):
 def errors_from(data, args):
     """GuidanceErrors: command-line options over the file's "errors" object over the defaults."""
     from ._guidance_errors import DEFAULT_ERRORS, GuidanceErrors
+    from ._io import _number
 
     fe = data.get("errors", {}) or {}
     if not isinstance(fe, dict):
@@ -217,7 +221,10 @@ def errors_from(data, args):
         if opt is not None:
             v, where = opt, "--" + k.replace("_", "-")
         elif k in fe:
-            v, where = _number(f"errors.{k}", fe[k]), f"errors.{k}"
+            try:
+                v, where = _number(f"errors.{k}", fe[k]), f"errors.{k}"
+            except ValueError as e:
+                raise InputError(str(e)) from None
         else:
             v, where = defaults[k], k
         if not (math.isfinite(v) and v >= 0):
@@ -231,6 +238,7 @@ def run(args) -> int:
     import time
 
     from ._cli_common import _x64, compile_note
+    from ._io import EXPLICIT_FIRINGS
 
     _x64()
     from ._montecarlo import DEFAULT_CHUNK, monte_carlo
@@ -240,7 +248,7 @@ def run(args) -> int:
     from ._simulate import DEFAULT_FOV_SAMPLES, DEFAULT_STEPS_PER_ARC
 
     def note(N, kind, eccentric=False):
-        if kind in ("search", "optimize"):
+        if kind not in EXPLICIT_FIRINGS:
             compile_note(N, "eccentric target" if eccentric else "")
             print(f"planning the nominal (firing {kind}, N={N}) ...", file=sys.stderr, flush=True)
         else:
@@ -302,20 +310,6 @@ def run(args) -> int:
         f.write(dumps(summary, indent=2))
     print(f"wrote {spath} and {', '.join(os.path.basename(p) for p in paths.values())} to {args.out}")
     return 0
-
-
-def _number(name, v):
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise InputError(f"{name}: must be a number, got {v!r}")
-    if not math.isfinite(v):
-        raise InputError(f"{name}: must be finite, got {v}")
-    return float(v)
-
-
-def _number_list(name, v):
-    if not isinstance(v, list):
-        raise InputError(f"{name}: must be a list of numbers, got {v!r}")
-    return [_number(f"{name}[{i}]", x) for i, x in enumerate(v)]
 
 
 def main(argv=None) -> int:

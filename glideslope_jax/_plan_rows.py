@@ -32,7 +32,7 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
     ``buckets``: the mixed-N planners' slot counts (default :data:`glideslope_jax.BUCKETS`).
     """
     from ._batch import evaluate_batch, plan_batch, stack_scenarios, trim_plan
-    from ._io import _f, failed_row, firing_times, parse_scenario, plan_to_dict
+    from ._io import _f, explicit_times, failed_row, parse_scenario, plan_to_dict
     from ._pipeline import STAGES, SolverConfig, bucket_supported
     from ._plan import Plan
     from ._results import RESULTS
@@ -49,8 +49,8 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
             if isinstance(d, dict) and "firing" not in d:
                 d = {**d, "firing": method}
             parsed = parse_scenario(d)
-            scn, N, (kind, payload) = parsed.scenario, parsed.N, parsed.firing
-            times = None if kind in ("search", "optimize") else firing_times(scn, N, kind, payload)
+            scn, N, (kind, _) = parsed.scenario, parsed.N, parsed.firing
+            times = explicit_times(parsed)
         except UnreachableDurationError as e:
             out[i] = {"id": rid, **failed_row(RESULTS.unreachable_duration.name, _line(e))}
             continue
@@ -60,7 +60,7 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
         # Planned rows of every N share one group (the batch planner buckets them by N);
         # circular and eccentric targets are planned apart (CW and Yamanaka-Ankersen programs).
         ecc = scn.target is not None
-        key = ("plan", kind, ecc) if kind in ("search", "optimize") else ("eval", N, ecc)
+        key = ("plan", kind, ecc) if times is None else ("eval", N, ecc)
         groups.setdefault(key, []).append((i, rid, scn, N, times, {"sensor": parsed.sensor,
                                                                     "fov_margin_deg": parsed.fov_margin_deg}))  # fmt: skip
     planned = _planners(groups, bucket_supported(config), buckets)
