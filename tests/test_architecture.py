@@ -256,3 +256,22 @@ def test_numpy_baseline_is_independent():
     names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
     names += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
     assert not [n for n in names if n.split(".")[0] == PACKAGE]
+
+
+MAX_LINES = 420
+"""The most lines a module of the package may have (issue #14: "no module over ~400 lines")."""
+
+# to split in the solver work: the solver modules being rewritten now, exempt until then.
+LONG_MODULES = {
+    "_batch.py", "_cw.py", "_fov.py", "_interior.py", "_numerics.py", "_pipeline.py", "_plan.py", "_profile.py",
+    "_refine.py", "_search.py", "_timing.py", "_ya.py",
+}  # fmt: skip
+
+
+def test_no_module_is_too_long():
+    long = {
+        str(path.relative_to(ROOT)): n
+        for path in sorted(PKG_DIR.rglob("*.py"))
+        if path.name not in LONG_MODULES and (n := len(path.read_text().splitlines())) > MAX_LINES
+    }
+    assert not long, f"modules over {MAX_LINES} lines (split them by idea): {long}"
