@@ -19,8 +19,9 @@ import numpy as np
 # from here as before.
 from ._batch_resume import _Done, _resume_point
 from ._batch_resume import _row_id as _row_id
-from ._plan_rows import _line, plan_rows
+from ._cli_common import one_line
 from ._plan_rows import _planners as _planners
+from ._plan_rows import plan_rows
 from ._rows import AXES as AXES
 from ._rows import CSV_CONSTRAINTS as CSV_CONSTRAINTS
 from ._rows import VEC_KEYS as VEC_KEYS
@@ -43,6 +44,9 @@ from ._trade_cli import _TRADE_DESCRIPTION as _TRADE_DESCRIPTION
 from ._trade_cli import _TRADE_EPILOG as _TRADE_EPILOG
 from ._trade_cli import MAX_TRADE_DURATIONS as MAX_TRADE_DURATIONS
 from ._trade_cli import cmd_trade as cmd_trade
+
+_line = one_line
+"""The old name of :func:`glideslope_jax._cli_common.one_line` here."""
 
 _BATCH_DESCRIPTION = """\
 Plan many scenarios: one output row per input row, in input order, each with its id and
@@ -249,7 +253,7 @@ def _join_distributed(args):
             jax.distributed.initialize(coordinator_address=args.coordinator, num_processes=args.num_processes,
                                        process_id=args.process_id)  # fmt: skip
         except (ValueError, RuntimeError) as e:
-            raise UsageError(f"--distributed: cannot join a jax.distributed job: {_line(e)}") from None
+            raise UsageError(f"--distributed: cannot join a jax.distributed job: {one_line(e)}") from None
     me, P = jax.process_index(), jax.process_count()
     if me == 0:
         _stderr(f"--distributed: process 0 of {P} ({len(jax.local_devices())} local device"
@@ -270,7 +274,7 @@ def _dask_client(address):
         # Dask's own connect timeout (distributed.comm.timeouts.connect, 30 s by default).
         client = Client(address)
     except (OSError, TimeoutError, ValueError) as e:
-        raise UsageError(f"--scheduler: cannot reach {address}: {_line(e)}") from None
+        raise UsageError(f"--scheduler: cannot reach {address}: {one_line(e)}") from None
     workers = len(client.scheduler_info().get("workers", {}))
     _stderr(f"--scheduler: {address}, {workers} worker{'s' * (workers != 1)}; chunks of rows are its tasks")
     return client

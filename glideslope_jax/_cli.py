@@ -16,6 +16,7 @@ from ._cli_common import _x64 as _x64
 from ._cli_common import cache_dir as cache_dir
 from ._cli_common import compile_message as compile_message
 from ._cli_common import compile_note as compile_note
+from ._cli_common import one_line
 from ._cli_common import split_host_devices as split_host_devices
 
 # ------------------------------------------------------------------------------------------ plan
@@ -347,8 +348,7 @@ def main(argv=None):
     try:
         return args.func(args)
     except (UsageError, ValueError) as e:
-        msg = " ".join(str(e).split())  # one line, whatever the message held
-        print(f"glideslope {args.command}: error: {msg}", file=sys.stderr)
+        print(f"glideslope {args.command}: error: {one_line(e)}", file=sys.stderr)
         return 2
 
 

@@ -88,6 +88,11 @@ def compile_note(Ns, what="", buckets=False):
     print(compile_message(Ns, what, buckets), file=sys.stderr, flush=True)
 
 
+def one_line(e) -> str:
+    """An error's message on one line, whatever it held (every command's messages are one line)."""
+    return " ".join(str(e).split())
+
+
 class UsageError(ValueError):
     """Bad input file or argument: exit code 2 with a one-line message naming the field.
 

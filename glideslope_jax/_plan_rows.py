@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._cli_common import one_line
 from ._rows import BadLine
 
 
@@ -52,10 +53,10 @@ def plan_rows(rows, method="optimize", chunk=64, seed=0, config=None, progress=N
             scn, N, (kind, _) = parsed.scenario, parsed.N, parsed.firing
             times = explicit_times(parsed)
         except UnreachableDurationError as e:
-            out[i] = {"id": rid, **failed_row(RESULTS.unreachable_duration.name, _line(e))}
+            out[i] = {"id": rid, **failed_row(RESULTS.unreachable_duration.name, one_line(e))}
             continue
         except (ValueError, TypeError, OverflowError, RecursionError) as e:
-            out[i] = {"id": rid, **failed_row(RESULTS.invalid_input.name, _line(e))}
+            out[i] = {"id": rid, **failed_row(RESULTS.invalid_input.name, one_line(e))}
             continue
         # Planned rows of every N share one group (the batch planner buckets them by N);
         # circular and eccentric targets are planned apart (CW and Yamanaka-Ankersen programs).
@@ -125,7 +126,3 @@ def _planners(groups, share, buckets=None):
         for b, ns in by.items():
             names.add((b, f"N<={b}{tag}") if len(ns) > 1 else (min(ns), f"N={min(ns)}{tag}"))
     return [name for _, name in sorted(names)]
-
-
-def _line(e):
-    return " ".join(str(e).split())

@@ -9,6 +9,8 @@ import json
 from pathlib import Path
 from typing import NamedTuple
 
+from ._cli_common import one_line
+
 VEC_KEYS = ("r0", "v0", "rT", "vT")
 AXES = ("x", "y", "z")
 CSV_CONSTRAINTS = ("fov_deg", "fov_margin_deg", "min_gap", "max_dv", "axis_angle_deg")
@@ -70,7 +72,7 @@ def _csv_rows(f):
                 try:
                     yield _row_from_csv(r)
                 except (ValueError, TypeError, OverflowError, RecursionError) as e:
-                    yield BadLine(f"line {i}: {' '.join(str(e).split())}")
+                    yield BadLine(f"line {i}: {one_line(e)}")
         except csv.Error as e:
             yield BadLine(f"line {reader.line_num}: malformed CSV: {e}")
 
@@ -87,7 +89,7 @@ def _read_line(raw: bytes, i: int):
     except RecursionError:
         return BadLine(f"line {i}: JSON nested too deeply to read")
     except ValueError as e:  # an integer literal with more digits than Python reads, ...
-        return BadLine(f"line {i}: unreadable JSON: {' '.join(str(e).split())}")
+        return BadLine(f"line {i}: unreadable JSON: {one_line(e)}")
 
 
 def _num(v):
