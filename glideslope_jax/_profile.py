@@ -27,23 +27,29 @@ from ._jit import jit
 # final bend lies before 1 - L).
 _EVEN_PANELS = 128
 _END_PANELS = 64
-_PANELS = _EVEN_PANELS + _END_PANELS
 _ORDER = 12
 _LAYER = 30.0
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(_ORDER)
+# The beta root's first Newton steps use the same rule with an eighth of the panels (an
+# eighth of the exponentials); the last steps, from within about 1e-6 of the root, the full
+# rule, so the root is the full rule's.
+_COARSE = 8
 
 
-def _quadrature(beta, rhodot_0, rhodot_T):
+def _quadrature(beta, rhodot_0, rhodot_T, coarse=False):
     """Nodes and weights (..., PANELS * ORDER) on [0, 1] for a profile; the rule is chosen
-    per profile but held fixed for differentiation."""
+    per profile but held fixed for differentiation. ``coarse``: 1/_COARSE of the panels."""
+    even_panels, end_panels = (
+        (_EVEN_PANELS // _COARSE, _END_PANELS // _COARSE) if coarse else (_EVEN_PANELS, _END_PANELS)
+    )
     beta, rhodot_0, rhodot_T = (lax.stop_gradient(jnp.asarray(x)) for x in (beta, rhodot_0, rhodot_T))
     col = lambda x: x[..., None]  # noqa: E731
     L = col(jnp.minimum(0.5, _LAYER / jnp.maximum(beta, 1.0)))
     scale = col(rhodot_T / (jnp.abs(rhodot_T - rhodot_0) + 1e-300) / (1.0 + jnp.maximum(beta, 0.0)))
-    finest = jnp.minimum(L / _END_PANELS, 0.1 * scale)
-    ratio = (finest / L) ** (1.0 / (_END_PANELS - 1))
-    j = jnp.arange(_END_PANELS, dtype=L.dtype)
-    even = (1.0 - L) * jnp.arange(_EVEN_PANELS + 1, dtype=L.dtype) / _EVEN_PANELS
+    finest = jnp.minimum(L / end_panels, 0.1 * scale)
+    ratio = (finest / L) ** (1.0 / (end_panels - 1))
+    j = jnp.arange(end_panels, dtype=L.dtype)
+    even = (1.0 - L) * jnp.arange(even_panels + 1, dtype=L.dtype) / even_panels
     edges = jnp.concatenate([even, 1.0 - L * ratio ** j[1:], jnp.ones_like(L)], axis=-1)
     half = 0.5 * (edges[..., 1:] - edges[..., :-1])
     mid = 0.5 * (edges[..., 1:] + edges[..., :-1])
@@ -59,7 +65,7 @@ def _fixed_order_sum(x):
     the last bit of beta then differs between a scenario planned alone and in a batch; the
     optimisers downstream amplify that bit. Elementwise adds in a fixed tree do not change.
     """
-    x = x.reshape(x.shape[:-1] + (_PANELS, _ORDER))
+    x = x.reshape(x.shape[:-1] + (x.shape[-1] // _ORDER, _ORDER))
     acc = x[..., 0]
     for k in range(1, _ORDER):
         acc = acc + x[..., k]
@@ -131,9 +137,9 @@ def reachable(T, rhodot_0, rhodot_T, rho_T):
     )
 
 
-def _log_time_and_slope(beta, rhodot_0, rhodot_T, rho_T):
+def _log_time_and_slope(beta, rhodot_0, rhodot_T, rho_T, coarse=False):
     # log T(beta) and d log T / d beta in one pass over the nodes.
-    nodes, weights = _quadrature(beta, rhodot_0, rhodot_T)
+    nodes, weights = _quadrature(beta, rhodot_0, rhodot_T, coarse)
     e = jnp.exp(beta * (nodes - 1.0))
     vals = rhodot_0 + (rhodot_T - rhodot_0) * nodes * e
     t = _fixed_order_sum(weights / vals)
@@ -147,30 +153,50 @@ def _newton(T, rhodot_0, rhodot_T, rho_T, max_iter):
 
     A full step is halved until it keeps the profile positive and lowers |residual|; log T is
     used because T(beta) is monotone but spans decades, growing without bound as an approach's
-    profile nears zero.
+    profile nears zero. The steps to within 1e-6 of the root use the coarse quadrature rule
+    (an eighth of the cost; a batch runs as many steps as its slowest row), the rest the
+    full rule, from that point.
     """
     log_target = jnp.log(T)
     dtype = jnp.result_type(T)
-    tol = 8 * jnp.finfo(dtype).eps
     beta0 = jnp.zeros((), dtype)
-    g0, d0 = _log_time_and_slope(beta0, rhodot_0, rhodot_T, rho_T)
 
-    def residual(beta):
-        g, d = _log_time_and_slope(beta, rhodot_0, rhodot_T, rho_T)
-        ok = min_rhodot(beta, rhodot_0, rhodot_T) > 0
-        return jnp.where(ok, g - log_target, jnp.inf), d
+    def residual_of(coarse):
+        def residual(beta):
+            g, d = _log_time_and_slope(beta, rhodot_0, rhodot_T, rho_T, coarse)
+            ok = min_rhodot(beta, rhodot_0, rhodot_T) > 0
+            return jnp.where(ok, g - log_target, jnp.inf), d
+
+        return residual
+
+    # An unreachable T has no root: such a row (a batch's bad input) takes no steps, since a
+    # vmapped loop runs as long as its slowest row.
+    skip = ~reachable(T, rhodot_0, rhodot_T, rho_T)
+    near = _damped_newton(residual_of(True), beta0, jnp.asarray(1e-6, dtype), max_iter, skip)
+    return _damped_newton(residual_of(False), near, 8 * jnp.finfo(dtype).eps, max_iter, skip)
+
+
+def _damped_newton(residual, beta0, tol, max_iter, skip):
+    """Damped Newton on residual(beta) = (r, dr/dbeta) from beta0 to |r| <= tol, or to a
+    step at the rounding level of beta (taken without halving: |r| cannot fall further)."""
+    dtype = beta0.dtype
+    eps = jnp.finfo(dtype).eps
+    r0, d0 = residual(beta0)
 
     def cond(state):
         it, _, r, _, done = state
         return (it < max_iter) & ~done
 
     def body(state):
-        it, beta, r, d, _ = state
+        it, beta, r, d, was_done = state
         step = -r / d
+        # Under vmap a finished row runs the body too (its result discarded): it must not
+        # keep the halving loop going for the others.
+        tiny = (jnp.abs(step) <= 4 * eps * jnp.maximum(1.0, jnp.abs(beta))) | was_done
 
         def halve_cond(hs):
             lam, r_new, _, k = hs
-            return (~(jnp.abs(r_new) < jnp.abs(r))) & (k < 60)
+            return (~(jnp.abs(r_new) < jnp.abs(r))) & (k < 60) & ~tiny
 
         def halve_body(hs):
             lam, _, _, k = hs
@@ -184,10 +210,11 @@ def _newton(T, rhodot_0, rhodot_T, rho_T, max_iter):
         beta_new = jnp.where(moved, beta + lam * step, beta)
         r_new = jnp.where(moved, r_new, r)
         d_new = jnp.where(moved, d_new, d)
-        done = (jnp.abs(r_new) <= tol) | ~moved
+        done = (jnp.abs(r_new) <= tol) | ~moved | tiny
+        beta_new, r_new, d_new = (jnp.where(was_done, a, b) for a, b in ((beta, beta_new), (r, r_new), (d, d_new)))
         return it + 1, beta_new, r_new, d_new, done
 
-    state = (0, beta0, g0 - log_target, d0, jnp.abs(g0 - log_target) <= tol)
+    state = (0, beta0, r0, d0, (jnp.abs(r0) <= tol) | skip)
     _, beta, r, _, _ = lax.while_loop(cond, body, state)
     return beta
 
