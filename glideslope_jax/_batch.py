@@ -31,7 +31,7 @@ from ._pipeline import STAGES, SolverConfig, bucket_supported
 from ._plan import FOV_SAMPLES, Plan, _evaluate, scenario_beta
 from ._scenario import Scenario
 from ._sharding import local_mesh
-from ._timing import MAX_IMPULSES
+from ._timing import MAX_IMPULSES, check_impulses
 from ._ya import TargetOrbit
 
 
@@ -100,19 +100,13 @@ def trim_plan(plan: Plan, N: int) -> Plan:
 def _check_impulses(N, B):
     """N as an int or a (B,) int array of impulse counts; a ValueError naming ``impulses``."""
 
-    def bad(n):
-        return not isinstance(n, (int, np.integer)) or isinstance(n, bool) or not 2 <= n <= MAX_IMPULSES
-
     if np.ndim(N) == 0:
-        if bad(N):
-            raise ValueError(f"impulses: N = {N!r} must be an integer >= 2 and at most {MAX_IMPULSES}")
-        return int(N)
+        return check_impulses(N)
     arr = np.asarray(N)
     if arr.shape != (B,) or arr.dtype.kind not in "iu":
         raise ValueError(f"impulses: need one integer N per row, shape ({B},), got {arr.dtype} of shape {arr.shape}")
-    worst = [i for i, n in enumerate(arr.tolist()) if bad(n)]
-    if worst:
-        raise ValueError(f"impulses: row {worst[0]}: N = {arr[worst[0]]} must be >= 2 and at most {MAX_IMPULSES}")
+    for i, n in enumerate(arr.tolist()):
+        check_impulses(n, row=i)
     return arr.astype(np.int64)
 
 

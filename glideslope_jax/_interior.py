@@ -42,7 +42,7 @@ from ._plan import (
 from ._profile import ProfileTable
 from ._results import RESULTS
 from ._scenario import Scenario, check_reachable, dynamics, line
-from ._timing import ghost_mask
+from ._timing import check_times, ghost_mask
 
 GAP_FLOOR = 0.01
 """Smallest gap between impulses the Newton stage plans [s] (or 1 % of an equal gap, if
@@ -530,8 +530,8 @@ def newton_times(
     cfg = NewtonConfig() if config is None else config
     times0 = jnp.asarray(times0, jnp.result_type(float))
     N = int(times0.shape[0])
-    if throw and N < 3:
-        raise ValueError(f"times0: need N >= 3 firing times to have interior ones, got {N}")
+    if throw:
+        check_times(times0, "times0", min_count=3)
     starts = times0[None]
     if more_starts is not None:
         starts = jnp.concatenate([starts, jnp.asarray(more_starts, times0.dtype).reshape(-1, N)])

@@ -27,7 +27,7 @@ from ._checks import _scalar
 from ._plan import Plan, describe_failure
 from ._results import RESULTS
 from ._scenario import Scenario, brief
-from ._timing import MAX_IMPULSES
+from ._timing import MAX_IMPULSES, check_impulses, check_times
 
 SCENARIO_KEYS = {"id", "r0", "v0", "rT", "vT", "altitude", "mean_motion", "target", "duration", "impulses", "constraints",
                  "firing"}  # fmt: skip
@@ -66,13 +66,7 @@ def parse_firing(firing):
         if len(val) > MAX_IMPULSES:
             raise ValueError(f"firing.times: at most {MAX_IMPULSES} times, got {len(val)}")
         t = np.array([_number(f"firing.times[{i}]", x) for i, x in enumerate(val)])
-        if t[0] != 0:
-            raise ValueError(f"firing.times: the first time must be 0, got {t[0]}")
-        bad = np.nonzero(np.diff(t) <= 0)[0]
-        if bad.size:
-            i = int(bad[0])
-            raise ValueError(f"firing.times: must be strictly increasing; [{i + 1}] = {t[i + 1]} <= [{i}] = {t[i]}")
-        return "times", t
+        return "times", check_times(t, "firing.times")
     raise ValueError(f"firing: unknown method {kind!r}")
 
 
@@ -158,8 +152,7 @@ def parse_scenario(d, validate=True, extra_keys=()) -> ParsedScenario:
             kw[k] = _number(f"constraints.{k}", cons[k]) if validate else _loose(cons[k])
     margin = _fov_margin(cons, kw.get("fov_deg"), validate)
     N = d.get("impulses", 6)
-    if isinstance(N, bool) or not isinstance(N, int) or not 2 <= N <= MAX_IMPULSES:
-        raise ValueError(f"impulses: must be an integer from 2 to {MAX_IMPULSES}, got {brief(N)}")
+    check_impulses(N)
     kind, payload = parse_firing(d.get("firing"))
     duration = d.get("duration")
     if kind == "times":

@@ -21,7 +21,7 @@ from ._refine import RefineResult, _optimize_core, _refine_logmap_core
 from ._results import RESULTS
 from ._scenario import Scenario, input_flags
 from ._search import PAPER_A, PAPER_N, GridResult, _grid_core
-from ._timing import MAX_IMPULSES, equal_times, logmap_times
+from ._timing import check_impulses, equal_times, logmap_times
 
 
 class SolverConfig(NamedTuple):
@@ -269,8 +269,7 @@ def plan(
     """
     if method not in ("search", "optimize"):
         raise ValueError(f"method: must be 'search' or 'optimize', got {method!r}")
-    if not isinstance(N, (int, np.integer)) or isinstance(N, bool) or not 2 <= N <= MAX_IMPULSES:
-        raise ValueError(f"impulses: N = {N!r} must be an integer >= 2 and at most {MAX_IMPULSES}")
+    check_impulses(N)
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
         raise ValueError(f"seed: must be an integer, got {seed!r}")
     config = SolverConfig() if config is None else config

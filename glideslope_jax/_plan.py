@@ -14,7 +14,7 @@ from ._numerics import fsum
 from ._profile import ProfileTable, beta_residual, profile_table, reachable, sigma_at_times, solve_beta
 from ._results import RESULTS, GlideslopeError, code_from_flags
 from ._scenario import MAX_DURATION, Scenario, brief, check_reachable, dynamics, input_flags, line
-from ._timing import MAX_IMPULSES
+from ._timing import MAX_IMPULSES, check_times
 
 FOV_SAMPLES = 32
 """Samples per arc of the field-of-view search before its Newton refinement (the default)."""
@@ -326,18 +326,9 @@ def _traced(*xs):
 
 
 def _check_times(times):
-    t = np.asarray(times, dtype=float)
-    if t.ndim != 1 or t.size < 2:
-        raise ValueError(f"times: need N >= 2 firing times in a 1-D list, got shape {t.shape}")
-    if not np.all(np.isfinite(t)):
-        raise ValueError("times: must be finite")
+    t = check_times(times)
     if t[-1] > MAX_DURATION:
         raise ValueError(f"times: the last firing time must be at most {MAX_DURATION:g} s, got {t[-1]}")
-    if t[0] != 0:
-        raise ValueError(f"times: the first firing time must be 0, got {t[0]}")
-    if not np.all(np.diff(t) > 0):
-        i = int(np.argmin(np.diff(t) > 0))
-        raise ValueError(f"times: must be strictly increasing; t[{i + 1}] = {t[i + 1]} <= t[{i}] = {t[i]}")
 
 
 def singular_arcs(scn: Scenario, plan: Plan):

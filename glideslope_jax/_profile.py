@@ -16,6 +16,7 @@ import numpy as np
 from jax import lax
 
 from ._jit import jit
+from ._numerics import fsum, psum
 
 # Composite Gauss-Legendre on [0, 1], without adaptivity (which would not vmap). The
 # integrand 1/rhodot is smooth but can be sharp in two places: for a long approach it peaks
@@ -65,18 +66,9 @@ def _fixed_order_sum(x):
     the last bit of beta then differs between a scenario planned alone and in a batch; the
     optimisers downstream amplify that bit. Elementwise adds in a fixed tree do not change.
     """
-    x = x.reshape(x.shape[:-1] + (x.shape[-1] // _ORDER, _ORDER))
-    acc = x[..., 0]
-    for k in range(1, _ORDER):
-        acc = acc + x[..., k]
-    while acc.shape[-1] > 1:
-        n = acc.shape[-1]
-        half = n // 2
-        head = acc[..., :half] + acc[..., half : 2 * half]
-        if n % 2:  # an odd one out joins the first
-            head = jnp.concatenate([head[..., :1] + acc[..., 2 * half :], head[..., 1:]], axis=-1)
-        acc = head
-    return acc[..., 0]
+    # Each panel's Gauss points left to right, then the panels by pairs (the fixed-order
+    # helpers every reduction on the planning path uses).
+    return psum(fsum(x.reshape(x.shape[:-1] + (x.shape[-1] // _ORDER, _ORDER))))
 
 
 def rhodot(sigma, beta, rhodot_0, rhodot_T):
@@ -89,6 +81,13 @@ def rhodot(sigma, beta, rhodot_0, rhodot_T):
     return rhodot_0 + (rhodot_T - rhodot_0) * sigma * jnp.exp(beta * (sigma - 1.0))
 
 
+def is_approach(rhodot_0, rhodot_T):
+    """Whether the line is an approach (the range rate falls: rhodot_T < rhodot_0), where the
+    profile can dip toward zero and T has a lower bound; else a departure (or constant
+    rate). Works on numbers and arrays, traced or not."""
+    return rhodot_T < rhodot_0
+
+
 def min_rhodot(beta, rhodot_0, rhodot_T):
     """Smallest range rate on the whole line, closed form [m/s].
 
@@ -97,7 +96,8 @@ def min_rhodot(beta, rhodot_0, rhodot_T):
     """
     peak = jnp.where(beta < -1.0, jnp.exp(-1.0 - beta) / jnp.maximum(-beta, 1.0), 1.0)
     f_max = jnp.maximum(peak, 1.0)
-    return jnp.where(rhodot_T < rhodot_0, rhodot_0 - (rhodot_0 - rhodot_T) * f_max, jnp.minimum(rhodot_0, rhodot_T))
+    approach = is_approach(rhodot_0, rhodot_T)
+    return jnp.where(approach, rhodot_0 - (rhodot_0 - rhodot_T) * f_max, jnp.minimum(rhodot_0, rhodot_T))
 
 
 def transfer_time(beta, rhodot_0, rhodot_T, rho_T):
@@ -133,7 +133,7 @@ def reachable(T, rhodot_0, rhodot_T, rho_T):
     return jnp.where(
         equal,
         jnp.abs(T - t_lim) <= 1e-9 * t_lim,
-        jnp.where(rhodot_T < rhodot_0, T > t_lim, (T > 0) & (T < t_lim)),
+        jnp.where(is_approach(rhodot_0, rhodot_T), T > t_lim, (T > 0) & (T < t_lim)),
     )
 
 

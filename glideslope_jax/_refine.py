@@ -14,16 +14,16 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 from jax import lax
 
 from ._jit import jit
 from ._numerics import fcumsum, fsum, project_simplex
 from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, plan_table, raise_for, scenario_beta
+from ._profile import is_approach
 from ._results import RESULTS
 from ._scenario import Scenario, line
-from ._timing import logmap_n_bound, logmap_times
+from ._timing import check_times, logmap_n_bound, logmap_times
 
 FOV_SHARPNESS = (10.0, 1000.0)
 """Sharpness of the log-sum-exp maximum of the field-of-view angle [1/deg], at the start and
@@ -168,7 +168,7 @@ def _logmap_from_params(p):
 def _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, steps, lr, fov_samples):
     T = scn.duration
     _, _, rd0, rdT = line(scn)
-    approach = rdT < rd0
+    approach = is_approach(rd0, rdT)
 
     def evaluate_an(p, sharp=FOV_SHARPNESS[1]):
         a, n = _logmap_from_params(p)
@@ -382,10 +382,7 @@ def optimize_times(
     times0 = jnp.asarray(times0, jnp.result_type(float))
     N = int(times0.shape[0])
     if throw:
-        if N < 3:
-            raise ValueError(f"times0: need N >= 3 firing times to have interior ones, got {N}")
-        if not np.all(np.diff(np.asarray(times0)) > 0) or float(times0[0]) != 0:
-            raise ValueError("times0: must start at 0 and be strictly increasing")
+        check_times(times0, "times0", min_count=3)
         if float(scn.min_gap) * (N - 1) >= float(scn.duration):
             raise ValueError(
                 f"min_gap: {float(scn.min_gap)} s times {N - 1} gaps does not fit in T = {float(scn.duration)} s"

@@ -17,7 +17,7 @@ from ._checks import _is_number, _scalar, brief
 from ._cw import CW, R_EARTH
 from ._cw import mean_motion as _mean_motion
 from ._numerics import dot3
-from ._profile import linear_transfer_time, reachable
+from ._profile import is_approach, linear_transfer_time, reachable
 from ._ya import MAX_SEMI_MAJOR_AXIS, YA, TargetOrbit
 
 # Input limits (README, "Input limits and errors"): far beyond any rendezvous, and small
@@ -267,7 +267,7 @@ def check_reachable(T, rhodot_0, rhodot_T, rho_T):
     if bool(reachable(T, rhodot_0, rhodot_T, rho_T)):
         return
     lim = rho_T / rhodot_0
-    if rhodot_T < rhodot_0:
+    if is_approach(rhodot_0, rhodot_T):
         rng = f"an approach needs T > rho_T / rhodot_0 = {lim:.6g} s"
     elif rhodot_T > rhodot_0:
         rng = f"a departure needs 0 < T < rho_T / rhodot_0 = {lim:.6g} s"

@@ -22,10 +22,11 @@ from ._plan import (
     root_converged,
     scenario_beta,
 )  # fmt: skip
+from ._profile import is_approach
 from ._results import RESULTS
 from ._scenario import Scenario, input_flags, line
 from ._sharding import ROW_GROUP, local_mesh, padded_size
-from ._timing import logmap_times, logmap_valid
+from ._timing import check_impulses, logmap_times, logmap_valid
 
 PAPER_A = np.round(np.arange(11, 101) / 10.0, 10)
 """The paper's grid of a: 1.1 to 10 in steps of 0.1."""
@@ -91,7 +92,7 @@ def _grid_select(scn, table, a_grid, n_grid, plans, N, enforce_bounds, converged
     flat_a, flat_n = aa.ravel(), nn.ravel()
     ok_code = (plans.result == RESULTS.ok) | (plans.result == RESULTS.infeasible_constraints)
     fuel = jnp.where(ok_code & jnp.isfinite(plans.total_dv), plans.total_dv, jnp.inf)
-    bound_ok = logmap_valid(flat_a, flat_n, N, rdT < rd0, count)
+    bound_ok = logmap_valid(flat_a, flat_n, N, is_approach(rd0, rdT), count)
     feas = plans.feasible & converged
     if enforce_bounds:
         feas = feas & bound_ok
@@ -214,8 +215,7 @@ _input_flags_jit = jit(input_flags)
 
 
 def _check_search_inputs(scn, N, a_grid, n_grid):
-    if not isinstance(N, (int, np.integer)) or N < 2:
-        raise ValueError(f"impulses: N = {N!r} must be an integer >= 2")
+    check_impulses(N)
     a, n = np.asarray(a_grid), np.asarray(n_grid)
     if a.ndim != 1 or a.size == 0 or not np.all(np.isfinite(a)) or not np.all(a > 0):
         raise ValueError("a: the values of a must be a non-empty 1-D list of finite numbers > 0")

@@ -6,16 +6,40 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._checks import brief
+
 MAX_IMPULSES = 100
 """Largest number of impulses N (and of explicit firing times) any entry point accepts; checked
 before anything is allocated or compiled (README, "Input limits and errors")."""
 
 
-def _check_n_impulses(N):
-    if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 2:
-        raise ValueError(f"N: the number of impulses must be an integer >= 2, got {N!r}")
-    if N > MAX_IMPULSES:
-        raise ValueError(f"N: the number of impulses must be at most {MAX_IMPULSES}, got {N!r}")
+def check_impulses(N, field="impulses", row=None) -> int:
+    """The number of impulses N as an int; a ValueError naming ``field`` (and the row of a
+    batch) unless it is an integer from 2 to :data:`MAX_IMPULSES`. The one check of N for
+    every entry point (library, batch, CLI)."""
+    if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or not 2 <= N <= MAX_IMPULSES:
+        where = "" if row is None else f"row {row}: "
+        raise ValueError(f"{field}: {where}N = {brief(N)} must be an integer >= 2 and at most {MAX_IMPULSES}")
+    return int(N)
+
+
+def check_times(t, field="times", min_count=2):
+    """Concrete firing times (a 1-D float array, at least ``min_count`` of them and at most
+    :data:`MAX_IMPULSES`, finite, the first 0, strictly increasing); a ValueError naming
+    ``field`` otherwise. The one check of explicit firing times for every entry point."""
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or t.size < min_count:
+        raise ValueError(f"{field}: need N >= {min_count} firing times in a 1-D list, got shape {t.shape}")
+    if t.size > MAX_IMPULSES:
+        raise ValueError(f"{field}: at most {MAX_IMPULSES} firing times, got {t.size}")
+    if not np.all(np.isfinite(t)):
+        raise ValueError(f"{field}: must be finite")
+    if t[0] != 0:
+        raise ValueError(f"{field}: the first firing time must be 0, got {t[0]}")
+    if not np.all(np.diff(t) > 0):
+        i = int(np.argmin(np.diff(t) > 0))
+        raise ValueError(f"{field}: must be strictly increasing; t[{i + 1}] = {t[i + 1]} <= t[{i}] = {t[i]}")
+    return t
 
 
 def _check_positive(name, x):
@@ -60,7 +84,7 @@ def equal_times(T, N, count=None):
     >>> equal_times(10.0, 3).tolist()
     [0.0, 5.0, 10.0]
     """
-    _check_n_impulses(N)
+    check_impulses(N, "N")
     s = _unit_grid(N, count, jnp.result_type(T, float))
     t = (s * T).at[-1].set(T)
     return t if count is None else jnp.where(jnp.arange(N) >= count - 1, T, t)
@@ -95,7 +119,7 @@ def logmap_times(T, N, a, n, count=None):
     >>> [round(t, 2) for t in logmap_times(4581.91, 6, 8.6, 1.3).tolist()]
     [0.0, 1408.8, 2548.34, 3389.33, 4045.95, 4581.91]
     """
-    _check_n_impulses(N)
+    check_impulses(N, "N")
     _check_positive("a", a)
     _check_positive("n", n)
     a = jnp.asarray(a, jnp.result_type(a, float))[..., None]

@@ -9,6 +9,7 @@ import numpy as np
 from ._batch import plan_batch, stack_scenarios
 from ._pipeline import SolverConfig
 from ._plots import plot_trade as plot_trade  # moved to the plotting module; the old name
+from ._profile import is_approach
 from ._results import RESULTS
 from ._scenario import Scenario, line
 
@@ -61,7 +62,7 @@ def duration_range(scn: Scenario, span=(0.5, 2.0)):
     T = float(scn.duration)
     lo, hi = span[0] * T, span[1] * T
     lim = float(rho_T / rd0)
-    if rdT < rd0:
+    if is_approach(rd0, rdT):
         lo = max(lo, 1.02 * lim)
     else:
         hi = min(hi, 0.98 * lim)
