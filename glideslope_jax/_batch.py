@@ -56,9 +56,8 @@ BUCKETS = (2, 10, 16, 24, 32, 48, 64, MAX_IMPULSES)
 the smallest bucket >= N, its slots after N ghosts (:func:`glideslope_jax.evaluate_on_table`),
 so sampled rows with N from 4 to 10 compile one planner, not seven. One bucket for N = 3..10
 rather than two (3..6, 7..10): with an empty compile cache, ``glideslope batch`` on 1,000
-sampled rows took 81.9 s with one and 95.4 s with two; with the cache filled, 60.6 and
-51.5 s (``benchmarks/bench_mixed_n.py``, the README's "Mixed N" table; an earlier run
-ordered the cached pair the other way). :func:`plan_batch` takes other ``buckets``."""
+sampled rows took 46.1 s with one and 63.4 s with two; with the cache filled, 32.7 and
+32.6 s (``benchmarks/bench_mixed_n.py``, the README's "Mixed N" table). :func:`plan_batch` takes other ``buckets``."""
 
 
 def bucket_of(N, buckets=None) -> int:

@@ -78,7 +78,7 @@ def compile_message(Ns, what="", buckets=False) -> str:
     cached = f"cached in {where} afterwards" if where else "not cached: no JAX_COMPILATION_CACHE_DIR"
     # The Yamanaka-Ankersen planner (an eccentric target) compiles about three times longer.
     ecc = "eccentric" in what or any("eccentric" in n for n in names)
-    est = "about 1-1.5 min" if ecc else "about 20-40 s"
+    est = "about 1-1.5 min" if ecc else "about 15-30 s"
     what = f"{what}; " if what else ""
     return f"compiling the planner for {', '.join(names)} ({what}{est}{each} the first time; {cached})"
 

@@ -27,7 +27,7 @@ def test_plan_says_it_compiles(tmp_path):
                        text=True, timeout=600, env=os.environ.copy())  # fmt: skip
     assert r.returncode == 0, r.stderr
     cache = os.environ["JAX_COMPILATION_CACHE_DIR"]  # tests/conftest.py sets it
-    line = f"compiling the planner for N=6 (about 20-40 s the first time; cached in {cache} afterwards)"
+    line = f"compiling the planner for N=6 (about 15-30 s the first time; cached in {cache} afterwards)"
     assert line in r.stderr.splitlines()
     out = json.loads(r.stdout)
     assert out["status"] == "ok" and out["fov_margin_deg"] == pytest.approx(20 - out["max_fov_deg"])
@@ -61,7 +61,7 @@ def test_batch_announces_each_group(monkeypatch):
             {**APPROACH, "id": "d", "firing": "equal"}]  # fmt: skip
     out = plan_rows(rows, progress=False, log=log.append)
     assert [r["id"] for r in out] == ["a", "b", "c", "d"]
-    assert log[0].startswith("compiling the planner for N<=10, N=12 (about 20-40 s each the first time; cached in ")
+    assert log[0].startswith("compiling the planner for N<=10, N=12 (about 15-30 s each the first time; cached in ")
     assert log[1:] == ["N from 4 to 12: 3 rows (optimize; group 1 of 2)", "call [6, 4, 12]",
                        "N=6: 1 row (explicit firing, evaluated; group 2 of 2)"]  # fmt: skip
     assert [r["status"] for r in out] == ["not_converged"] * 3 + ["ok"]
