@@ -237,7 +237,65 @@ class _State(NamedTuple):
     best_kkt: jnp.ndarray
 
 
-def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed=None):
+def band_pattern(N):
+    """Which interior times (N-2,) each constraint of :func:`time_constraints` depends on, as
+    a static (5N-5, N-2) bool array: an arc's humps and its gap on the arc's two ends, a
+    knot on its own time, an impulse on its two arcs' three times. Every row spans at most
+    three consecutive times, so the Lagrangian's Hessian has bandwidth 2."""
+    n, rows = N - 2, []
+    for m in range(N - 1):  # humps: two per arc m, on t_m and t_{m+1}
+        rows += [(m - 1, m)] * 2
+    rows += [(m - 1,) for m in range(1, N - 1)]  # knots
+    rows += [(m - 1, m) for m in range(N - 1)]  # gaps
+    rows += [(m - 2, m - 1, m) for m in range(N)]  # impulses
+    pat = np.zeros((len(rows), n), bool)
+    for r, js in enumerate(rows):
+        for j in js:
+            if 0 <= j < n:
+                pat[r, j] = True
+    return pat
+
+
+_COLORS = 5
+"""Seed directions of the compressed Hessian: variable j gets seed j mod 5, so the five
+columns a row of a bandwidth-2 Hessian touches have five different seeds."""
+
+
+def lagrangian_derivs(fc, x, lam, pattern=None):
+    """f, c, grad f, the Jacobian J (m, n) of c and the symmetric Hessian of the Lagrangian
+    f - lam . c at x (forward over reverse), and fc's hint.
+
+    ``pattern``: optional static (m, n) bool sparsity of J (:func:`band_pattern`) for a
+    Lagrangian whose Hessian has bandwidth 2: then 5 seed directions serve any n (Curtis,
+    Powell & Reid compression, each column read back from its own seed) instead of n.
+    """
+    n = x.shape[0]
+
+    def lagrangian(y):
+        f, c, hint = fc(y, None)
+        return f - psum(lam * c), (f, c, hint)
+
+    def outs(y):
+        g, (f, c, hint) = jax.grad(lagrangian, has_aux=True)(y)
+        return g, f, c, lax.stop_gradient(hint)
+
+    if pattern is None or n <= _COLORS:
+        prim, tang = jax.vmap(lambda v: jax.jvp(outs, (x,), (v,)))(jnp.eye(n, dtype=x.dtype))
+        (_, f, c, hint), (H, df, Jt, _) = jax.tree_util.tree_map(lambda p: p[0], prim), tang
+        return f, c, df, Jt.T, 0.5 * (H + H.T), hint
+    color = np.arange(n) % _COLORS
+    seeds = jnp.asarray(np.arange(_COLORS)[:, None] == color[None, :], x.dtype)
+    prim, tang = jax.vmap(lambda v: jax.jvp(outs, (x,), (v,)))(seeds)
+    (g, f, c, hint), (Hs, _, Js, _) = jax.tree_util.tree_map(lambda p: p[0], prim), tang
+    # Column j of H (within the band) and of J (within the pattern) from seed j mod 5.
+    band = np.abs(np.arange(n)[:, None] - np.arange(n)[None, :]) <= 2
+    H = jnp.where(band, Hs[color].T, 0.0)
+    J = jnp.where(pattern, Js[color].T, 0.0)
+    # grad f from the reverse pass: grad L + J^T lam.
+    return f, c, g + J.T @ lam, J, 0.5 * (H + H.T), hint
+
+
+def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed=None, pattern=None):
     """Primal-dual interior-point Newton on min f(x) s.t. c(x) >= 0, from a strictly feasible x0.
 
     ``fc(x, hint) -> (f, c, hint)`` with c of static size m; ``hint`` (None: a full
@@ -254,13 +312,12 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed=None):
     Newton derivatives and the trial steps), which keeps the compile small.
 
     ``fixed``: optional (n,) bool, variables fc does not depend on (a ghost impulse's time):
-    their block of the Newton systems is the identity and their step zero.
+    their block of the Newton systems is the identity and their step zero. ``pattern``: the
+    static sparsity of c's Jacobian for the compressed Hessian (:func:`lagrangian_derivs`).
 
     Returns the final _State (best_* is the best iterate; best_kkt its scaled KKT residual).
     """
-    n = x0.shape[0]
     dtype = x0.dtype
-    eye = jnp.eye(n, dtype=dtype)
     # Trial steps 1, 1/2, ..., 1/16, then ever coarser (1/64, 1/256, 1/2048, ...): a short
     # search that still reaches the small steps an iterate near the boundary can need.
     k = np.arange(line_search)
@@ -270,17 +327,7 @@ def _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed=None):
     margin = 1e-4
 
     def derivs(x, lam):
-        def lagrangian(y):
-            f, c, hint = fc(y, None)
-            return f - psum(lam * c), (f, c, hint)
-
-        def outs(y):
-            g, (f, c, hint) = jax.grad(lagrangian, has_aux=True)(y)
-            return g, f, c, lax.stop_gradient(hint)
-
-        prim, tang = jax.vmap(lambda v: jax.jvp(outs, (x,), (v,)))(eye)
-        (_, f, c, hint), (H, df, Jt, _) = jax.tree_util.tree_map(lambda p: p[0], prim), tang
-        return f, c, df, Jt.T, 0.5 * (H + H.T), hint
+        return lagrangian_derivs(fc, x, lam, pattern)
 
     def errors(df, J, lam, c, scale):
         """The KKT residual and the barrier problem's error as a function of mu."""
@@ -433,7 +480,10 @@ def _newton_core(
     else:
         x0s = jnp.concatenate([starts_times[:, 1:-1] / starts_times[:, -1:], starts_times[:, -1:] / T_ref], axis=1)
     fixed = None if count is None else ghost_t[1:-1]
-    runs = jax.vmap(lambda x0: _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed))(x0s)
+    # The time constraints' Hessian is banded: five seed directions instead of N - 2 (the
+    # duration couples every time, so a free duration keeps the dense form).
+    pattern = band_pattern(N) if free is None else None
+    runs = jax.vmap(lambda x0: _interior_point(fc, x0, m, max_iter, line_search, mu0, tol, fixed, pattern))(x0s)
     k = jnp.argmin(runs.best_f)
     found = jnp.isfinite(runs.best_f[k])
     # The winner (and the start, unless given), evaluated exactly: default sampling, the

@@ -203,3 +203,49 @@ def test_bad_duration_bounds_name_the_field(bounds, field):
     scn = g.paper_approach()
     with pytest.raises(ValueError, match=field):
         g.newton_times(scn, g.logmap_times(scn.duration, N, 8.6, 1.3), duration_bounds=bounds)
+
+
+# --------------------------------------------------------------------------------------------
+# The compressed Hessian: five seed directions for N - 2 > 5 interior times, read back through
+# the constraints' band structure, against the dense forward-over-reverse Hessian.
+
+
+@pytest.mark.parametrize("slots, count", [(8, None), (10, None), (10, 7)])
+def test_compressed_derivatives_equal_dense(slots, count):
+    from glideslope_jax._interior import _time_constraints, band_pattern, lagrangian_derivs
+
+    scn = g.paper_approach()
+    T = scn.duration
+    table = g.plan_table(scn, g.scenario_beta(scn), T)
+    cnt = None if count is None else jnp.asarray(count)
+    t = np.asarray(g.logmap_times(T, slots, 8.6, 1.3, cnt))
+    ghost = None if count is None else jnp.arange(slots) >= count - 1
+
+    def fc(x, hint):
+        tt = jnp.concatenate([jnp.zeros(1), x * T, T[None]])
+        tt = tt if ghost is None else jnp.where(ghost, T, tt)
+        f, c, frac = _time_constraints(scn, tt, table, 32, cnt, hint)
+        return f, jnp.concatenate(c), frac
+
+    x = jnp.asarray(t[1:-1] / float(T))
+    lam = jnp.asarray(np.random.default_rng(slots).uniform(0.0, 1.0, 5 * slots - 5))
+    dense = jax.jit(lambda x, lam: lagrangian_derivs(fc, x, lam))(x, lam)
+    comp = jax.jit(lambda x, lam: lagrangian_derivs(fc, x, lam, band_pattern(slots)))(x, lam)
+    for name, a, b in zip(("f", "c", "J", "H"), (dense[i] for i in (0, 1, 3, 4)), (comp[i] for i in (0, 1, 3, 4))):
+        a, b = np.asarray(a), np.asarray(b)
+        scale = max(np.abs(a).max(), 1e-300)
+        assert np.abs(a - b).max() <= 1e-12 * scale, (name, np.abs(a - b).max(), scale)
+    # The compressed grad f is the reverse pass's grad L + J^T lam, the dense one forward
+    # mode: the two modes round the CW targeting's solves differently (jax.grad of the fuel
+    # alone is 6e-10 off forward mode here), so they agree to 1e-9 of the gradient; both
+    # against central differences of the fuel.
+    gf, gd = np.asarray(comp[2]), np.asarray(dense[2])
+    assert np.abs(gf - gd).max() <= 1e-9 * np.abs(gd).max()
+    fuel = jax.jit(lambda y: fc(y, None)[0])
+    h = 1e-6
+    fd = np.array([(float(fuel(x.at[j].add(h))) - float(fuel(x.at[j].add(-h)))) / (2 * h) for j in range(x.size)])
+    np.testing.assert_allclose(gf, fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
+    # The pattern holds every nonzero of the dense Jacobian (a row outside it would be read
+    # back wrong).
+    J = np.asarray(dense[3])
+    assert not np.any((np.abs(J) > 0) & ~band_pattern(slots))

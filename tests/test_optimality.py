@@ -28,6 +28,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import glideslope_jax as g  # noqa: E402
+from glideslope_jax._interior import GAP_FLOOR  # noqa: E402
 from glideslope_jax._results import RESULTS  # noqa: E402
 from glideslope_jax._scenario import Scenario  # noqa: E402
 
@@ -110,7 +111,11 @@ def test_reference_is_consistent(reference):
         scn = rebuild(e["scenario"])
         p = g.evaluate(scn, jnp.asarray(e["times"]), throw=False)
         assert bool(p.feasible) and int(p.result) == RESULTS.ok, e["name"]
-        assert float(p.total_dv) == pytest.approx(e["fuel"], rel=1e-10), e["name"]
+        # SLSQP merged some impulses into gaps of microseconds, far below GAP_FLOOR: CW
+        # targeting over such an arc loses digits (one ulp of beta moves s000002's fuel by
+        # 2.2e-7 relative), so those stored optima reproduce only to 1e-6.
+        rel = 1e-10 if min(np.diff(e["times"])) >= GAP_FLOOR else 1e-6
+        assert float(p.total_dv) == pytest.approx(e["fuel"], rel=rel), e["name"]
         assert e["n_feasible"] >= 1, e["name"]
 
 
