@@ -6,15 +6,7 @@ moment, aiming at the next waypoint of the nominal plan at the next planned time
 simulates both, on a truth model that need not be the CW model the guidance uses
 (:mod:`glideslope_jax._truth`), and runs thousands of dispersed cases in one jitted vmap.
 
-One run, for burns m = 0..N-1 at the nominal times t_m:
-
-1. measured state = true state + navigation error (Gaussian, per axis, :func:`measure`);
-2. commanded impulse: closed loop, CW targeting from the *measured* position to waypoint
-   r_{m+1} in t_{m+1} - t_m (:func:`retarget_impulse`); the last burn nulls the velocity
-   to vT, dv = vT - v_measured. Open loop: the nominal plan's dv_m, whatever the state;
-3. executed impulse = commanded impulse with a magnitude scale error and a pointing error
-   (:func:`execute_burn`);
-4. the truth coasts to t_{m+1}, sampled at a fixed number of points for the field of view.
+One run (:mod:`._simulate`) re-targets or executes each burn of the nominal plan in turn.
 
 Both loops of one run draw the same random numbers (common random numbers), so their
 difference is the effect of re-targeting alone.

@@ -161,25 +161,26 @@ def _mc_fuel(result, tag):
 def plot_trade(res, out_dir) -> list:
     """Write trade_T.png (fuel against T with the Pareto front) and trade_N.png of a
     :class:`glideslope_jax.TradeResult`; returns the file names."""
-    fig = _figure((6.4, 4.2))
-    ax = fig.subplots()
-    ax.plot(res.durations, res.fuel_vs_T, "o-", color="0.6", label=f"best plan, N = {res.N}")
-    ax.plot(res.durations[res.pareto], res.fuel_vs_T[res.pareto], "s", color="C3", label="Pareto front")
-    ax.set_xlabel("transfer time T [s]")
-    ax.set_ylabel("total Δv [m/s]")
-    ax.set_title("Fuel against transfer time")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(f"{out_dir}/trade_T.png", dpi=120)
-    fig = _figure((6.4, 4.2))
-    ax = fig.subplots()
-    ax.plot(res.impulses, res.fuel_vs_N, "o-", color="C0", label="best plan at the scenario's T")
-    ax.set_xlabel("number of impulses N")
-    ax.set_ylabel("total Δv [m/s]")
-    ax.set_title("Fuel against the number of impulses")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(f"{out_dir}/trade_N.png", dpi=120)
+
+    def one(name, x, y, style, label, xlabel, title, extra=None):
+        fig = _figure((6.4, 4.2))
+        ax = fig.subplots()
+        ax.plot(x, y, "o-", color=style, label=label)
+        if extra is not None:
+            extra(ax)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("total Δv [m/s]")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(f"{out_dir}/{name}", dpi=120)
+
+    def pareto(ax):
+        ax.plot(res.durations[res.pareto], res.fuel_vs_T[res.pareto], "s", color="C3", label="Pareto front")
+
+    one("trade_T.png", res.durations, res.fuel_vs_T, "0.6", f"best plan, N = {res.N}", "transfer time T [s]",
+        "Fuel against transfer time", pareto)  # fmt: skip
+    one("trade_N.png", res.impulses, res.fuel_vs_N, "C0", "best plan at the scenario's T", "number of impulses N",
+        "Fuel against the number of impulses")  # fmt: skip
     return ["trade_T.png", "trade_N.png"]
