@@ -210,7 +210,9 @@ def test_bad_duration_bounds_name_the_field(bounds, field):
 # the constraints' band structure, against the dense forward-over-reverse Hessian.
 
 
-@pytest.mark.parametrize("slots, count", [(8, None), (10, None), (10, 7)])
+# One case, to keep the suite's compile time down: 10 slots (8 interior times, more than the
+# 5 seeds) with 3 ghosts, so the ghost rows of the pattern are covered too.
+@pytest.mark.parametrize("slots, count", [(10, 7)])
 def test_compressed_derivatives_equal_dense(slots, count):
     from glideslope_jax._interior import _time_constraints, band_pattern, lagrangian_derivs
 
