@@ -602,8 +602,8 @@ def newton_times(
 
 
 def _duration_bounds(scn, starts, bounds, time_weight, dtype, throw):
-    """(T_min, T_max, time_weight) as traced arrays, checked: T_min < T_max, both reachable
-    (the profile needs T > the time at the initial range rate), every start inside."""
+    """(T_min, T_max, time_weight) as traced arrays, checked: 0 < T_min < T_max, both
+    reachable by the profile (:func:`check_reachable`), every start's duration inside."""
     try:
         lo, hi = (float(v) for v in bounds)
         w = float(time_weight)

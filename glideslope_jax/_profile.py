@@ -241,7 +241,7 @@ def solve_beta(T, rhodot_0, rhodot_T, rho_T, *, max_iter=100):
 
     Differentiable in all four arguments by the implicit function theorem (custom JVP). The
     caller checks reachability (:func:`reachable`) and convergence (:func:`beta_residual`):
-    an unreachable T returns the nearest beta Newton could reach.
+    an unreachable T returns 0 without Newton steps (a batch's bad row must not hold the others).
 
     Args:
         T: () transfer time [s]. rhodot_0, rhodot_T: () boundary range rates [m/s], > 0.
