@@ -4,8 +4,9 @@ The same candidates (the paper's (a, n) grid, and a 4x finer one) are evaluated 
 in one process, with the CPU split into one XLA host device per core as the CLI does:
 
 * ``jax grid``: ``glideslope_jax.grid_search``, what a user calls: the beta root, one profile
-  table, every candidate (split over the devices) with its exact continuous field-of-view
-  maximum, the feasibility mask, the argmin and the best plan;
+  table, every candidate with its exact continuous field-of-view maximum, the feasibility
+  mask, the argmin and the best plan; on its default devices (one, for CPU host devices:
+  ``grid_devices``) and again with the candidates split over every host device;
 * ``jax vmap``: ``jax.jit(jax.vmap(evaluate_on_table), compiler_options=COMPILER_OPTIONS)``
   (the library's XLA options, as its own programs) over the candidates' firing times on one
   shared profile table (impulses, fuel, field of view, verdict); also timed with XLA's
@@ -141,12 +142,17 @@ def main(argv=None):
         vmap_fn = functools.partial(vmapped, scn, beta, times_j)
         np_fn = functools.partial(np_eval, times_np, spa)
 
+        # The same search with its candidates split over every host device (grid_search's
+        # default on a CPU is one device, whose program already uses every core).
+        split_fn = functools.partial(gs.grid_search, scn, N_IMPULSES, a_j, n_j, devices=jax.devices())
         c_grid, cpu_grid, g = timed_first(grid_fn)
+        timed_first(split_fn)
         c_vmap, cpu_vmap, _ = timed_first(vmap_fn)
         vmap_default_fn = functools.partial(vmapped_default, scn, beta, times_j)
         c_vdef, _, _ = timed_first(vmap_default_fn)
         t_vdef, p_vdef = best_of(vmap_default_fn, args.repeats)
         t_grid, g = best_of(grid_fn, args.repeats)
+        t_split, g_split = best_of(split_fn, args.repeats)
         t_vmap, pv = best_of(vmap_fn, args.repeats)
         t_np, r_np = best_of(np_fn, args.repeats)
         fuel_j = np.asarray(pv["total_dv"])
@@ -176,6 +182,9 @@ def main(argv=None):
             "jax_vmap_run_s": t_vmap,
             "numpy_run_s": t_np,
             "jax_grid_cands_per_s": C / t_grid,
+            "jax_grid_devices": len(gs.grid_devices()),
+            "jax_grid_split_cands_per_s": C / t_split,
+            "jax_grid_split_fuel_bitwise_equal": bool(np.array_equal(np.asarray(g.fuel), np.asarray(g_split.fuel))),
             "jax_vmap_cands_per_s": C / t_vmap,
             "jax_vmap_xla_default_compile_s": c_vdef,
             "jax_vmap_xla_default_cands_per_s": C / t_vdef,
@@ -199,7 +208,8 @@ def main(argv=None):
         print(f"  compile (first call): jax grid {c_grid:.2f} s ({cpu_grid:.2f} s CPU), "
               f"jax vmap {c_vmap:.2f} s ({cpu_vmap:.2f} s CPU)")  # fmt: skip
         print(f"  {'method':<28} {'run [s]':>10} {'cand/s':>12} {'vs numpy':>9}")
-        for name, t in (("jax grid_search", t_grid), ("jax jit+vmap evaluate", t_vmap),
+        for name, t in (("jax grid_search", t_grid), ("  same, split over devices", t_split),
+                        ("jax jit+vmap evaluate", t_vmap),
                         ("  same, XLA default options", t_vdef),
                         (f"numpy, {spa} RK4 steps", t_np), (f"numpy, {steps_exact} RK4 steps", t_np_exact)):  # fmt: skip
             print(f"  {name:<28} {t:10.4f} {C / t:12.0f} {t_np / t:8.2f}x")

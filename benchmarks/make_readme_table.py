@@ -58,6 +58,14 @@ def grid_table(d):
     ]  # fmt: skip
     extra = ["", "The jit+vmap column compiled with XLA's default options (plain `jax.jit`, no "
              "`COMPILER_OPTIONS`): " + "; ".join(notes) + "."] if notes else []  # fmt: skip
+    split_rows = [r for r in d["rows"] if "jax_grid_split_cands_per_s" in r]
+    if split_rows:
+        same = all(r["jax_grid_split_fuel_bitwise_equal"] for r in split_rows)
+        split = "; ".join(f"{r['grid']}: {r['jax_grid_split_cands_per_s']:,.0f} cand/s" for r in split_rows)
+        extra += ["", f"grid_search ran on {r0['jax_grid_devices']} device(s) (its default: one, for CPU host "
+                  "devices, whose program uses every core); with the candidates split over all "
+                  f"{r0['devices']} host devices: {split}"
+                  + ("; the same fuel bit for bit." if same else "; the fuel differs (see the JSON).")]  # fmt: skip
     return "\n".join([head, "", _table(
         ["grid (candidates)", "JAX grid_search [cand/s]", "JAX jit+vmap evaluate [cand/s]", "NumPy [cand/s]",
          "NumPy at 1e-9 fuel [cand/s]", "grid_search vs NumPy (both)", "JAX compile [s]"], rows), *extra, "",

@@ -83,6 +83,7 @@ from ._scenario import line as line
 from ._search import PAPER_A as PAPER_A
 from ._search import PAPER_N as PAPER_N
 from ._search import GridResult as GridResult
+from ._search import grid_devices as grid_devices
 from ._search import grid_program as grid_program
 from ._search import grid_search as grid_search
 from ._sharding import device_mesh as device_mesh

@@ -229,7 +229,7 @@ def plan_table(scn: Scenario, beta, T):
 
 def _evaluate(scn: Scenario, times, beta, check_root, fov_samples):
     times = jnp.asarray(times, jnp.result_type(times, scn.r0))
-    return evaluate_on_table(scn, times, plan_table(scn, beta, times[-1]), check_root, fov_samples)[0]
+    return evaluate_on_table(scn, times, plan_table(scn, beta, times[-1]), check_root, fov_samples, compact=True)[0]
 
 
 _evaluate_jit = jit(_evaluate, static_argnums=(3, 4))

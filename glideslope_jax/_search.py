@@ -180,9 +180,9 @@ def grid_search(
     Every candidate is evaluated exactly (impulses by CW targeting, the continuous field-of-view
     maximum, gaps, impulse sizes) on one profile table shared by all of them; candidates that
     break a constraint, or eq. 10/11 when ``enforce_bounds`` (the default), are rejected.
-    The candidates are split over ``devices`` (default: every JAX device of this process; on a CPU, set
-    ``--xla_force_host_platform_device_count`` to the core count to use every core) and run
-    in vmapped chunks of ``chunk`` candidates per device.
+    The candidates are split over ``devices`` (default: every JAX device of this process, or
+    one where those are CPU host devices, since one already uses every core:
+    :func:`grid_devices`) and run in vmapped chunks of ``chunk`` candidates per device.
 
     Args:
         scn: scenario (its ``duration`` is T). N: static number of impulses.
@@ -202,13 +202,27 @@ def grid_search(
     n_grid = jnp.asarray(PAPER_N if n_values is None else n_values, dtype)
     if throw:
         _check_search_inputs(scn, N, a_grid, n_grid)
-    run = grid_program(int(N), bool(enforce_bounds), int(chunk), int(fov_samples), local_mesh(devices))
+    run = grid_program(int(N), bool(enforce_bounds), int(chunk), int(fov_samples), local_mesh(grid_devices(devices)))
     res = run(scn, a_grid, n_grid)
     if throw:
         raise_for(res.plan.result, allow_infeasible=True)
         if not bool(res.found):
             raise_for(RESULTS.infeasible_constraints)
     return res
+
+
+def grid_devices(devices=None):
+    """The devices a grid's candidates are split over: ``devices`` if given, else every device
+    of this process, except that host (CPU) devices get one: they share the process's cores,
+    and one device's program already spreads a grid's large vectorised loops over all of
+    them (XLA's intra-op threads). Split over two host devices on a 2-core machine, the
+    paper's grid ran about 20 % slower than on one (``benchmarks/bench_grid.py``). A batch's
+    rows are another matter: its Newton loops are small per step, and rows split over host
+    devices run faster (``glideslope batch`` does that)."""
+    if devices is not None:
+        return devices
+    mine = jax.local_devices()
+    return mine[:1] if all(d.platform == "cpu" for d in mine) else jax.devices()
 
 
 _input_flags_jit = jit(input_flags)

@@ -162,7 +162,7 @@ def test_four_devices_equal_one_device(planned):
         cfg = {k: tuple(v) if isinstance(v, list) else v for k, v in json.loads(sys.argv[1]).items()}
         cfg = gs.SolverConfig(**dict(cfg, newton=gs.NewtonConfig(*cfg["newton"])))
         b = gs.plan_batch(gs.stack_scenarios(scns[:8]), 6, config=cfg, chunk=8, progress=False)
-        grid = gs.grid_search(gs.paper_approach(), 6)  # its candidates split over the 4 devices
+        grid = gs.grid_search(gs.paper_approach(), 6, devices=jax.devices())  # split over the 4 devices
         print(json.dumps({"dv": p.total_dv.tolist(), "fov": p.max_fov_deg.tolist(), "plan": b.best.total_dv.tolist(),
                           "grid": np.asarray(grid.fuel).ravel().tolist()}))
         """
