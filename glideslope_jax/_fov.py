@@ -140,8 +140,8 @@ def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_ste
     h = lax.stop_gradient(dts) / (samples - 1)
     # Both humps at once, as a trailing axis of 2: one copy of the polish in the program.
     x1 = jnp.stack(ks, axis=-1) * h[:, None]
-    humps, t, hump_cos = _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, h, samples, newton_steps, compact)
-    return cos, ks, humps, t, hump_cos
+    humps, t = _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, h, samples, newton_steps, compact)
+    return cos, ks, humps, t
 
 
 def _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, h, samples, newton_steps, compact):
@@ -175,23 +175,19 @@ def _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, h, samples, newton_st
         t = x1
         for i in range(newton_steps):
             t = newton(i, t)
-    # The points at the polished times and at the brackets' samples, differentiable in the
-    # arc's start state (the times held fixed); the sample stands in where the polish went
-    # astray (a worse cosine). The choice is made on their undifferentiated values, so the
-    # two evaluations serve both. fbroadcast: reverse mode sums the two humps' cotangents in
-    # a fixed order (a plain broadcast's transpose is a reduction whose rounding follows the
-    # batch shape).
+    # The refined point, differentiable in the arc's start state (t held fixed). The
+    # bracket's sample stands in where the polish went astray (a worse cosine). The choice
+    # is made on the search's (undifferentiated) states, so the point itself is computed once.
+    r_t = dyn_c.state_near(t0c2, t, x1, s_ref, c_ref, rs2, vs2)[0]
+    r_1 = dyn_c.state_near(t0c2, x1, x1, s_ref, c_ref, rs2, vs2)[0]
+    t = jnp.where(_cos(r_t, e) > _cos(r_1, e), x1, t)
+    # fbroadcast: reverse mode sums the two humps' cotangents in a fixed order (a plain
+    # broadcast's transpose is a reduction whose rounding follows the batch shape).
     spread = lambda v: fbroadcast(v, 2, 1)  # noqa: E731
-    t0s, rs_s, vs_s = spread(t_start), tuple(map(spread, r_comp)), tuple(map(spread, v_comp))
-    s1, c1 = dyn.phase(t0s, x1)
-    p_t = dyn.state_near(t0s, t, x1, s1, c1, rs_s, vs_s)[0]
-    p_1 = dyn.state_near(t0s, x1, x1, s1, c1, rs_s, vs_s)[0]
-    cos_t, cos_1 = _cos(lax.stop_gradient(p_t), e), _cos(lax.stop_gradient(p_1), e)
-    astray = cos_t > cos_1
-    t = jnp.where(astray, x1, t)
-    pts = tuple(jnp.where(astray, a, b) for a, b in zip(p_1, p_t))
+    s1, c1 = dyn.phase(spread(t_start), x1)
+    pts = dyn.state_near(spread(t_start), t, x1, s1, c1, tuple(map(spread, r_comp)), tuple(map(spread, v_comp)))[0]
     humps = [tuple(c[:, j] for c in pts) for j in range(2)]
-    return humps, t, jnp.where(astray, cos_1, cos_t)
+    return humps, t
 
 
 def _angle_parts(r, e):
@@ -235,14 +231,12 @@ def arc_fov_humps_hinted(dyn, t_start, dts, r_start, v_plus, axis, samples, newt
     e = (axis[0], axis[1], axis[2])
     h = lax.stop_gradient(dts) / (samples - 1)
     if hint is None:
-        _, (k1, k2), humps, t, _ = _refined_humps(
-            dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact
-        )
+        _, (k1, k2), humps, t = _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact)
         early = k1 <= k2
         order = lambda a: jnp.stack([jnp.where(early, a[0], a[1]), jnp.where(early, a[1], a[0])], axis=-1)  # noqa: E731
     else:
         x1 = jnp.clip(hint, 0.0, 1.0) * lax.stop_gradient(dts)[:, None]
-        humps, t, _ = _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, h, samples, newton_steps, compact)
+        humps, t = _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, h, samples, newton_steps, compact)
         order = lambda a: jnp.stack(a, axis=-1)  # noqa: E731
     ang = [jnp.arctan2(*_angle_parts(p, e)) for p in humps]
     dt_safe = jnp.where(dts > 0, lax.stop_gradient(dts), 1.0)[:, None]
@@ -275,16 +269,14 @@ def arc_fov_max(dyn, t_start, dts, r_start, v_plus, r_end, axis, samples, newton
         (M,) max angle [rad], and (M, samples) the sampled angles [rad] to first order about
         each arc's maximum (exact there, below it elsewhere), for smooth maxima.
     """
-    cos, _, cands, _, hump_cos = _refined_humps(
-        dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact
-    )
+    cos, _, cands, _ = _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact)
     e = (axis[0], axis[1], axis[2])
     # Of the refined humps and the two ends, the smallest cosine is the largest angle.
     # Components throughout: arrays with a trailing axis of 3 vectorise poorly.
     cands += [tuple(r_start), tuple(r_end)]
-    cosines = [hump_cos[:, 0], hump_cos[:, 1]] + [_cos(lax.stop_gradient(c), e) for c in cands[2:]]
-    r_max, c_max = cands[0], cosines[0]
-    for c, cc in zip(cands[1:], cosines[1:]):
+    r_max, c_max = cands[0], _cos(lax.stop_gradient(cands[0]), e)
+    for c in cands[1:]:
+        cc = _cos(lax.stop_gradient(c), e)
         take = cc < c_max
         r_max = tuple(jnp.where(take, a, b) for a, b in zip(c, r_max))
         c_max = jnp.where(take, cc, c_max)
