@@ -228,6 +228,8 @@ def plan_table(scn: Scenario, beta, T):
 
 
 def _evaluate(scn: Scenario, times, beta, check_root, fov_samples):
+    # Compact: the planner's own exact evaluation (a returned plan re-evaluates to its own
+    # numbers), a smaller program, and no slower for evaluate_batch's rows.
     times = jnp.asarray(times, jnp.result_type(times, scn.r0))
     return evaluate_on_table(scn, times, plan_table(scn, beta, times[-1]), check_root, fov_samples, compact=True)[0]
 

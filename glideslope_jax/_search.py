@@ -216,7 +216,7 @@ def grid_devices(devices=None):
     of this process, except that host (CPU) devices get one: they share the process's cores,
     and one device's program already spreads a grid's large vectorised loops over all of
     them (XLA's intra-op threads). Split over two host devices on a 2-core machine, the
-    paper's grid ran about 20 % slower than on one (``benchmarks/bench_grid.py``). A batch's
+    grids of ``benchmarks/bench_grid.py`` ran 13-31 % slower than on one. A batch's
     rows are another matter: its Newton loops are small per step, and rows split over host
     devices run faster (``glideslope batch`` does that)."""
     if devices is not None:
