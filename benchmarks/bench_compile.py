@@ -76,7 +76,8 @@ def _best(fn, repeats):
 
 
 def entry_points():
-    """(name, jitted function, all arguments, dynamic arguments) of every jitted entry point."""
+    """(name, jitted function, all arguments, dynamic arguments) of every jitted entry point;
+    a dict last in either is its keyword arguments."""
     scn = gs.paper_approach()
     _, rho_T, rd0, rdT = line(scn)
     yield ("solve_beta", solve_beta_jit, (scn.duration, rd0, rdT, rho_T, 100), (scn.duration, rd0, rdT, rho_T))
@@ -96,22 +97,29 @@ def entry_points():
     yield from [
         ("evaluate", evaluate_jit, (scn, times, beta, False, 32), (scn, times, beta)),
         ("grid_search", grid, (scn, a, n), (scn, a, n)),
-        ("refine_logmap", refine_logmap_jit, (scn, beta, a0, n0, 6, True, 300, f(0.02), 32),
-         (scn, beta, a0, n0, f(0.02))),
-        ("optimize_times", optimize_jit, (scn, beta, times0, key, 6, 8, 600, f(0.01), f(0.5), None, f(0.0), 32),
-         (scn, beta, times0, key, f(0.01), f(0.5), f(0.0))),
+        ("refine_logmap", refine_logmap_jit, (scn, beta, a0, n0, 6, True, dict(steps=300, lr=f(0.02), fov_samples=32)),
+         (scn, beta, a0, n0, dict(lr=f(0.02)))),
+        ("optimize_times", optimize_jit,
+         (scn, beta, times0, key, 6, 8, dict(steps=600, lr=f(0.01), spread=f(0.5), t_bounds=None, time_weight=f(0.0),
+                                             fov_samples=32)),
+         (scn, beta, times0, key, dict(lr=f(0.01), spread=f(0.5), time_weight=f(0.0)))),
         ("plan", planner, (scn, key), (scn, key)),
         ("plan, XLA defaults", default_xla, (scn, key), (scn, key)),
     ]  # fmt: skip
+
+
+def _split_kwargs(args):
+    return (args[:-1], args[-1]) if args and isinstance(args[-1], dict) else (args, {})
 
 
 def measure_compile(repeats):
     rows = []
     print(f"{'entry point':<18} {'trace+lower [s]':>15} {'compile [s]':>12} {'compile CPU [s]':>15} {'run [s]':>10}")
     for name, fn, args, dyn in entry_points():
-        lowered, t_lower, c_lower = _clock(lambda: fn.lower(*args))  # noqa: B023
+        (args, kw), (dyn, dyn_kw) = _split_kwargs(args), _split_kwargs(dyn)
+        lowered, t_lower, c_lower = _clock(lambda: fn.lower(*args, **kw))  # noqa: B023
         compiled, t_comp, c_comp = _clock(lowered.compile)
-        run = _best(lambda: compiled(*dyn), repeats)  # noqa: B023
+        run = _best(lambda: compiled(*dyn, **dyn_kw), repeats)  # noqa: B023
         rows.append({"entry_point": name, "trace_lower_s": t_lower, "trace_lower_cpu_s": c_lower,
                      "compile_s": t_comp, "compile_cpu_s": c_comp, "run_s": run})  # fmt: skip
         print(f"{name:<18} {t_lower:15.2f} {t_comp:12.2f} {c_lower + c_comp:15.2f} {run:10.4f}", flush=True)

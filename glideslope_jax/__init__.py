@@ -37,16 +37,17 @@ from ._fov import point_angle as point_angle
 from ._guidance_errors import DEFAULT_ERRORS as DEFAULT_ERRORS
 from ._guidance_errors import NO_ERRORS as NO_ERRORS
 from ._guidance_errors import GuidanceErrors as GuidanceErrors
-from ._interior import Multipliers as Multipliers
-from ._interior import NewtonConfig as NewtonConfig
-from ._interior import NewtonResult as NewtonResult
-from ._interior import newton_times as newton_times
-from ._interior import time_constraints as time_constraints
 from ._io import scenario_from_dict as scenario_from_dict
 from ._jit import COMPILER_OPTIONS as COMPILER_OPTIONS
+from ._kepler import true_anomaly as true_anomaly
 from ._mc_report import format_summary as format_summary
 from ._montecarlo import MonteCarloResult as MonteCarloResult
 from ._montecarlo import monte_carlo as monte_carlo
+from ._newton import Multipliers as Multipliers
+from ._newton import NewtonConfig as NewtonConfig
+from ._newton import NewtonResult as NewtonResult
+from ._newton import newton_times as newton_times
+from ._optimize import optimize_times as optimize_times
 from ._pipeline import ADAM_CONFIG as ADAM_CONFIG
 from ._pipeline import PAPER_CONFIG as PAPER_CONFIG
 from ._pipeline import STAGES as STAGES
@@ -60,19 +61,18 @@ from ._plan import evaluate_on_table as evaluate_on_table
 from ._plan import plan_table as plan_table
 from ._plan import scenario_beta as scenario_beta
 from ._plots import plot_monte_carlo as plot_monte_carlo
-from ._profile import PROFILE_NODES as PROFILE_NODES
-from ._profile import ProfileTable as ProfileTable
 from ._profile import linear_transfer_time as linear_transfer_time
-from ._profile import profile_table as profile_table
 from ._profile import reachable as reachable
-from ._profile import rho_at_times as rho_at_times
 from ._profile import rhodot as rhodot
-from ._profile import sigma_at as sigma_at
 from ._profile import solve_beta as solve_beta
 from ._profile import transfer_time as transfer_time
+from ._profile_table import PROFILE_NODES as PROFILE_NODES
+from ._profile_table import ProfileTable as ProfileTable
+from ._profile_table import profile_table as profile_table
+from ._profile_table import rho_at_times as rho_at_times
+from ._profile_table import sigma_at as sigma_at
 from ._refine import RefineResult as RefineResult
 from ._refine import constraint_penalty as constraint_penalty
-from ._refine import optimize_times as optimize_times
 from ._refine import refine_logmap as refine_logmap
 from ._refine import smooth_max as smooth_max
 from ._results import RESULTS as RESULTS
@@ -89,6 +89,7 @@ from ._search import grid_search as grid_search
 from ._sharding import device_mesh as device_mesh
 from ._simulate import simulate_closed_loop as simulate_closed_loop
 from ._simulate import simulate_open_loop as simulate_open_loop
+from ._time_constraints import time_constraints as time_constraints
 from ._timing import equal_times as equal_times
 from ._timing import logmap_n_bound as logmap_n_bound
 from ._timing import logmap_times as logmap_times
@@ -98,7 +99,6 @@ from ._trade import trade_study as trade_study
 from ._truth import propagate_truth as propagate_truth
 from ._ya import YA as YA
 from ._ya import TargetOrbit as TargetOrbit
-from ._ya import true_anomaly as true_anomaly
 from ._ya import ya_stm as ya_stm
 
 try:  # the installed distribution's version (pyproject.toml's), not a second copy of it

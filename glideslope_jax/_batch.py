@@ -181,7 +181,9 @@ def plan_batch(
     optimize = method == "optimize"
     if np.ndim(N) == 0:
         bar = _progress(B, f"planning N={N}", progress)
-        out = _plan_group(scenarios, None, N, config, optimize, mesh, chunk, key, bar, client, seed)
+        out = _plan_group(
+            scenarios, None, N, config, optimize, mesh, chunk=chunk, key=key, bar=bar, client=client, seed=seed
+        )
         _close(bar)
         return out
     # One group per bucket (or per N, where the configuration cannot share a program).
@@ -200,7 +202,9 @@ def plan_batch(
             bar.set_description(f"planning N<={g}" if share and not own else f"planning N={size}")
         sub = jax.tree_util.tree_map(lambda x, idx=idx: np.asarray(x)[idx], scenarios)
         counts = N[idx].astype(np.int32) if share and not own else None
-        res = _plan_group(sub, counts, size, config, optimize, mesh, chunk, key, bar, client, seed)
+        res = _plan_group(
+            sub, counts, size, config, optimize, mesh, chunk=chunk, key=key, bar=bar, client=client, seed=seed
+        )
         res = res._replace(best=widen_plan(res.best, N[idx], width), impulses=N[idx])
         parts.append((idx, res))
     _close(bar)
@@ -209,15 +213,15 @@ def plan_batch(
     return cat
 
 
-def _plan_group(scenarios, counts, N, config, optimize, mesh, chunk, key, bar, client=None, seed=0):
+def _plan_group(scenarios, counts, N, config, optimize, mesh, *, chunk, key, bar, client=None, seed=0):
     """One compiled planner over every row of ``scenarios`` in chunks; ``counts`` (rows,)
     int32 impulse counts for a bucket's planner (ghost slots up to N), or None. With a Dask
     ``client`` the chunks are its tasks (``key`` is then made from ``seed`` on the workers)."""
     if client is not None:
         from ._dask import plan_group_on
 
-        return plan_group_on(client, scenarios, counts, N, config, optimize, chunk, seed, bar)
-    return plan_group(scenarios, counts, N, config, optimize, mesh, chunk, key, bar)
+        return plan_group_on(client, scenarios, counts, N, config, optimize, chunk=chunk, seed=seed, bar=bar)
+    return plan_group(scenarios, counts, N, config, optimize, mesh, chunk=chunk, key=key, bar=bar)
 
 
 @functools.cache

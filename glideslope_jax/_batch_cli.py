@@ -194,7 +194,7 @@ def cmd_batch(args):
             break
         span = f"rows {start + 1}-{start + len(block)} of {total}: " if total > args.flush_every else ""
         log = (lambda m, span=span: _stderr(span + m)) if writer else None
-        res = plan_rows(block, args.method, args.chunk, args.seed, None, progress=bar, log=log, offset=start,
+        res = plan_rows(block, args.method, chunk=args.chunk, seed=args.seed, config=None, progress=bar, log=log, offset=start,
                         announced=announced, client=client, buckets=buckets)  # fmt: skip
         if writer:
             _append_lines(part, res)

@@ -13,7 +13,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from ._numerics import fbroadcast
+from ._numerics import fbroadcast, last_axis
 
 MU_EARTH = 3.986004418e14
 """Earth's gravitational parameter [m^3/s^2]."""
@@ -98,7 +98,7 @@ def cw_state(n, t, r0, v0):
     x = n * t
     s, c = sincos(x)
     comp = lambda a: (a[..., 0], a[..., 1], a[..., 2])  # noqa: E731
-    r, v = _state_components(n, x, s, c, _omc(s, c), comp(r0), comp(v0))
+    r, v = _state_components(n, x, (s, c, _omc(s, c)), comp(r0), comp(v0))
     return jnp.stack(r, axis=-1), jnp.stack(v, axis=-1)
 
 
@@ -226,10 +226,10 @@ def _sin_cos_small(d):
     return s, c
 
 
-def _state_components(n, x, s, c, omc, r0, v0):
-    # The CW position and velocity (the rows of Phi) at phase x = n t, given sin, cos and
-    # 1 - cos, as tuples of components.
-    (x0, y0, z0), (u0, w0, q0) = r0, v0
+def _state_components(n, x, trig, r0, v0):
+    # The CW position and velocity (the rows of Phi) at phase x = n t, given trig = (sin,
+    # cos, 1 - cos) of it, as tuples of components.
+    (s, c, omc), (x0, y0, z0), (u0, w0, q0) = trig, r0, v0
     px = x0 + 6 * (x - s) * z0 + (4 * s - 3 * x) / n * u0 + 2 * omc / n * q0
     py = c * y0 + s / n * w0
     pz = (4 - 3 * c) * z0 - 2 * omc / n * u0 + s / n * q0
@@ -275,18 +275,19 @@ class CW(NamedTuple):
         n = self.mean_motion
         x = n * tau
         s, c = sincos(x)
-        return _state_components(n, x, s, c, _omc(s, c), r0, v0)
+        return _state_components(n, x, (s, c, _omc(s, c)), r0, v0)
 
-    def state_near(self, t0, tau, tau_ref, sin_ref, cos_ref, r0, v0):
-        """As :meth:`state_components` for ``tau`` within 0.5 / n of ``tau_ref``, whose sin
-        and cos of n tau_ref are known: angle addition with a short series, no
-        transcendental call (for the hot loop of the field-of-view search)."""
+    def state_near(self, t0, tau, tau_ref, ref_phase, r0, v0):
+        """As :meth:`state_components` for ``tau`` within 0.5 / n of ``tau_ref``, whose
+        ``ref_phase`` = (sin, cos) of n tau_ref is known (:meth:`phase`): angle addition with a
+        short series, no transcendental call (for the hot loop of the field-of-view search)."""
         del t0
         n = self.mean_motion
+        sin_ref, cos_ref = ref_phase
         ds, dc = _sin_cos_small(n * (tau - tau_ref))
         s = sin_ref * dc + cos_ref * ds
         c = cos_ref * dc - sin_ref * ds
-        return _state_components(n, n * tau, s, c, 1 - c, r0, v0)
+        return _state_components(n, n * tau, (s, c, 1 - c), r0, v0)
 
     def acceleration(self, t, r, v):
         """Acceleration of the equations of motion at (r, v), as components [m/s^2]."""
@@ -312,7 +313,7 @@ class CW(NamedTuple):
         # fbroadcast: reverse mode sums the samples' cotangents back onto each arc's
         # coefficients in one fixed order, whatever the batch shape (see _numerics).
         spread = lambda v: fbroadcast(v, samples, 1)  # noqa: E731
-        x = spread(n * dts / (samples - 1)) * jnp.arange(samples, dtype=dts.dtype)
+        x = spread(n * dts / (samples - 1)) * last_axis(jnp.arange(samples, dtype=dts.dtype), dts.ndim + 1)
         s, c = sincos(x)
         (x0, y0, z0), (u0, w0, q0) = r0, tuple(v / n for v in v0)
         px = spread(x0 + 2 * q0) + x * spread(6 * z0 - 3 * u0) + s * spread(4 * u0 - 6 * z0) - c * spread(2 * q0)

@@ -23,7 +23,7 @@ DASK_RETRIES = 2
 rescheduled by the scheduler itself, up to its ``allowed-failures``)."""
 
 
-def plan_chunk_task(rows, counts, N, config, optimize, chunk, seed):
+def plan_chunk_task(rows, counts, N, config, optimize, chunk, *, seed):
     """One chunk planned in a worker process: the :class:`glideslope_jax.BatchResult` of ``rows``.
 
     The rows' dtype decides the worker's precision: float64 rows switch on ``jax_enable_x64``
@@ -38,10 +38,10 @@ def plan_chunk_task(rows, counts, N, config, optimize, chunk, seed):
     from ._sharding import local_mesh
 
     key = jax.random.PRNGKey(seed)
-    return plan_group(rows, counts, N, config, optimize, local_mesh(None), chunk, key, None)
+    return plan_group(rows, counts, N, config, optimize, local_mesh(None), chunk=chunk, key=key, bar=None)
 
 
-def plan_group_on(client, scenarios, counts, N, config, optimize, chunk, seed, bar):
+def plan_group_on(client, scenarios, counts, N, config, optimize, *, chunk, seed, bar):
     """Every row of one planner group as Dask tasks of ``chunk`` rows; the BatchResult in
     input order (the progress bar moves as chunks finish, in any order)."""
     import jax
@@ -57,7 +57,7 @@ def plan_group_on(client, scenarios, counts, N, config, optimize, chunk, seed, b
     for k, (lo, hi) in enumerate(spans):
         part = rows(scenarios, lo, hi)
         c = None if counts is None else np.asarray(counts[lo:hi])
-        fut = client.submit(plan_chunk_task, part, c, int(N), config, optimize, chunk, int(seed),
+        fut = client.submit(plan_chunk_task, part, c, int(N), config, optimize, chunk, seed=int(seed),
                             pure=False, retries=DASK_RETRIES)  # fmt: skip
         futures[fut.key] = (k, fut)
     done = {}

@@ -152,7 +152,7 @@ def _progress(total, desc, progress, unit="scenario"):
     return tqdm(total=total, desc=desc, unit=unit, disable=not progress, file=sys.stderr)
 
 
-def plan_group(scenarios, counts, N, config, optimize, mesh, chunk, key, bar):
+def plan_group(scenarios, counts, N, config, optimize, mesh, *, chunk, key, bar):
     """One compiled planner over every row of ``scenarios`` in chunks on this process's
     ``mesh``; ``counts`` (rows,) int32 impulse counts for a bucket's planner (ghost slots up
     to N), or None. (A Dask worker runs this for its chunk: :mod:`glideslope_jax._dask`.)"""

@@ -68,7 +68,7 @@ def trajectory(scn, plan, samples_per_arc=200):
     times = jnp.asarray(plan.times)
     dts = jnp.diff(times)
     frac = jnp.linspace(0.0, 1.0, samples_per_arc, dtype=dts.dtype)
-    tau = dts[:, None] * frac  # (M, K)
+    tau = dts[:, None] * frac[None, :]  # (M, K)
     r = dynamics(scn).state(times[:-1, None], tau, plan.positions[:-1, None, :], plan.v_plus[:-1, None, :])[0]
     t = times[:-1, None] + tau
     return np.asarray(t).ravel(), np.asarray(r).reshape(-1, 3)
@@ -185,7 +185,7 @@ def fig_departure_rhodot():
     ax = fig.add_subplot()
     ax.plot(np.asarray(sigma * rho_T), np.asarray(rhodot(sigma, p.beta, rd0, rdT)), color=_COLORS[0], lw=1.8,
             label=f"T = 6000 s (beta = rho_T ln b = {float(p.beta):.3f}, b = {float(p.b):.7f})")  # fmt: skip
-    rho_m = np.asarray(jnp.linalg.norm(p.positions - scn.r0, axis=-1))
+    rho_m = np.asarray(jnp.linalg.norm(p.positions - scn.r0[None, :], axis=-1))
     ax.plot(rho_m, np.asarray(rhodot(rho_m / rho_T, p.beta, rd0, rdT)), "o", color=_COLORS[1], ms=6,
             label=f"impulse points (log map a = {DEPARTURE_LOGMAP[0]:g}, n = {DEPARTURE_LOGMAP[1]:g})")  # fmt: skip
     ax.set_title("Fig. 6: range-rate profile of the departure (150 m to 10 km)")

@@ -121,7 +121,7 @@ def _two_humps_loop(q):
     return k1, jnp.where(jnp.isfinite(r2), k2, k1)
 
 
-def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact=False):
+def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, *, samples, newton_steps, compact=False):
     """The sampled cosines (M, S) of each arc and its two best local maxima of the angle,
     polished by Newton steps: [(x, y, z) components of hump 1, of hump 2] (see
     :func:`arc_fov_max`), their sample indices (k1, k2), and the refined times (M, 2) [s
@@ -140,11 +140,13 @@ def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_ste
     h = lax.stop_gradient(dts) / (samples - 1)
     # Both humps at once, as a trailing axis of 2: one copy of the polish in the program.
     x1 = jnp.stack(ks, axis=-1) * h[:, None]
-    humps, t = _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, h, samples, newton_steps, compact)
+    humps, t = _polish_humps(
+        dyn, t_start, r_start, v_plus, axis, x1, h=h, samples=samples, newton_steps=newton_steps, compact=compact
+    )
     return cos, ks, humps, t
 
 
-def _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, h, samples, newton_steps, compact):
+def _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, *, h, samples, newton_steps, compact):
     """Newton steps on d cos(angle)/dt = 0 from the times x1 (M, 2) [s from each arc's start],
     each clipped to x1 +- h (and to the arc); the points reached, as two (x, y, z) component
     tuples (differentiable in the arc's start state, the times held fixed), and the times."""
@@ -160,10 +162,10 @@ def _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, h, samples, newton_st
     # sample spacing away.
     x1 = lax.stop_gradient(x1)
     lo, hi = jnp.maximum(x1 - h2, 0.0), jnp.minimum(x1 + h2, h2 * (samples - 1))
-    s_ref, c_ref = dyn_c.phase(t0c2, x1)
+    ref = dyn_c.phase(t0c2, x1)
 
     def newton(_, t):
-        rt, vt = dyn_c.state_near(t0c2, t, x1, s_ref, c_ref, rs2, vs2)
+        rt, vt = dyn_c.state_near(t0c2, t, x1, ref, rs2, vs2)
         _, f1, f2 = _cos_and_slopes(rt, vt, dyn_c.acceleration(t0c2 + t, rt, vt), e)
         # Newton on f' = 0 where f is convex (near a maximum of the angle); else stay put.
         step = jnp.where(f2 > 0, f1 / jnp.where(f2 > 0, f2, 1.0), 0.0)
@@ -178,14 +180,14 @@ def _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, h, samples, newton_st
     # The refined point, differentiable in the arc's start state (t held fixed). The
     # bracket's sample stands in where the polish went astray (a worse cosine). The choice
     # is made on the search's (undifferentiated) states, so the point itself is computed once.
-    r_t = dyn_c.state_near(t0c2, t, x1, s_ref, c_ref, rs2, vs2)[0]
-    r_1 = dyn_c.state_near(t0c2, x1, x1, s_ref, c_ref, rs2, vs2)[0]
+    r_t = dyn_c.state_near(t0c2, t, x1, ref, rs2, vs2)[0]
+    r_1 = dyn_c.state_near(t0c2, x1, x1, ref, rs2, vs2)[0]
     t = jnp.where(_cos(r_t, e) > _cos(r_1, e), x1, t)
     # fbroadcast: reverse mode sums the two humps' cotangents in a fixed order (a plain
     # broadcast's transpose is a reduction whose rounding follows the batch shape).
     spread = lambda v: fbroadcast(v, 2, 1)  # noqa: E731
-    s1, c1 = dyn.phase(spread(t_start), x1)
-    pts = dyn.state_near(spread(t_start), t, x1, s1, c1, tuple(map(spread, r_comp)), tuple(map(spread, v_comp)))[0]
+    ref1 = dyn.phase(spread(t_start), x1)
+    pts = dyn.state_near(spread(t_start), t, x1, ref1, tuple(map(spread, r_comp)), tuple(map(spread, v_comp)))[0]
     humps = [tuple(c[:, j] for c in pts) for j in range(2)]
     return humps, t
 
@@ -217,10 +219,12 @@ def arc_fov_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_step
     maximum moving between them is no kink. ``compact`` (default) runs the search as loops:
     the same numbers as :func:`arc_fov_max`'s, a much smaller program to compile.
     """
-    return arc_fov_humps_hinted(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact)[0]
+    return arc_fov_humps_hinted(
+        dyn, t_start, dts, r_start, v_plus, axis, samples=samples, newton_steps=newton_steps, compact=compact
+    )[0]
 
 
-def arc_fov_humps_hinted(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps=3, compact=True, hint=None):
+def arc_fov_humps_hinted(dyn, t_start, dts, r_start, v_plus, axis, *, samples, newton_steps=3, compact=True, hint=None):
     """:func:`arc_fov_humps`, and where its humps are: (angles (M, 2) [rad], fractions (M, 2)
     of each arc's duration at the refined humps, in the angles' order; not differentiated).
 
@@ -231,12 +235,16 @@ def arc_fov_humps_hinted(dyn, t_start, dts, r_start, v_plus, axis, samples, newt
     e = (axis[0], axis[1], axis[2])
     h = lax.stop_gradient(dts) / (samples - 1)
     if hint is None:
-        _, (k1, k2), humps, t = _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact)
+        _, (k1, k2), humps, t = _refined_humps(
+            dyn, t_start, dts, r_start, v_plus, axis, samples=samples, newton_steps=newton_steps, compact=compact
+        )
         early = k1 <= k2
         order = lambda a: jnp.stack([jnp.where(early, a[0], a[1]), jnp.where(early, a[1], a[0])], axis=-1)  # noqa: E731
     else:
         x1 = jnp.clip(hint, 0.0, 1.0) * lax.stop_gradient(dts)[:, None]
-        humps, t = _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, h, samples, newton_steps, compact)
+        humps, t = _polish_humps(
+            dyn, t_start, r_start, v_plus, axis, x1, h=h, samples=samples, newton_steps=newton_steps, compact=compact
+        )
         order = lambda a: jnp.stack(a, axis=-1)  # noqa: E731
     ang = [jnp.arctan2(*_angle_parts(p, e)) for p in humps]
     dt_safe = jnp.where(dts > 0, lax.stop_gradient(dts), 1.0)[:, None]
@@ -269,7 +277,9 @@ def arc_fov_max(dyn, t_start, dts, r_start, v_plus, r_end, axis, samples, newton
         (M,) max angle [rad], and (M, samples) the sampled angles [rad] to first order about
         each arc's maximum (exact there, below it elsewhere), for smooth maxima.
     """
-    cos, _, cands, _ = _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_steps, compact)
+    cos, _, cands, _ = _refined_humps(
+        dyn, t_start, dts, r_start, v_plus, axis, samples=samples, newton_steps=newton_steps, compact=compact
+    )
     e = (axis[0], axis[1], axis[2])
     # Of the refined humps and the two ends, the smallest cosine is the largest angle.
     # Components throughout: arrays with a trailing axis of 3 vectorise poorly.

@@ -76,7 +76,7 @@ class LoopStatistics(NamedTuple):
         }
 
 
-def terminal_statistics(pos_error, vel_error, fuel, max_fov_deg, singular, nominal_fuel, half_fov_deg):
+def terminal_statistics(pos_error, vel_error, fuel, max_fov_deg, singular, nominal_fuel, *, half_fov_deg):
     """Statistics of one loop from per-run arrays (numpy, float64); see :class:`LoopStatistics`."""
     pe, ve = np.asarray(pos_error, float), np.asarray(vel_error, float)
     fuel, fov = np.asarray(fuel, float), np.asarray(max_fov_deg, float)

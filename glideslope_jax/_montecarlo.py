@@ -83,13 +83,13 @@ _PER_RUN = ("pos_error", "vel_error", "fuel", "max_fov_deg", "singular")
 
 
 @functools.partial(jit, static_argnames=("truth", "steps", "samples", "keep"))
-def _mc_chunk(scn, plan, errors, keys, radius, truth, steps, samples, keep):
+def _mc_chunk(scn, plan, errors, keys, radius, truth, *, steps, samples, keep):
     N = plan.times.shape[0]
 
     def one(key):
         draws = draw_errors(key, N, scn.r0.dtype)
-        c = _simulate(scn, plan, errors, draws, radius, True, truth, steps, samples)
-        o = _simulate(scn, plan, errors, draws, radius, False, truth, steps, samples)
+        c = _simulate(scn, plan, errors, draws, radius, True, truth=truth, steps=steps, samples=samples)
+        o = _simulate(scn, plan, errors, draws, radius, False, truth=truth, steps=steps, samples=samples)
         return c, o
 
     c, o = jax.vmap(one)(keys)
@@ -170,7 +170,7 @@ def monte_carlo(
 
     def run(lo, hi):
         c, o, tc, to = _mc_chunk(
-            scn, plan, errors, keys[lo : lo + size], radius, truth, steps_per_arc, fov_samples, keep
+            scn, plan, errors, keys[lo : lo + size], radius, truth, steps=steps_per_arc, samples=fov_samples, keep=keep
         )
         return (c, o, tc, to) if lo == 0 else (c, o, None, None)  # the first chunk's trajectories
 
@@ -179,6 +179,9 @@ def monte_carlo(
     cat = lambda j, k: np.concatenate([o[j][k] for o in outs])  # noqa: E731
     half_fov = float(np.degrees(0.5 * float(scn.fov)))
     nominal_fuel = float(plan.total_dv)
-    stats = [terminal_statistics(*(cat(j, k) for k in range(len(_PER_RUN))), nominal_fuel, half_fov) for j in (0, 1)]
+    stats = [
+        terminal_statistics(*(cat(j, k) for k in range(len(_PER_RUN))), nominal_fuel, half_fov_deg=half_fov)
+        for j in (0, 1)
+    ]
     wall = time.perf_counter() - t0
     return MonteCarloResult(stats[0], stats[1], plan, scn, errors, traj_c, traj_o, runs, truth, half_fov, wall)

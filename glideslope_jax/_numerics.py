@@ -57,6 +57,14 @@ def _fbroadcast_jvp(size, axis, primals, tangents):
     return fbroadcast(x, size, axis), jnp.stack([t] * size, axis=axis)
 
 
+def last_axis(v, ndim):
+    """The (k,) array ``v`` as the trailing axis of a rank-``ndim`` array, (1, ..., 1, k): an
+    explicit broadcast against (..., k) operands (the package runs under JAX's
+    ``jax_numpy_rank_promotion="raise"``; the tests set it)."""
+    v = jnp.asarray(v)
+    return v.reshape((1,) * (ndim - 1) + v.shape)
+
+
 def fcumsum(x):
     """Cumulative sum over the last (small, static) axis, left to right."""
     acc = x[..., 0]
@@ -147,6 +155,7 @@ def sym_eig(A, max_sweeps=30):
 
     def rotate_cols(X, c, s):
         xp, xq = X[:, 0::2], X[:, 1::2]
+        c, s = c[None, :], s[None, :]
         return jnp.stack([c * xp - s * xq, s * xp + c * xq], axis=-1).reshape(X.shape)
 
     def round_(_, carry):

@@ -13,15 +13,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._interior import NewtonConfig, NewtonResult, _newton_core
 from ._jit import jit
+from ._newton import NewtonConfig, NewtonResult, _newton_core
 from ._numerics import fcumsum
+from ._optimize import _optimize_core
 from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, plan_table, raise_for, scenario_beta
-from ._refine import RefineResult, _optimize_core, _refine_logmap_core
+from ._refine import RefineResult, _refine_logmap_core
 from ._results import RESULTS
 from ._scenario import Scenario, input_flags
 from ._search import PAPER_A, PAPER_N, GridResult, _grid_core
-from ._timing import check_impulses, equal_times, logmap_times
+from ._timing import check_impulses, equal_times, logmap_times, slot_index
 
 
 class SolverConfig(NamedTuple):
@@ -127,12 +128,30 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, co
     eq_times = equal_times(scn.duration, N, count)[None]
     # A planner's grid is small (its job is the Newton stage's starts): compact evaluation.
     grid, extra = _grid_core(
-        scn, table, a_grid, n_grid, N, cfg.enforce_bounds, cfg.chunk, fs, eq_times, compact=True, count=count
+        scn,
+        table,
+        a_grid,
+        n_grid,
+        N,
+        cfg.enforce_bounds,
+        chunk=cfg.chunk,
+        fov_samples=fs,
+        extra_times=eq_times,
+        compact=True,
+        count=count,
     )
     equal = jax.tree_util.tree_map(lambda x: x[0], extra)
     if cfg.refine_steps:
         refined = _refine_logmap_core(
-            scn, table, grid.best_a, grid.best_n, N, cfg.enforce_bounds, cfg.refine_steps, cfg.refine_lr, fs
+            scn,
+            table,
+            grid.best_a,
+            grid.best_n,
+            N,
+            cfg.enforce_bounds,
+            steps=cfg.refine_steps,
+            lr=cfg.refine_lr,
+            fov_samples=fs,
         )
     else:
         refined = _skipped_refinement(grid)
@@ -141,13 +160,13 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, co
         raise ValueError("config: plans with ghost slots need refine_steps = 0 and times_method 'newton'")
     if optimize and N >= 3 and cfg.times_method == "newton":
         optimized = _newton_core(
-            scn, table, _newton_starts(scn, grid, start, key, N, cfg, count), N, cfg.newton.static(),
-            cfg.newton.traced(scn.r0.dtype), fs, start_plan=start if fs == FOV_SAMPLES else None, count=count,
+            scn, table, _newton_starts(scn, grid, start, key, N, cfg, count=count), N, cfg.newton.static(),
+            cfg.newton.traced(scn.r0.dtype), fov_samples=fs, start_plan=start if fs == FOV_SAMPLES else None, count=count,
         )  # fmt: skip
     elif optimize and N >= 3 and cfg.optimize_steps:
         optimized = _optimize_core(
-            scn, table, start.times, key, N, cfg.starts, cfg.optimize_steps, cfg.optimize_lr, cfg.spread, None, 0.0,
-            fs,
+            scn, table, start.times, key, N, cfg.starts, steps=cfg.optimize_steps, lr=cfg.optimize_lr, spread=cfg.spread, t_bounds=None, time_weight=0.0,
+            fov_samples=fs,
         )  # fmt: skip
     else:
         optimized = refined
@@ -156,7 +175,9 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, co
         # A lighter search still reports exact numbers: every stage's plan is evaluated again
         # with the default field-of-view sampling, and the best is chosen from those.
         times = jnp.stack([p.times for p in cands])
-        again = jax.vmap(lambda t: evaluate_on_table(scn, t, table, True, FOV_SAMPLES, True, count)[0])(times)
+        again = jax.vmap(lambda t: evaluate_on_table(scn, t, table, True, FOV_SAMPLES, compact=True, count=count)[0])(
+            times
+        )
         cands = [jax.tree_util.tree_map(lambda x, i=i: x[i], again) for i in range(len(cands))]
     fuels = jnp.stack([jnp.where(p.result == RESULTS.ok, p.total_dv, jnp.inf) for p in cands])
     k = jnp.argmin(fuels)
@@ -185,7 +206,7 @@ def bucket_supported(cfg: SolverConfig) -> bool:
     return cfg.refine_steps == 0 and cfg.times_method == "newton"
 
 
-def _newton_starts(scn, grid: GridResult, start: Plan, key, N, cfg: SolverConfig, count=None):
+def _newton_starts(scn, grid: GridResult, start: Plan, key, N, cfg: SolverConfig, *, count=None):
     """(K, N) start times of the Newton stage: the best plan so far and equal spacing, then
     about a third each of the next best grid candidates (feasible ones first, then the least
     fuel among the rest: the solver's phase 1 brings a start inside the constraints), random
@@ -206,18 +227,20 @@ def _newton_starts(scn, grid: GridResult, start: Plan, key, N, cfg: SolverConfig
         for i in idx[1:]:
             rows.append(logmap_times(T, N, aa.ravel()[i], nn.ravel()[i], count))
     # A ghost slot's gap is zero, so it sits at T.
-    real_gap = None if count is None else jnp.arange(N - 1) < count - 1
-    arcs = N - 1 if count is None else count - 1
+    real_gap = None if count is None else (slot_index(N - 1, count) < count - 1)[None, :]
+    arcs = N - 1 if count is None else jnp.asarray(count - 1, dtype)
 
     def from_gaps(gaps):
         t = jnp.concatenate([jnp.zeros((gaps.shape[0], 1), dtype), fcumsum(gaps)], axis=1)
         t = (t * (T / t[:, -1:])).at[:, -1].set(T)
-        return list(t if count is None else jnp.where(jnp.arange(N) >= count - 1, T, t))
+        return list(t if count is None else jnp.where(slot_index(N, count)[None, :] >= count - 1, T, t))
 
     k_pert, k_uni = jax.random.split(key)
     if n_pert > 0:
         spread = jnp.asarray(cfg.newton.spread, dtype)
-        rows += from_gaps(jnp.diff(start.times) * jnp.exp(spread * jax.random.normal(k_pert, (n_pert, N - 1), dtype)))
+        rows += from_gaps(
+            jnp.diff(start.times)[None, :] * jnp.exp(spread * jax.random.normal(k_pert, (n_pert, N - 1), dtype))
+        )
     if n_uniform > 0:
         w = jax.random.exponential(k_uni, (n_uniform, N - 1), dtype)
         w = w if count is None else jnp.where(real_gap, w, 0.0)

@@ -11,10 +11,11 @@ import numpy as np
 from ._fov import arc_fov_max, norm3
 from ._jit import jit
 from ._numerics import fsum
-from ._profile import ProfileTable, beta_residual, profile_table, reachable, sigma_at_times, solve_beta
+from ._profile import beta_residual, reachable, solve_beta
+from ._profile_table import ProfileTable, profile_table, sigma_at_times
 from ._results import RESULTS, GlideslopeError, code_from_flags
 from ._scenario import MAX_DURATION, Scenario, brief, check_reachable, dynamics, input_flags, line
-from ._timing import MAX_IMPULSES, check_times
+from ._timing import MAX_IMPULSES, check_times, slot_index
 
 FOV_SAMPLES = 32
 """Samples per arc of the field-of-view search before its Newton refinement (the default)."""
@@ -86,7 +87,7 @@ def arc_slots(N, count):
     out afterwards) and its derivatives stay finite too. The identity when count is None."""
     if count is None:
         return lambda x: x
-    src = jnp.minimum(jnp.arange(N - 1), count - 2)
+    src = jnp.minimum(slot_index(N - 1, count), count - 2)
     return lambda x: x[src]
 
 
@@ -107,7 +108,7 @@ def impulses_on_table(scn: Scenario, times, table: ProfileTable, count=None):
     if count is None:
         pos = tuple((scn.r0[i] + rho * u[i]).at[-1].set(scn.rT[i]) for i in range(3))
     else:
-        at_end = jnp.arange(N) >= count - 1
+        at_end = slot_index(N, count) >= count - 1
         pos = tuple(jnp.where(at_end, scn.rT[i], scn.r0[i] + rho * u[i]) for i in range(3))
     arc = arc_slots(N, count)
     start, end = tuple(arc(p[:-1]) for p in pos), tuple(arc(p[1:]) for p in pos)
@@ -116,14 +117,14 @@ def impulses_on_table(scn: Scenario, times, table: ProfileTable, count=None):
     v_minus = tuple(jnp.concatenate([scn.v0[i][None], vm_arc[i]]) for i in range(3))
     v_plus = tuple(jnp.concatenate([vp_arc[i], scn.vT[i][None]]) for i in range(3))
     if count is not None:
-        v_minus = tuple(jnp.where(jnp.arange(N) >= count, scn.vT[i], v) for i, v in enumerate(v_minus))
+        v_minus = tuple(jnp.where(slot_index(N, count) >= count, scn.vT[i], v) for i, v in enumerate(v_minus))
         v_plus = tuple(jnp.where(at_end, scn.vT[i], v) for i, v in enumerate(v_plus))
-        singular = singular & (jnp.arange(N - 1) < count - 1)
+        singular = singular & (slot_index(N - 1, count) < count - 1)
     dv = tuple(a - b for a, b in zip(v_plus, v_minus))
     return pos, v_minus, v_plus, dv, singular
 
 
-def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov_samples, compact=False, count=None):
+def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov_samples, *, compact=False, count=None):
     """Traceable core of :func:`evaluate`: the Plan and the sampled angles (N-1, fov_samples)
     [rad] that the smoothed constraints of the optimisers need. Never raises.
 
@@ -146,7 +147,7 @@ def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov
     if count is None:
         invalid |= ~jnp.all(jnp.isfinite(times)) | ~jnp.all(dts > 0) | (times[0] != 0)
     else:
-        real_arc = jnp.arange(N - 1) < count - 1
+        real_arc = slot_index(N - 1, count) < count - 1
         invalid |= ~jnp.all(jnp.isfinite(times)) | ~jnp.all((dts > 0) | ~real_arc) | (times[0] != 0)
         invalid |= ~jnp.all((dts == 0) | real_arc) | (count < 2) | (count > N)
     # Rows that are already invalid still run through the same arithmetic (batches), with

@@ -162,7 +162,7 @@ def plot_trade(res, out_dir) -> list:
     """Write trade_T.png (fuel against T with the Pareto front) and trade_N.png of a
     :class:`glideslope_jax.TradeResult`; returns the file names."""
 
-    def one(name, x, y, style, label, xlabel, title, extra=None):
+    def one(name, x, y, style, label, xlabel, *, title, extra=None):
         fig = _figure((6.4, 4.2))
         ax = fig.subplots()
         ax.plot(x, y, "o-", color=style, label=label)
@@ -180,7 +180,7 @@ def plot_trade(res, out_dir) -> list:
         ax.plot(res.durations[res.pareto], res.fuel_vs_T[res.pareto], "s", color="C3", label="Pareto front")
 
     one("trade_T.png", res.durations, res.fuel_vs_T, "0.6", f"best plan, N = {res.N}", "transfer time T [s]",
-        "Fuel against transfer time", pareto)  # fmt: skip
+        title="Fuel against transfer time", extra=pareto)  # fmt: skip
     one("trade_N.png", res.impulses, res.fuel_vs_N, "C0", "best plan at the scenario's T", "number of impulses N",
-        "Fuel against the number of impulses")  # fmt: skip
+        title="Fuel against the number of impulses")  # fmt: skip
     return ["trade_T.png", "trade_N.png"]

@@ -1,5 +1,5 @@
-"""The exponential range-rate profile (paper eq. 5-7), its transfer time, the beta root and
-the RK4 integration of rho(t) (MODEL.md section 3).
+"""The exponential range-rate profile (paper eq. 5-7), its transfer time and the beta root
+(MODEL.md section 3). rho(t) itself, integrated once per profile, is in :mod:`._profile_table`.
 
 The profile is written in the dimensionless beta = rho_T ln b and sigma = rho / rho_T, because
 b itself is within 1e-3 of 1 for kilometre ranges and b^rho_T is what matters.
@@ -8,7 +8,6 @@ b itself is within 1e-3 of 1 for kilometre ranges and b^rho_T is what matters.
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -16,7 +15,7 @@ import numpy as np
 from jax import lax
 
 from ._jit import jit
-from ._numerics import fsum, psum
+from ._numerics import fsum, last_axis, psum
 
 # Composite Gauss-Legendre on [0, 1], without adaptivity (which would not vmap). The
 # integrand 1/rhodot is smooth but can be sharp in two places: for a long approach it peaks
@@ -54,8 +53,9 @@ def _quadrature(beta, rhodot_0, rhodot_T, coarse=False):
     edges = jnp.concatenate([even, 1.0 - L * ratio ** j[1:], jnp.ones_like(L)], axis=-1)
     half = 0.5 * (edges[..., 1:] - edges[..., :-1])
     mid = 0.5 * (edges[..., 1:] + edges[..., :-1])
-    nodes = mid[..., :, None] + half[..., :, None] * _GL_X
-    weights = half[..., :, None] * _GL_W
+    gl_x, gl_w = (last_axis(w, half.ndim + 1) for w in (_GL_X, _GL_W))
+    nodes = mid[..., :, None] + half[..., :, None] * gl_x
+    weights = half[..., :, None] * gl_w
     return nodes.reshape(nodes.shape[:-2] + (-1,)), weights.reshape(weights.shape[:-2] + (-1,))
 
 
@@ -273,170 +273,3 @@ def _solve_beta_jit(T, rhodot_0, rhodot_T, rho_T, max_iter):
 def beta_residual(beta, T, rhodot_0, rhodot_T, rho_T):
     """Relative residual |T(beta) - T| / T of the root (inf where the profile is not positive)."""
     return jnp.abs(transfer_time(beta, rhodot_0, rhodot_T, rho_T) - T) / T
-
-
-PROFILE_NODES = 2048
-"""RK4 steps (table intervals) of :func:`profile_table`. With the graded grid this holds
-sigma(t) to about 1e-11 on profiles from a departure near its time limit to an approach 20x
-slower than the linear profile (tests/test_kernel.py checks against DOP853)."""
-
-_GRADE = 0.5
-# Share of the grading variable that runs uniformly in time; the rest follows the variation
-# of ln rhodot, which packs steps where the profile bends (a short approach's final braking,
-# a departure's final burst), where a uniform time grid would need tens of thousands.
-
-
-class ProfileTable(NamedTuple):
-    """sigma(t) = rho(t) / rho_T tabulated once per (scenario, beta) for every candidate.
-
-    Nodes come from fixed-step RK4 on a graded grid; :func:`sigma_at` reads it by cubic
-    Hermite interpolation with the ODE's own slopes at the nodes. A pytree: tables stack
-    under vmap, and derivatives in beta, T, the rates and rho_T flow through the nodes.
-
-    Attributes:
-        t: (K+1,) node times [s], 0 first, about T last. sigma: (K+1,) sigma at the nodes.
-        sigma_dot: (K+1,) d sigma / dt = rhodot(sigma) / rho_T at the nodes [1/s].
-        beta: () profile parameter. rhodot_0, rhodot_T: () boundary range rates [m/s].
-        rho_T: () line length [m]. T: () transfer time [s].
-    """
-
-    t: jnp.ndarray
-    sigma: jnp.ndarray
-    sigma_dot: jnp.ndarray
-    beta: jnp.ndarray
-    rhodot_0: jnp.ndarray
-    rhodot_T: jnp.ndarray
-    rho_T: jnp.ndarray
-    T: jnp.ndarray
-
-
-def _rate_and_bend(sigma, beta, rhodot_0, rhodot_T, rho_T):
-    # d sigma/dt and its derivative in sigma (= d ln rhodot / dt), one exponential for both.
-    d = rhodot_T - rhodot_0
-    e = jnp.exp(beta * (sigma - 1.0))
-    return (rhodot_0 + d * sigma * e) / rho_T, d * e * (1.0 + beta * sigma) / rho_T
-
-
-def _log_rate_variation(beta, rhodot_0, rhodot_T):
-    """Total variation of ln rhodot along the line, closed form: the profile is monotone
-    unless beta < -1, when it has one extremum at sigma = -1/beta."""
-    s_ext = jnp.where(beta < -1.0, -1.0 / jnp.minimum(beta, -1.0), 1.0)
-    r_ext = rhodot_0 + (rhodot_T - rhodot_0) * s_ext * jnp.exp(beta * (s_ext - 1.0))
-    r_ext = jnp.where(r_ext > 0, r_ext, rhodot_0)
-    return jnp.abs(jnp.log(r_ext / rhodot_0)) + jnp.abs(jnp.log(rhodot_T / r_ext))
-
-
-def profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes=PROFILE_NODES):
-    """Integrate sigma(t) over [0, T] once, by fixed-step RK4 on a graded grid (MODEL.md 3).
-
-    The independent variable is s with ds/dt = g/T + (1 - g) |d ln rhodot/dt| / V (V the
-    total variation of ln rhodot, g = 1/2): steps are short in time where the profile bends
-    and never longer than 2T/K. RK4 advances (sigma, t) in s with equal steps; s = 1 ends at
-    t = T up to the integration error, which the interpolation absorbs.
-
-    Args:
-        beta: () profile parameter. rhodot_0, rhodot_T: () boundary range rates [m/s], > 0.
-        rho_T: () line length [m]. T: () transfer time [s]. nodes: static step count K.
-
-    Returns:
-        :class:`ProfileTable`.
-
-    >>> import jax; jax.config.update("jax_enable_x64", True)
-    >>> tab = profile_table(0.0, 10.0, 0.1, 9850.0, float(linear_transfer_time(10.0, 0.1, 9850.0)))
-    >>> round(float(sigma_at(tab, tab.T)), 9)
-    1.0
-    """
-    beta, rhodot_0, rhodot_T, rho_T, T = (
-        jnp.asarray(x, jnp.result_type(float)) for x in (beta, rhodot_0, rhodot_T, rho_T, T)
-    )
-    V = _log_rate_variation(beta, rhodot_0, rhodot_T)
-    Vn = V + 1e-3
-    g = _GRADE
-
-    def rhs(y):
-        f, fp = _rate_and_bend(y[0], beta, rhodot_0, rhodot_T, rho_T)
-        inv_w = 1.0 / (g / T + (1.0 - g) * jnp.abs(fp) / Vn)
-        return jnp.stack([f * inv_w, inv_w])
-
-    h = (g + (1.0 - g) * V / Vn) / nodes
-
-    def step(y, _):
-        k1 = rhs(y)
-        k2 = rhs(y + 0.5 * h * k1)
-        k3 = rhs(y + 0.5 * h * k2)
-        k4 = rhs(y + h * k3)
-        y = y + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        return y, y
-
-    y0 = jnp.zeros(2, beta.dtype)
-    _, ys = lax.scan(step, y0, None, length=nodes, unroll=8)
-    ys = jnp.concatenate([y0[None], ys])
-    sig, t = ys[:, 0], ys[:, 1]
-    rate, _ = _rate_and_bend(sig, beta, rhodot_0, rhodot_T, rho_T)
-    return ProfileTable(t, sig, rate, beta, rhodot_0, rhodot_T, rho_T, T)
-
-
-def _hermite(q, t, sig, sd):
-    # Cubic Hermite on the node interval holding q (the last interval past either end).
-    k = jnp.clip(jnp.searchsorted(t, q, side="right", method="scan_unrolled") - 1, 0, t.shape[-1] - 2)
-    t0, t1 = t[k], t[k + 1]
-    H = t1 - t0
-    x = (q - t0) / H
-    x2 = x * x
-    y0, y1, d0, d1 = sig[k], sig[k + 1], H * sd[k], H * sd[k + 1]
-    return y0 + x * d0 + x2 * (3.0 * (y1 - y0) - 2.0 * d0 - d1) + x2 * x * (2.0 * (y0 - y1) + d0 + d1)
-
-
-@jax.custom_jvp
-def _sigma_interp(q, t, sig, sd, beta, rhodot_0, rhodot_T, rho_T):
-    return _hermite(q, t, sig, sd)
-
-
-@_sigma_interp.defjvp
-def _sigma_interp_jvp(primals, tangents):
-    # d sigma / dq is the ODE itself at the interpolated sigma (exact, where the cubic's own
-    # slope is only third-order); the table's tangents flow through the interpolation.
-    q, t, sig, sd, beta, rd0, rdT, rho_T = primals
-    dq, dt, dsig, dsd = tangents[:4]
-    out, d_table = jax.jvp(lambda a, b, c: _hermite(q, a, b, c), (t, sig, sd), (dt, dsig, dsd))
-    rate, _ = _rate_and_bend(out, beta, rd0, rdT, rho_T)
-    return out, d_table + rate * dq
-
-
-def sigma_at(table: ProfileTable, t):
-    """sigma = rho / rho_T at times ``t`` (any shape) [-], from the table.
-
-    d sigma / dt is rhodot(sigma) / rho_T exactly (custom JVP).
-    """
-    t = jnp.asarray(t, table.t.dtype)
-    f = _sigma_interp
-    for _ in range(t.ndim):
-        f = jax.vmap(f, in_axes=(0,) + (None,) * 7)
-    return f(t, table.t, table.sigma, table.sigma_dot, table.beta, table.rhodot_0, table.rhodot_T, table.rho_T)
-
-
-def sigma_at_times(table: ProfileTable, times):
-    """sigma at the N firing times (N,), ends pinned: sigma(t_0) = 0 and sigma(t_{N-1}) = 1.
-
-    The root makes the table's end agree with 1 to solver and RK4 precision; pinning puts the
-    first and last impulse points exactly on r0 and rT.
-    """
-    inner = sigma_at(table, times[1:-1])
-    return jnp.concatenate([jnp.zeros(1, inner.dtype), inner, jnp.ones(1, inner.dtype)])
-
-
-def rho_at_times(times, beta, rhodot_0, rhodot_T, rho_T):
-    """Distance travelled along the line at each firing time [m].
-
-    Builds the profile table over [0, times[-1]] (:func:`profile_table`) and reads it.
-
-    Args:
-        times: (N,) firing times [s], t_0 = 0, increasing. beta: () profile parameter.
-        rhodot_0, rhodot_T: () boundary range rates [m/s]. rho_T: () line length [m].
-
-    Returns:
-        (N,) rho(t_m) [m], exactly 0 and rho_T at the ends.
-    """
-    times = jnp.asarray(times, jnp.result_type(float))
-    table = profile_table(beta, rhodot_0, rhodot_T, rho_T, times[-1])
-    return sigma_at_times(table, times) * rho_T

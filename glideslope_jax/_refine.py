@@ -1,8 +1,8 @@
 """Gradient refinement with optax under penalty-smoothed constraints.
 
-Two refiners share one machinery: :func:`refine_logmap` moves (a, n) of the log-mapping, and
-:func:`optimize_times` moves the interior firing times themselves (the paper's case 3, which
-it solved with a genetic algorithm). Both minimise fuel + mu * penalty with mu growing over
+Two refiners share one machinery: :func:`refine_logmap` (here) moves (a, n) of the
+log-mapping, and :func:`optimize_times` (:mod:`._optimize`) moves the interior firing times
+themselves (the paper's case 3, which it solved with a genetic algorithm). Both minimise fuel + mu * penalty with mu growing over
 the run (penalty continuation), track the best iterate that passes the *exact* constraint
 check of :func:`glideslope_jax.evaluate`, and never return worse than their start.
 """
@@ -18,12 +18,12 @@ import optax
 from jax import lax
 
 from ._jit import jit
-from ._numerics import fcumsum, fsum, project_simplex
+from ._numerics import fsum
 from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, plan_table, raise_for, scenario_beta
 from ._profile import is_approach
 from ._results import RESULTS
 from ._scenario import Scenario, line
-from ._timing import check_times, logmap_n_bound, logmap_times
+from ._timing import logmap_n_bound, logmap_times
 
 FOV_SHARPNESS = (10.0, 1000.0)
 """Sharpness of the log-sum-exp maximum of the field-of-view angle [1/deg], at the start and
@@ -122,7 +122,7 @@ def _run(loss_and_aux, params0, start_fuel, steps, lr, project=lambda p: p):
     grad_fn = jax.value_and_grad(loss_and_aux, has_aux=True)
     # mu grows geometrically from 1 to 1e5 and the smooth maximum sharpens over the first 80%
     # of the run, then both hold: early steps see a smooth landscape, late ones the true one.
-    ramp = jnp.minimum(jnp.arange(steps) / (0.8 * steps), 1.0)
+    ramp = jnp.minimum(jnp.arange(steps, dtype=jnp.result_type(float)) / (0.8 * steps), 1.0)
     mus = 10.0 ** (5.0 * ramp)
     s0, s1 = FOV_SHARPNESS
     sharp = s0 * (s1 / s0) ** ramp
@@ -138,7 +138,10 @@ def _run(loss_and_aux, params0, start_fuel, steps, lr, project=lambda p: p):
         # Clip to unit norm (as optax.clip_by_global_norm, with a fixed-order sum).
         gn = jnp.sqrt(fsum(g * g))
         g = g * jnp.minimum(1.0, 1.0 / jnp.maximum(gn, 1e-300))
-        updates, opt_state = opt.update(g, state.opt_state, state.params)
+        # optax's Adam mixes its int32 step count with floats (bias correction): standard
+        # promotion there, whatever the caller's jax_numpy_dtype_promotion (the tests': strict).
+        with jax.numpy_dtype_promotion("standard"):
+            updates, opt_state = opt.update(g, state.opt_state, state.params)
         params = project(optax.apply_updates(state.params, updates))
         return RefineState(params, opt_state, best_p, best_f, state.step + 1), (fuel, pen, finite, best_f)
 
@@ -165,7 +168,7 @@ def _logmap_from_params(p):
     return jnp.exp(p[0]), jnp.exp(p[1])
 
 
-def _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, steps, lr, fov_samples):
+def _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, *, steps, lr, fov_samples):
     T = scn.duration
     _, _, rd0, rdT = line(scn)
     approach = is_approach(rd0, rdT)
@@ -194,10 +197,22 @@ def _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, steps, lr, fov_sa
     a, n = _logmap_from_params(best_p)
     plan = evaluate_on_table(scn, logmap_times(T, N, a, n), table, True, fov_samples, compact=True)[0]
     improved = jnp.isfinite(best_f) & (best_f < start_fuel)
-    return _result(plan, start_plan, jnp.stack([a, n]), improved, conv, it, pen, fh, ph, finite, best_f)
+    return _result(
+        plan,
+        start_plan,
+        jnp.stack([a, n]),
+        improved,
+        conv=conv,
+        it=it,
+        pen=pen,
+        fh=fh,
+        ph=ph,
+        finite=finite,
+        best_f=best_f,
+    )
 
 
-def _result(plan, start_plan, params, improved, conv, it, pen, fh, ph, finite, best_f):
+def _result(plan, start_plan, params, improved, *, conv, it, pen, fh, ph, finite, best_f):
     code = jnp.where(
         jnp.isfinite(best_f) | (plan.result != RESULTS.infeasible_constraints),
         plan.result,
@@ -206,10 +221,10 @@ def _result(plan, start_plan, params, improved, conv, it, pen, fh, ph, finite, b
     return RefineResult(plan, start_plan, params, improved, conv, it, pen, fh, ph, finite, code.astype(jnp.int32))
 
 
-@functools.partial(jit, static_argnums=(4, 5, 6, 8))
-def _refine_logmap_jit(scn, beta, a0, n0, N, enforce_bounds, steps, lr, fov_samples):
+@functools.partial(jit, static_argnums=(4, 5), static_argnames=("steps", "fov_samples"))
+def _refine_logmap_jit(scn, beta, a0, n0, N, enforce_bounds, *, steps, lr, fov_samples):
     table = plan_table(scn, beta, scn.duration)
-    return _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, steps, lr, fov_samples)
+    return _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, steps=steps, lr=lr, fov_samples=fov_samples)
 
 
 def refine_logmap(
@@ -243,158 +258,8 @@ def refine_logmap(
     dtype = jnp.result_type(float)
     beta = scenario_beta(scn)
     res = _refine_logmap_jit(
-        scn, beta, jnp.asarray(a0, dtype), jnp.asarray(n0, dtype), N, enforce_bounds, steps,
-        jnp.asarray(learning_rate, dtype), fov_samples,
-    )  # fmt: skip
-    if throw:
-        raise_for(res.result)
-    return res
-
-
-# ---------------------------------------------------------------------------------------------
-# Direct optimisation of the firing times
-
-
-def times_from_slack(w, T, tau):
-    """Firing times from slack fractions w on the unit simplex (w >= 0, sum 1).
-
-    Gap m is tau + (T - (N-1) tau) w_m: ordered, at least tau apart and summing to T by
-    construction, and w_m = 0 puts a gap exactly on the minimum (which the optimum often does).
-
-    Args:
-        w: (N-1,) slack fractions. T: () transfer time [s]. tau: () minimum gap [s].
-
-    Returns:
-        (N,) times [s], exactly 0 and T at the ends.
-    """
-    m = w.shape[-1]
-    gaps = tau + (T - m * tau) * w
-    t = jnp.concatenate([jnp.zeros(1, gaps.dtype), fcumsum(gaps)])
-    return t.at[-1].set(T)
-
-
-def slack_from_times(times, tau):
-    """Inverse of :func:`times_from_slack`, projected onto the simplex for gaps below tau."""
-    gaps = jnp.diff(times)
-    T = times[-1]
-    m = gaps.shape[-1]
-    return project_simplex((gaps - tau) / (T - m * tau))
-
-
-def _optimize_core(scn, table0, times0, key, N, starts, steps, lr, spread, t_bounds, time_weight, fov_samples):
-    T0 = scn.duration
-    tau = scn.min_gap
-    free_T = t_bounds is not None
-
-    def unpack(p):
-        if free_T:
-            lo, hi = t_bounds
-            T = lo + (hi - lo) * jax.nn.sigmoid(p[-1])
-            return times_from_slack(p[:-1], T, tau), plan_table(scn, scenario_beta(scn, T), T), T
-        return times_from_slack(p, T0, tau), table0, T0
-
-    def project(p):
-        if free_T:
-            return jnp.concatenate([project_simplex(p[:-1]), p[-1:]])
-        return project_simplex(p)
-
-    def evaluate_p(p, sharp=FOV_SHARPNESS[1]):
-        times, table, T = unpack(p)
-        plan, theta = evaluate_on_table(scn, times, table, free_T, fov_samples, compact=True)
-        pen = constraint_penalty(scn, plan, theta, sharp)
-        feasible = plan.feasible & (plan.result == RESULTS.ok)
-        return plan, pen, feasible, T
-
-    def loss(p, ms):
-        mu, sharp = ms[0], ms[1]
-        plan, pen, feasible, T = evaluate_p(p, sharp)
-        obj = plan.total_dv + time_weight * T
-        return obj + mu * pen, (obj, pen, feasible)
-
-    z0 = slack_from_times(times0, tau)
-    # Starts: the given plan, equal spacing, then random perturbations of the given plan
-    # (multiplicative, so that they stay on the simplex after normalising).
-    noise = jnp.exp(spread * jax.random.normal(key, (max(starts - 2, 0), N - 1), z0.dtype))
-    rand = (z0 + 1e-3) * noise
-    rand = rand / fsum(rand)[:, None]
-    zs = jnp.concatenate([z0[None], jnp.full((1, N - 1), 1.0 / (N - 1), z0.dtype), rand])[:starts]
-    if free_T:
-        lo, hi = t_bounds
-        frac = jnp.clip((T0 - lo) / (hi - lo), 1e-3, 1 - 1e-3)
-        w0 = jnp.log(frac / (1 - frac))
-        zs = jnp.concatenate([zs, jnp.full((starts, 1), w0, zs.dtype)], axis=1)
-    start_plan, _, start_feasible, start_T = evaluate_p(zs[0])
-    start_obj = jnp.where(start_feasible, start_plan.total_dv + time_weight * start_T, jnp.inf)
-
-    run = jax.vmap(lambda p: _run(loss, p, start_obj, steps, lr, project))
-    best_p, best_f, conv, pen, fh, ph, finite, it = run(zs)
-    k = jnp.argmin(best_f)
-    times, table, T = unpack(best_p[k])
-    plan = evaluate_on_table(scn, times, table, True, fov_samples, compact=True)[0]
-    improved = jnp.isfinite(best_f[k]) & (best_f[k] < start_obj)
-    params = times[1:-1] if not free_T else jnp.concatenate([times[1:-1], T[None]])
-    return _result(plan, start_plan, params, improved, conv[k], it[k], pen[k], fh[k], ph[k], jnp.all(finite), best_f[k])
-
-
-@functools.partial(jit, static_argnums=(4, 5, 6, 9, 11))
-def _optimize_jit(scn, beta0, times0, key, N, starts, steps, lr, spread, t_bounds, time_weight, fs):
-    table = plan_table(scn, beta0, scn.duration)
-    return _optimize_core(scn, table, times0, key, N, starts, steps, lr, spread, t_bounds, time_weight, fs)
-
-
-def optimize_times(
-    scn: Scenario,
-    times0,
-    *,
-    starts: int = 8,
-    steps: int = 600,
-    learning_rate: float = 0.01,
-    spread: float = 0.5,
-    seed: int = 0,
-    duration_bounds=None,
-    time_weight: float = 0.0,
-    fov_samples: int = FOV_SAMPLES,
-    throw: bool = True,
-) -> RefineResult:
-    """Optimise the interior firing times directly (the paper's case 3) with optax.
-
-    The variables are the gaps' slack fractions on a simplex (:func:`times_from_slack`),
-    kept there by projection after each Adam step, so order and the minimum gap hold by
-    construction; fuel + mu * penalty (field of view, impulse size) is
-    minimised from ``starts`` starts at once (vmap): ``times0`` (the best log-mapping plan,
-    say), equal spacing, and random perturbations of ``times0`` drawn from ``seed``. The best
-    exactly-feasible iterate of all starts is returned, never worse than ``times0``.
-
-    Args:
-        scn: scenario. times0: (N,) starting times [s] ending at scn.duration.
-        starts, steps: static counts. learning_rate: Adam step in slack fractions (1 = all of T's slack).
-        spread: log-normal spread of the random starts' perturbations.
-        duration_bounds: optional (T_min, T_max) [s] (static floats): let T move within them,
-            minimising fuel + time_weight * T [m/s, with time_weight in m/s per s].
-
-    >>> import jax; jax.config.update("jax_enable_x64", True)
-    >>> from glideslope_jax import paper_approach, logmap_times
-    >>> scn = paper_approach()
-    >>> r = optimize_times(scn, logmap_times(scn.duration, 6, 8.6, 1.3), steps=200)
-    >>> float(r.plan.total_dv) < 18.4 and bool(r.plan.feasible)
-    True
-    """
-    times0 = jnp.asarray(times0, jnp.result_type(float))
-    N = int(times0.shape[0])
-    if throw:
-        check_times(times0, "times0", min_count=3)
-        if float(scn.min_gap) * (N - 1) >= float(scn.duration):
-            raise ValueError(
-                f"min_gap: {float(scn.min_gap)} s times {N - 1} gaps does not fit in T = {float(scn.duration)} s"
-            )
-    if duration_bounds is not None:
-        duration_bounds = (float(duration_bounds[0]), float(duration_bounds[1]))
-        if throw and not duration_bounds[0] < duration_bounds[1]:
-            raise ValueError("duration_bounds: need T_min < T_max")
-    beta = scenario_beta(scn)
-    res = _optimize_jit(
-        scn, beta, times0, jax.random.PRNGKey(seed), N, starts, steps, jnp.asarray(learning_rate, times0.dtype),
-        jnp.asarray(spread, times0.dtype), duration_bounds, jnp.asarray(time_weight, times0.dtype), fov_samples,
+        scn, beta, jnp.asarray(a0, dtype), jnp.asarray(n0, dtype), N, enforce_bounds, steps=steps,
+        lr=jnp.asarray(learning_rate, dtype), fov_samples=fov_samples,
     )  # fmt: skip
     if throw:
         raise_for(res.result)

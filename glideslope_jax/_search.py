@@ -60,13 +60,13 @@ class GridResult(NamedTuple):
     plan: Plan
 
 
-def _candidate_plans(scn, table, times, chunk, fov_samples, compact=False, count=None):
+def _candidate_plans(scn, table, times, chunk, fov_samples, *, compact=False, count=None):
     """Exactly evaluated Plans (C,) of candidate firing times (C, N) [s] on one shared profile
     table. The beta root is not checked here: every candidate of a grid ends at the
     scenario's duration, so one check (:func:`root_converged`) serves them all."""
 
     def one(t):
-        return evaluate_on_table(scn, t, table, False, fov_samples, compact, count)[0]
+        return evaluate_on_table(scn, t, table, False, fov_samples, compact=compact, count=count)[0]
 
     # lax.map with batch_size evaluates vmapped chunks in sequence, so the evaluation's working
     # memory is bounded by the chunk whatever the grid's size (the output keeps each
@@ -84,7 +84,7 @@ def _grid_times(T, N, a_grid, n_grid, count=None):
     return jax.vmap(lambda a, n: logmap_times(T, N, a, n, count))(aa.ravel(), nn.ravel())
 
 
-def _grid_select(scn, table, a_grid, n_grid, plans, N, enforce_bounds, converged, count=None):
+def _grid_select(scn, table, a_grid, n_grid, plans, N, *, enforce_bounds, converged, count=None):
     """The best candidate of a grid, from its candidates' Plans (C,); ``converged`` is the
     beta root's check for the scenario's duration."""
     _, _, rd0, rdT = line(scn)
@@ -107,7 +107,7 @@ def _grid_select(scn, table, a_grid, n_grid, plans, N, enforce_bounds, converged
 
 
 def _grid_core(
-    scn, table, a_grid, n_grid, N, enforce_bounds, chunk, fov_samples, extra_times=None, compact=False, count=None
+    scn, table, a_grid, n_grid, N, enforce_bounds, *, chunk, fov_samples, extra_times=None, compact=False, count=None
 ):
     """Traceable grid search for one scenario (vmappable over scenarios).
 
@@ -122,10 +122,12 @@ def _grid_core(
     E = 0 if extra_times is None else extra_times.shape[0]
     if E:
         times = jnp.concatenate([extra_times.astype(times.dtype), times])
-    plans = _candidate_plans(scn, table, times, chunk, fov_samples, compact, count)
+    plans = _candidate_plans(scn, table, times, chunk, fov_samples, compact=compact, count=count)
     converged = root_converged(scn, table, scn.duration)
     rows = lambda lo, hi: jax.tree_util.tree_map(lambda x: x[lo:hi], plans)  # noqa: E731
-    grid = _grid_select(scn, table, a_grid, n_grid, rows(E, None), N, enforce_bounds, converged, count)
+    grid = _grid_select(
+        scn, table, a_grid, n_grid, rows(E, None), N, enforce_bounds=enforce_bounds, converged=converged, count=count
+    )
     if extra_times is None:
         return grid
     return grid, jax.vmap(lambda p: root_checked(p, scn, table, converged))(rows(0, E))
@@ -158,7 +160,7 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
         )
         plans = jax.tree_util.tree_map(lambda x: x[:C], cands(scn, table, times))
         converged = root_converged(scn, table, scn.duration)
-        return _grid_select(scn, table, a_grid, n_grid, plans, N, enforce_bounds, converged)
+        return _grid_select(scn, table, a_grid, n_grid, plans, N, enforce_bounds=enforce_bounds, converged=converged)
 
     return jit(run)
 

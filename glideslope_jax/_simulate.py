@@ -67,7 +67,7 @@ class Run(NamedTuple):
     trajectory: jnp.ndarray
 
 
-def _simulate(scn, plan, errors, draws, radius, closed, truth, steps, samples):
+def _simulate(scn, plan, errors, draws, radius, closed, *, truth, steps, samples):
     """Traceable core of one run; ``closed``, ``truth``, ``steps``, ``samples`` are static."""
     n = scn.mean_motion
     dts = jnp.diff(plan.times)
@@ -115,9 +115,9 @@ def _simulate(scn, plan, errors, draws, radius, closed, truth, steps, samples):
 
 
 @functools.partial(jit, static_argnames=("closed", "truth", "steps", "samples"))
-def _simulate_key(scn, plan, errors, key, radius, closed, truth, steps, samples):
+def _simulate_key(scn, plan, errors, key, radius, closed, *, truth, steps, samples):
     draws = draw_errors(key, plan.times.shape[0], scn.r0.dtype)
-    return _simulate(scn, plan, errors, draws, radius, closed, truth, steps, samples)
+    return _simulate(scn, plan, errors, draws, radius, closed, truth=truth, steps=steps, samples=samples)
 
 
 def _as_plan(scn, plan):
@@ -170,7 +170,9 @@ def simulate_closed_loop(
     """
     _check_truth(truth)
     plan = _as_plan(scn, plan)
-    return _simulate_key(scn, plan, errors, _as_key(key), radius, True, truth, steps_per_arc, fov_samples)
+    return _simulate_key(
+        scn, plan, errors, _as_key(key), radius, True, truth=truth, steps=steps_per_arc, samples=fov_samples
+    )
 
 
 def simulate_open_loop(
@@ -191,4 +193,6 @@ def simulate_open_loop(
     """
     _check_truth(truth)
     plan = _as_plan(scn, plan)
-    return _simulate_key(scn, plan, errors, _as_key(key), radius, False, truth, steps_per_arc, fov_samples)
+    return _simulate_key(
+        scn, plan, errors, _as_key(key), radius, False, truth=truth, steps=steps_per_arc, samples=fov_samples
+    )

@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import brief
+from ._numerics import last_axis
 
 MAX_IMPULSES = 100
 """Largest number of impulses N (and of explicit firing times) any entry point accepts; checked
@@ -59,7 +60,13 @@ def ghost_mask(N, count):
     firing time T with no impulse and no arc (MODEL.md's plan with ``count`` impulses,
     padded). ``count``: () traced int, 2 <= count <= N.
     """
-    return jnp.arange(N) >= count
+    return slot_index(N, count) >= count
+
+
+def slot_index(N, count, start=0):
+    """Slot indices start..N-1 as an array in ``count``'s integer dtype, to compare with a
+    traced impulse count (no int32/int64 mixing: the tests run JAX's strict promotion)."""
+    return jnp.arange(start, N, dtype=jnp.asarray(count).dtype)
 
 
 def _unit_grid(N, count, dtype):
@@ -87,7 +94,7 @@ def equal_times(T, N, count=None):
     check_impulses(N, "N")
     s = _unit_grid(N, count, jnp.result_type(T, float))
     t = (s * T).at[-1].set(T)
-    return t if count is None else jnp.where(jnp.arange(N) >= count - 1, T, t)
+    return t if count is None else jnp.where(slot_index(N, count) >= count - 1, T, t)
 
 
 def logmap_fraction(s, a, n):
@@ -122,12 +129,12 @@ def logmap_times(T, N, a, n, count=None):
     check_impulses(N, "N")
     _check_positive("a", a)
     _check_positive("n", n)
-    a = jnp.asarray(a, jnp.result_type(a, float))[..., None]
-    n = jnp.asarray(n, jnp.result_type(n, float))[..., None]
-    s = _unit_grid(N, count, jnp.result_type(T, a, n))
+    a, n = jnp.broadcast_arrays(jnp.asarray(a, jnp.result_type(a, float)), jnp.asarray(n, jnp.result_type(n, float)))
+    a, n = a[..., None], n[..., None]
+    s = last_axis(_unit_grid(N, count, jnp.result_type(T, a, n)), a.ndim)
     t = T * logmap_fraction(s, a, n)
     t = t.at[..., 0].set(0.0).at[..., -1].set(T)
-    return t if count is None else jnp.where(jnp.arange(N) >= count - 1, T, t)
+    return t if count is None else jnp.where(last_axis(slot_index(N, count) >= count - 1, t.ndim), T, t)
 
 
 def logmap_n_bound(a, N, count=None):
@@ -146,11 +153,11 @@ def logmap_n_bound(a, N, count=None):
     """
     _check_positive("a", a)
     a = jnp.asarray(a, jnp.result_type(a, float))[..., None]
-    s = _unit_grid(N, count, a.dtype)[1:-1]
+    s = last_axis(_unit_grid(N, count, a.dtype)[1:-1], a.ndim)
     if count is None:
         vals = jnp.log((a**s - 1.0) / (a - 1.0)) / jnp.log(s)
         return jnp.min(vals, axis=-1), jnp.max(vals, axis=-1)
-    inner = jnp.arange(1, N - 1) <= count - 2
+    inner = last_axis(slot_index(N - 1, count, 1) <= count - 2, a.ndim)
     s = jnp.where(inner, s, 0.5)
     vals = jnp.log((a**s - 1.0) / (a - 1.0)) / jnp.log(s)
     return jnp.min(jnp.where(inner, vals, jnp.inf), axis=-1), jnp.max(jnp.where(inner, vals, -jnp.inf), axis=-1)

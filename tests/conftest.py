@@ -14,6 +14,10 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+# Silent promotions fail loudly: no implicit dtype mixing (a float32 array meeting a float64
+# one), and no implicit rank broadcasting ((M, 1) against (S,) must be written out).
+jax.config.update("jax_numpy_dtype_promotion", "strict")
+jax.config.update("jax_numpy_rank_promotion", "raise")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

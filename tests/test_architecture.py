@@ -261,17 +261,39 @@ def test_numpy_baseline_is_independent():
 MAX_LINES = 420
 """The most lines a module of the package may have (issue #14: "no module over ~400 lines")."""
 
-# to split in the solver work: the solver modules being rewritten now, exempt until then.
-LONG_MODULES = {
-    "_batch.py", "_cw.py", "_fov.py", "_interior.py", "_numerics.py", "_pipeline.py", "_plan.py", "_profile.py",
-    "_refine.py", "_search.py", "_timing.py", "_ya.py",
-}  # fmt: skip
-
 
 def test_no_module_is_too_long():
     long = {
         str(path.relative_to(ROOT)): n
         for path in sorted(PKG_DIR.rglob("*.py"))
-        if path.name not in LONG_MODULES and (n := len(path.read_text().splitlines())) > MAX_LINES
+        if (n := len(path.read_text().splitlines())) > MAX_LINES
     }
     assert not long, f"modules over {MAX_LINES} lines (split them by idea): {long}"
+
+
+MAX_POSITIONAL = 6
+"""The most positional parameters a function of the package may take (issue #14): the rest
+are keyword-only, or bundled in the stage's config or a small NamedTuple."""
+
+
+PUBLIC_SIGNATURES_KEPT = {"arc_fov_max", "arc_fov_humps"}
+"""Public functions whose positional signatures predate the rule and stay as they are (issue
+#14: public names and behaviour stay): an arc's start time, duration, start state and axis,
+then the sample count, which users pass positionally."""
+
+
+def _positional_count(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> int:
+    names = [a.arg for a in fn.args.posonlyargs + fn.args.args]
+    return len(names) - (names[:1] in (["self"], ["cls"]))
+
+
+def test_no_function_takes_too_many_positional_parameters():
+    many = [
+        f"{path.relative_to(ROOT)}:{node.lineno} {node.name} ({n})"
+        for path in sorted(PKG_DIR.rglob("*.py"))
+        for node in ast.walk(ast.parse(path.read_text(), str(path)))
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))
+        and node.name not in PUBLIC_SIGNATURES_KEPT
+        and (n := _positional_count(node)) > MAX_POSITIONAL
+    ]
+    assert not many, f"functions with more than {MAX_POSITIONAL} positional parameters:\n  " + "\n  ".join(many)

@@ -23,8 +23,9 @@ import glideslope_jax as gs
 from glideslope_jax import CW, TargetOrbit
 from glideslope_jax._cw import R_EARTH
 from glideslope_jax._io import scenario_from_dict as _parse
+from glideslope_jax._kepler import eccentric_anomaly
 from glideslope_jax._truth import propagate_truth
-from glideslope_jax._ya import YA, eccentric_anomaly, ya_stm
+from glideslope_jax._ya import YA, ya_stm
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_ya import _truth  # noqa: E402  (scipy DOP853 two-body reference, rtol 1e-12)

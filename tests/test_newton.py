@@ -15,7 +15,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import glideslope_jax as g  # noqa: E402
-from glideslope_jax._interior import _newton_jit  # noqa: E402
+from glideslope_jax._newton import _newton_jit  # noqa: E402
 
 N = 6
 M_FOV = 3 * N - 4  # two humps per arc, then the interior points
@@ -27,7 +27,9 @@ def solve(scn, starts, shift=None):
     # Always K = 3 starts (repeating the last), so that one compilation serves every solve.
     starts = jnp.asarray(np.concatenate([starts, np.repeat(starts[-1:], 3 - len(starts), axis=0)]))
     shift = jnp.zeros(5 * N - 5) if shift is None else jnp.asarray(shift)
-    return _newton_jit(scn, g.scenario_beta(scn), starts, N, CFG.static(), CFG.traced(jnp.float64), 32, shift)
+    return _newton_jit(
+        scn, g.scenario_beta(scn), starts, N, CFG.static(), CFG.traced(jnp.float64), fov_samples=32, c_shift=shift
+    )
 
 
 def starts_of(scn):
@@ -214,7 +216,8 @@ def test_bad_duration_bounds_name_the_field(bounds, field):
 # 5 seeds) with 3 ghosts, so the ghost rows of the pattern are covered too.
 @pytest.mark.parametrize("slots, count", [(10, 7)])
 def test_compressed_derivatives_equal_dense(slots, count):
-    from glideslope_jax._interior import _time_constraints, band_pattern, lagrangian_derivs
+    from glideslope_jax._interior import lagrangian_derivs
+    from glideslope_jax._time_constraints import _time_constraints, band_pattern
 
     scn = g.paper_approach()
     T = scn.duration

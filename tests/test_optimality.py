@@ -28,9 +28,9 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import glideslope_jax as g  # noqa: E402
-from glideslope_jax._interior import GAP_FLOOR  # noqa: E402
 from glideslope_jax._results import RESULTS  # noqa: E402
 from glideslope_jax._scenario import Scenario  # noqa: E402
+from glideslope_jax._time_constraints import GAP_FLOOR  # noqa: E402
 
 REFERENCE = Path(__file__).parent / "reference" / "slsqp_optima.json"
 NAMED_TOL = 5e-5  # 0.005 %

@@ -18,8 +18,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import glideslope_jax as g  # noqa: E402
+from glideslope_jax._optimize import optimize_times  # noqa: E402
 from glideslope_jax._pipeline import STAGES, plan  # noqa: E402
-from glideslope_jax._refine import optimize_times  # noqa: E402
 from glideslope_jax._results import RESULTS, GlideslopeError  # noqa: E402
 from glideslope_jax._search import PAPER_A, PAPER_N, grid_search  # noqa: E402
 

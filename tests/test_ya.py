@@ -9,7 +9,8 @@ from scipy.integrate import solve_ivp
 
 from glideslope_jax import cw_stm, mean_motion
 from glideslope_jax._cw import MU_EARTH, R_EARTH
-from glideslope_jax._ya import eccentric_anomaly, true_anomaly, ya_fundamental, ya_fundamental_inverse, ya_stm
+from glideslope_jax._kepler import eccentric_anomaly, true_anomaly
+from glideslope_jax._ya import ya_fundamental, ya_fundamental_inverse, ya_stm
 
 jax.config.update("jax_enable_x64", True)
 
