@@ -91,25 +91,15 @@ def _optimize_core(scn, table0, times0, key, N, starts, *, steps, lr, spread, t_
     start_obj = jnp.where(start_feasible, start_plan.total_dv + time_weight * start_T, jnp.inf)
 
     run = jax.vmap(lambda p: _run(loss, p, start_obj, steps, lr, project))
-    best_p, best_f, conv, pen, fh, ph, finite, it = run(zs)
-    k = jnp.argmin(best_f)
-    times, table, T = unpack(best_p[k])
+    outs = run(zs)
+    k = jnp.argmin(outs.best_fuel)
+    # The winning start's run; grads_finite holds over every start.
+    out = jax.tree_util.tree_map(lambda x: x[k], outs)._replace(grads_finite=jnp.all(outs.grads_finite))
+    times, table, T = unpack(out.best_params)
     plan = evaluate_on_table(scn, times, table, True, fov_samples, compact=True)[0]
-    improved = jnp.isfinite(best_f[k]) & (best_f[k] < start_obj)
+    improved = jnp.isfinite(out.best_fuel) & (out.best_fuel < start_obj)
     params = times[1:-1] if not free_T else jnp.concatenate([times[1:-1], T[None]])
-    return _result(
-        plan,
-        start_plan,
-        params,
-        improved,
-        conv=conv[k],
-        it=it[k],
-        pen=pen[k],
-        fh=fh[k],
-        ph=ph[k],
-        finite=jnp.all(finite),
-        best_f=best_f[k],
-    )
+    return _result(plan, start_plan, params, improved, out)
 
 
 @functools.partial(jit, static_argnums=(4, 5), static_argnames=("steps", "t_bounds", "fov_samples"))

@@ -111,6 +111,18 @@ class RefineResult(NamedTuple):
         return "iteration cap reached while still improving"
 
 
+class _RunOutcome(NamedTuple):
+    # What one penalty-continuation run leaves for its result (RefineResult's fields).
+    best_params: jnp.ndarray
+    best_fuel: jnp.ndarray
+    converged: jnp.ndarray
+    final_penalty: jnp.ndarray
+    history_fuel: jnp.ndarray
+    history_penalty: jnp.ndarray
+    grads_finite: jnp.ndarray
+    iterations: jnp.ndarray
+
+
 def _run(loss_and_aux, params0, start_fuel, steps, lr, project=lambda p: p):
     """One penalty-continuation run: a lax.scan of jitted optax steps. Traceable, vmappable.
 
@@ -156,7 +168,7 @@ def _run(loss_and_aux, params0, start_fuel, steps, lr, project=lambda p: p):
     ref = best_h[-q]
     stalled = jnp.where(jnp.isfinite(ref), jnp.abs(ref - best_f) <= 1e-6 * jnp.abs(best_f), False)
     converged = stalled & (pen < 1e-6)
-    return best_p, best_f, converged, pen, fuel_h, pen_h, jnp.all(finite_h), state.step
+    return _RunOutcome(best_p, best_f, converged, pen, fuel_h, pen_h, jnp.all(finite_h), state.step)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -193,32 +205,21 @@ def _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, *, steps, lr, fov
     p0 = jnp.log(jnp.stack([a0, n0]))
     start_plan, _, start_feasible = evaluate_an(p0)
     start_fuel = jnp.where(start_feasible, start_plan.total_dv, jnp.inf)
-    best_p, best_f, conv, pen, fh, ph, finite, it = _run(loss, p0, start_fuel, steps, lr)
-    a, n = _logmap_from_params(best_p)
+    out = _run(loss, p0, start_fuel, steps, lr)
+    a, n = _logmap_from_params(out.best_params)
     plan = evaluate_on_table(scn, logmap_times(T, N, a, n), table, True, fov_samples, compact=True)[0]
-    improved = jnp.isfinite(best_f) & (best_f < start_fuel)
-    return _result(
-        plan,
-        start_plan,
-        jnp.stack([a, n]),
-        improved,
-        conv=conv,
-        it=it,
-        pen=pen,
-        fh=fh,
-        ph=ph,
-        finite=finite,
-        best_f=best_f,
-    )
+    improved = jnp.isfinite(out.best_fuel) & (out.best_fuel < start_fuel)
+    return _result(plan, start_plan, jnp.stack([a, n]), improved, out)
 
 
-def _result(plan, start_plan, params, improved, *, conv, it, pen, fh, ph, finite, best_f):
+def _result(plan, start_plan, params, improved, out: _RunOutcome):
     code = jnp.where(
-        jnp.isfinite(best_f) | (plan.result != RESULTS.infeasible_constraints),
+        jnp.isfinite(out.best_fuel) | (plan.result != RESULTS.infeasible_constraints),
         plan.result,
         RESULTS.infeasible_constraints,
     )
-    return RefineResult(plan, start_plan, params, improved, conv, it, pen, fh, ph, finite, code.astype(jnp.int32))
+    return RefineResult(plan, start_plan, params, improved, out.converged, out.iterations, out.final_penalty,
+                        out.history_fuel, out.history_penalty, out.grads_finite, code.astype(jnp.int32))  # fmt: skip
 
 
 @functools.partial(jit, static_argnums=(4, 5), static_argnames=("steps", "fov_samples"))
