@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -179,12 +180,16 @@ _PIO2_2 = 6.07710050630396597660e-11
 _PIO2_3 = 2.02226624879595063154e-21
 
 
+@jax.custom_jvp
 def sincos(x):
     """sin x and cos x together, elementwise: Cody-Waite reduction by pi/2, then Taylor
     polynomials on [-pi/4, pi/4] (about one ulp for |x| below 1e5 rad).
 
     XLA's CPU sine and cosine cost ten times an exponential; this is plain multiply-adds
-    that vectorise, and the phases of CW arcs are a few radians.
+    that vectorise, and the phases of CW arcs are a few radians. Derivatives are the exact
+    ones, cos x and -sin x, from the values (custom JVP), not the polynomials' own: the same
+    to an ulp, and the solver's Hessians then carry no differentiated polynomial (the
+    planner's program about a tenth smaller to compile).
     """
     k = jnp.round(x * (2.0 / np.pi))
     r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
@@ -195,8 +200,16 @@ def sincos(x):
     return sin, cos
 
 
+@sincos.defjvp
+def _sincos_jvp(primals, tangents):
+    s, c = sincos(primals[0])
+    return (s, c), (c * tangents[0], -s * tangents[0])
+
+
+@jax.custom_jvp
 def _sin_cos_small(d):
-    """sin d and cos d by their Taylor series, for |d| <= pi/4 (error below 1e-16)."""
+    """sin d and cos d by their Taylor series, for |d| <= pi/4 (error below 1e-16); exact
+    derivatives from the values (custom JVP), as :func:`sincos`."""
     d2 = d * d
     s = d - d * d2 * (
         1 / 6
@@ -224,6 +237,12 @@ def _sin_cos_small(d):
         )
     )
     return s, c
+
+
+@_sin_cos_small.defjvp
+def _sin_cos_small_jvp(primals, tangents):
+    s, c = _sin_cos_small(primals[0])
+    return (s, c), (c * tangents[0], -s * tangents[0])
 
 
 def _state_components(n, x, trig, r0, v0):

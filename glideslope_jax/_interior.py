@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ._numerics import psum, sym_eig
+from ._numerics import gram, matvec, psum, sym_eig, vdot, vecmat
 
 
 class _State(NamedTuple):
@@ -71,7 +71,7 @@ def lagrangian_derivs(fc, x, lam, pattern=None):
     H = jnp.where(band, Hs[color].T, 0.0)
     J = jnp.where(pattern, Js[color].T, 0.0)
     # grad f from the reverse pass: grad L + J^T lam.
-    return f, c, g + J.T @ lam, J, 0.5 * (H + H.T), hint
+    return f, c, g + vecmat(lam, J), J, 0.5 * (H + H.T), hint
 
 
 def _interior_point(fc, x0, m, *, max_iter, line_search, mu0, tol, fixed=None, pattern=None):
@@ -110,7 +110,7 @@ def _interior_point(fc, x0, m, *, max_iter, line_search, mu0, tol, fixed=None, p
 
     def errors(df, J, lam, c, scale):
         """The KKT residual and the barrier problem's error as a function of mu."""
-        stat = jnp.max(jnp.abs(df - J.T @ lam)) / scale
+        stat = jnp.max(jnp.abs(df - vecmat(lam, J))) / scale
         s_d = jnp.maximum(1.0, psum(jnp.abs(lam)) / (100.0 * m * scale))
         kkt = jnp.maximum(stat, jnp.max(lam * c) / scale)
         return kkt, lambda mu: jnp.maximum(stat / s_d, jnp.max(jnp.abs(lam * c - mu)) / scale)
@@ -147,34 +147,34 @@ def _interior_point(fc, x0, m, *, max_iter, line_search, mu0, tol, fixed=None, p
             for a, b in ((s.x, s.best_x), (f, s.best_f), (c, s.best_c), (lam, s.best_lam), (kkt, s.best_kkt))
         ]
         sig = lam / c
-        M = H + J.T @ (sig[:, None] * J)
+        M = H + gram(J, sig[:, None] * J)
         # Phase 1 (outside): a Gauss-Newton step on the violated constraints.
         r1 = jnp.where(jnp.isfinite(c), jnp.minimum(c - margin, 0.0), 0.0)
         J1 = jnp.where(jnp.isfinite(J) & (r1 < 0)[:, None], J, 0.0)
-        G = J1.T @ J1
+        G = gram(J1, J1)
         if fixed is not None:
             M, G = M + jnp.diag(fixed.astype(dtype)), G + jnp.diag(fixed.astype(dtype))
         # Both systems through one eigen-decomposition call (pure jnp: see sym_eig).
         (w, w1), (V, V1) = jax.vmap(sym_eig)(jnp.stack([M, G]))
         w = jnp.maximum(jnp.abs(w), 1e-10 * jnp.maximum(jnp.max(jnp.abs(w)), 1.0))
-        grad_phi = df - mu * (J.T @ (1.0 / c))
-        dx = -(V @ ((V.T @ grad_phi) / w))
+        grad_phi = df - mu * vecmat(1.0 / c, J)
+        dx = -matvec(V, vecmat(grad_phi, V) / w)
         # G is positive semidefinite: a ridge of 1e-10 of its largest diagonal entry (of the
         # free variables: the fixed ones' identity block is not part of the problem's scale).
         g_diag = jnp.diag(G) if fixed is None else jnp.where(fixed, 0.0, jnp.diag(G))
         w1 = w1 + 1e-10 * jnp.maximum(jnp.max(g_diag), 1e-300)
-        dx1 = -(V1 @ ((V1.T @ (J1.T @ r1)) / w1))
+        dx1 = -matvec(V1, vecmat(vecmat(r1, J1), V1) / w1)
         dx = jnp.where(feasible, dx, jnp.where(jnp.all(jnp.isfinite(dx1)), dx1, 0.0))
         if fixed is not None:
             dx = jnp.where(fixed, 0.0, dx)
-        dlam = mu / c - lam - sig * (J @ dx)
+        dlam = mu / c - lam - sig * matvec(J, dx)
         # The trial steps at once (one vmapped evaluation); the longest that passes Armijo.
         # Trial points polish the current humps instead of searching (a third of the cost);
         # the accepted point is judged with the full search at the next iteration.
         fs, cs, _ = jax.vmap(lambda a: fc(s.x + a * dx, hint))(alphas)
         phis = jax.vmap(lambda f_, c_: merit(f_, c_, mu))(fs, cs)
         phi0 = merit(f, c, mu)
-        ok = phis <= phi0 + 1e-4 * alphas * (grad_phi @ dx) + 10 * eps * jnp.abs(phi0)
+        ok = phis <= phi0 + 1e-4 * alphas * vdot(grad_phi, dx) + 10 * eps * jnp.abs(phi0)
         k = jnp.argmax(ok)
         # Phase 1 takes the longest step that reduces the violation (or gets inside).
         vs = jax.vmap(violation)(cs)

@@ -65,6 +65,28 @@ def last_axis(v, ndim):
     return v.reshape((1,) * (ndim - 1) + v.shape)
 
 
+def matvec(A, x):
+    """A @ x for a small (m, n) matrix and (n,) vector, as elementwise products summed in one
+    fixed order: XLA's CPU dots on small batched matrices round differently with the batch
+    size (a row then came out some ulps apart in a chunk of 4 rows and of 32)."""
+    return psum(A * x[None, :])
+
+
+def vecmat(x, A):
+    """x @ A (A^T x) for (m,) x and (m, n) A, in one fixed order (see :func:`matvec`)."""
+    return psum((A * x[:, None]).T)
+
+
+def gram(A, B):
+    """A^T B for (m, n) A and (m, k) B, in one fixed order (see :func:`matvec`)."""
+    return psum(jnp.transpose(A[:, :, None] * B[:, None, :], (1, 2, 0)))
+
+
+def vdot(x, y):
+    """x . y of two (n,) vectors, in one fixed order (see :func:`matvec`)."""
+    return psum(x * y)
+
+
 def fcumsum(x):
     """Cumulative sum over the last (small, static) axis, left to right."""
     acc = x[..., 0]

@@ -194,9 +194,11 @@ def _damped_newton(residual, beta0, tol, max_iter, skip):
         # keep the halving loop going for the others.
         tiny = (jnp.abs(step) <= 4 * eps * jnp.maximum(1.0, jnp.abs(beta))) | was_done
 
+        # The full step is the halving loop's first pass (one traced copy of the residual
+        # per phase, not two: a smaller program to compile), taken by every row.
         def halve_cond(hs):
             lam, r_new, _, k = hs
-            return (~(jnp.abs(r_new) < jnp.abs(r))) & (k < 60) & ~tiny
+            return (k == 0) | ((~(jnp.abs(r_new) < jnp.abs(r))) & (k < 61) & ~tiny)
 
         def halve_body(hs):
             lam, _, _, k = hs
@@ -204,8 +206,8 @@ def _damped_newton(residual, beta0, tol, max_iter, skip):
             r_new, d_new = residual(beta + lam * step)
             return lam, r_new, d_new, k + 1
 
-        r1, d1 = residual(beta + step)
-        lam, r_new, d_new, k = lax.while_loop(halve_cond, halve_body, (jnp.ones((), dtype), r1, d1, 0))
+        two = jnp.full((), 2.0, dtype)
+        lam, r_new, d_new, k = lax.while_loop(halve_cond, halve_body, (two, jnp.full_like(r, jnp.inf), d, 0))
         moved = jnp.abs(r_new) < jnp.abs(r)
         beta_new = jnp.where(moved, beta + lam * step, beta)
         r_new = jnp.where(moved, r_new, r)

@@ -107,7 +107,9 @@ def profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes=PROFILE_NODES):
         return y, y
 
     y0 = jnp.zeros(2, beta.dtype)
-    _, ys = lax.scan(step, y0, None, length=nodes, unroll=8)
+    # Not unrolled: as fast as unroll=8 (0.50 against 0.64 ms, interleaved runs) and half the
+    # program (0.19 against 0.35 s of XLA compile), with the same nodes bit for bit.
+    _, ys = lax.scan(step, y0, None, length=nodes)
     ys = jnp.concatenate([y0[None], ys])
     sig, t = ys[:, 0], ys[:, 1]
     rate, _ = _rate_and_bend(sig, beta, rhodot_0, rhodot_T, rho_T)
@@ -115,8 +117,10 @@ def profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes=PROFILE_NODES):
 
 
 def _hermite(q, t, sig, sd):
-    # Cubic Hermite on the node interval holding q (the last interval past either end).
-    k = jnp.clip(jnp.searchsorted(t, q, side="right", method="scan_unrolled") - 1, 0, t.shape[-1] - 2)
+    # Cubic Hermite on the node interval holding q (the last interval past either end). The
+    # bisection as a loop ("scan"): the same interval as the unrolled one, a sixth of the
+    # planner's program less to compile, every read site being a copy.
+    k = jnp.clip(jnp.searchsorted(t, q, side="right", method="scan") - 1, 0, t.shape[-1] - 2)
     t0, t1 = t[k], t[k + 1]
     H = t1 - t0
     x = (q - t0) / H

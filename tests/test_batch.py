@@ -186,7 +186,7 @@ def test_four_devices_equal_one_device(planned):
 
 def test_rows_do_not_depend_on_chunk_size():
     """Sampled scenarios (every geometry and constraint level) planned in chunks of 32 and of 4
-    rows come out the same plans to a few ulps, and alone with plan() to 1e-10. A row's
+    rows come out the same plans bit for bit, and alone with plan() to 1e-10. A row's
     arithmetic does not depend on its neighbours: every sum runs in a fixed order whatever the
     chunk's shape, and the Newton stage's iterations (line-search choices included) follow
     the same path, so ulps are not amplified into other local optima."""
@@ -196,14 +196,11 @@ def test_rows_do_not_depend_on_chunk_size():
     b32 = gs.plan_batch(batch, 6, config=CFG, chunk=32, progress=False)
     b4 = gs.plan_batch(batch, 6, config=CFG, chunk=4, progress=False)
     assert np.sum(b32.status == gs.RESULTS.ok) >= 16
-    # Known regression of the component-vector kernel: XLA's CPU code computes some values of
-    # the last rows of a 32-row chunk an ulp apart from a 4-row chunk (seen: an arrival
-    # velocity's y component, a refined stage's fuel), where they used to be bit-identical.
-    # Held to a few ulps here, so that any amplification by the optimisers (a different
-    # local optimum) still fails; see the closing note of this change.
-    for f in ("total_dv", "times", "dv"):
-        np.testing.assert_allclose(getattr(b32.best, f), getattr(b4.best, f), rtol=1e-14, atol=1e-15)
-    np.testing.assert_allclose(b32.stage_dv, b4.stage_dv, rtol=1e-14)
+    # Bit for bit: XLA's YNNPACK fusions, which rounded large chunks' reductions and dots
+    # differently, are off in every program (COMPILER_OPTIONS).
+    for f in ("total_dv", "times", "dv", "max_fov_deg"):
+        np.testing.assert_array_equal(getattr(b32.best, f), getattr(b4.best, f))
+    np.testing.assert_array_equal(b32.stage_dv, b4.stage_dv)
     for i in (0, 5, 11):
         r = gs.plan(scns[i], 6, config=CFG, throw=False)
         np.testing.assert_allclose(b32.best.total_dv[i], float(r.best.total_dv), rtol=1e-10)
