@@ -1,6 +1,6 @@
 """Grid evaluation throughput: log-mapping candidates per second, JAX against vectorised NumPy.
 
-The same candidates (the paper's (a, n) grid, and a 4x finer one) are evaluated three ways,
+The same candidates (the paper's (a, n) grid, and a 4x finer one) are evaluated four ways,
 in one process, with the CPU split into one XLA host device per core as the CLI does:
 
 * ``jax grid``: ``glideslope_jax.grid_search``, what a user calls: the beta root, one profile
@@ -11,11 +11,14 @@ in one process, with the CPU split into one XLA host device per core as the CLI 
   (the library's XLA options, as its own programs) over the candidates' firing times on one
   shared profile table (impulses, fuel, field of view, verdict); also timed with XLA's
   default options (plain ``jax.jit``), to show what COMPILER_OPTIONS buys;
+* ``jax candidates``: ``glideslope_jax.evaluate_candidates`` on the same times and table (the
+  same functions, the field-of-view search run once on every candidate's arcs as flat arrays);
 * ``numpy``: ``benchmarks/numpy_model.py``'s vectorised ``evaluate`` on the same times, at its
   own settings (64 RK4 steps and 32 field-of-view samples per arc, no refinement) and at the
   RK4 step count it needs for 1e-9 relative fuel.
 
-Compile time is kept apart (the first call); run times are the best of several repeats with
+Compile time is kept apart (the first call); run times are the best of several rounds, each
+calling every method once in turn (so a drift in the machine's speed slows all alike), with
 ``block_until_ready``. Run: ``python benchmarks/bench_grid.py`` (about a minute).
 """
 
@@ -90,6 +93,19 @@ def best_of(fn, repeats):
     return best, out
 
 
+def best_of_interleaved(fns, repeats):
+    """{name: (best wall time [s], last result)} of ``repeats`` rounds that call every
+    function once each, in turn: a machine whose speed drifts over seconds then slows every
+    method alike, and their ratios hold."""
+    best = {k: (np.inf, None) for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t = time.perf_counter()
+            out = jax.block_until_ready(fn())
+            best[k] = (min(best[k][0], time.perf_counter() - t), out)
+    return best
+
+
 def timed_first(fn):
     t, c = time.perf_counter(), time.process_time()
     out = jax.block_until_ready(fn())
@@ -120,6 +136,14 @@ def main(argv=None):
         return {"dv_norm": p.dv_norm, "total_dv": p.total_dv, "max_fov_deg": p.max_fov_deg, "feasible": p.feasible}
 
     vmapped = jax.jit(vmapped_fn, compiler_options=gs.COMPILER_OPTIONS)
+
+    def candidates_fn(scn, beta, times):
+        # The same, through evaluate_candidates: the field-of-view search on the flat arcs.
+        table = gs.plan_table(scn, beta, scn.duration)
+        p = gs.evaluate_candidates(scn, times, table, gs.FOV_SAMPLES)[0]
+        return {"dv_norm": p.dv_norm, "total_dv": p.total_dv, "max_fov_deg": p.max_fov_deg, "feasible": p.feasible}
+
+    candidates = jax.jit(candidates_fn, compiler_options=gs.COMPILER_OPTIONS)
     # The same program with XLA's default CPU options, for the README's note on COMPILER_OPTIONS.
     vmapped_default = jax.jit(vmapped_fn)
 
@@ -148,13 +172,24 @@ def main(argv=None):
         c_grid, cpu_grid, g = timed_first(grid_fn)
         timed_first(split_fn)
         c_vmap, cpu_vmap, _ = timed_first(vmap_fn)
+        cand_fn = functools.partial(candidates, scn, beta, times_j)
+        c_cand, _, _ = timed_first(cand_fn)
         vmap_default_fn = functools.partial(vmapped_default, scn, beta, times_j)
         c_vdef, _, _ = timed_first(vmap_default_fn)
-        t_vdef, p_vdef = best_of(vmap_default_fn, args.repeats)
-        t_grid, g = best_of(grid_fn, args.repeats)
-        t_split, g_split = best_of(split_fn, args.repeats)
-        t_vmap, pv = best_of(vmap_fn, args.repeats)
-        t_np, r_np = best_of(np_fn, args.repeats)
+        np_fn()  # NumPy's first call too, so no method's first round is its warm-up
+        timed = best_of_interleaved(
+            {
+                "grid": grid_fn,
+                "split": split_fn,
+                "vmap": vmap_fn,
+                "cand": cand_fn,
+                "vdef": vmap_default_fn,
+                "np": np_fn,
+            },
+            args.repeats,
+        )
+        (t_grid, g), (t_split, g_split), (t_vmap, pv) = timed["grid"], timed["split"], timed["vmap"]
+        (t_cand, pc), (t_vdef, p_vdef), (t_np, r_np) = timed["cand"], timed["vdef"], timed["np"]
         fuel_j = np.asarray(pv["total_dv"])
         rel = lambda f, ref=fuel_j: float(np.max(np.abs(f - ref) / ref))  # noqa: E731
         # The step count NumPy's RK4 needs for 1e-9 relative fuel (against the exact kernel).
@@ -186,6 +221,9 @@ def main(argv=None):
             "jax_grid_split_cands_per_s": C / t_split,
             "jax_grid_split_fuel_bitwise_equal": bool(np.array_equal(np.asarray(g.fuel), np.asarray(g_split.fuel))),
             "jax_vmap_cands_per_s": C / t_vmap,
+            "jax_candidates_compile_s": c_cand,
+            "jax_candidates_cands_per_s": C / t_cand,
+            "jax_candidates_fuel_bitwise_equal_vmap": bool(np.array_equal(np.asarray(pc["total_dv"]), fuel_j)),
             "jax_vmap_xla_default_compile_s": c_vdef,
             "jax_vmap_xla_default_cands_per_s": C / t_vdef,
             "jax_vmap_xla_default_max_abs_fuel_diff_mps": float(
@@ -209,7 +247,7 @@ def main(argv=None):
               f"jax vmap {c_vmap:.2f} s ({cpu_vmap:.2f} s CPU)")  # fmt: skip
         print(f"  {'method':<28} {'run [s]':>10} {'cand/s':>12} {'vs numpy':>9}")
         for name, t in (("jax grid_search", t_grid), ("  same, split over devices", t_split),
-                        ("jax jit+vmap evaluate", t_vmap),
+                        ("jax jit+vmap evaluate", t_vmap), ("jax jit evaluate_candidates", t_cand),
                         ("  same, XLA default options", t_vdef),
                         (f"numpy, {spa} RK4 steps", t_np), (f"numpy, {steps_exact} RK4 steps", t_np_exact)):  # fmt: skip
             print(f"  {name:<28} {t:10.4f} {C / t:12.0f} {t_np / t:8.2f}x")

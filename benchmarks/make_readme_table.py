@@ -40,13 +40,15 @@ def grid_table(d):
             f"{r['grid']} ({r['candidates']})",
             f"{r['jax_grid_cands_per_s']:,.0f}",
             f"{r['jax_vmap_cands_per_s']:,.0f}",
+            f"{r['jax_candidates_cands_per_s']:,.0f}" if "jax_candidates_cands_per_s" in r else "-",
             f"{r['numpy_cands_per_s']:,.0f} ({r['numpy_rel_fuel_err']:.0e})",
             f"{r['numpy_exact_cands_per_s']:,.0f} ({r['numpy_exact_steps_per_arc']} steps)",
             f"{r['speedup_grid_vs_numpy']:.1f}x / {r['speedup_grid_vs_numpy_exact']:.1f}x",
             f"{r['jax_grid_compile_s']:.1f}",
         ])  # fmt: skip
     r0 = d["rows"][0]
-    head = (f"**Grid evaluation throughput** ({d['dtype']}, best of {d['repeats']}, {r0['devices']} XLA host "
+    rounds = "rounds interleaving every method" if "jax_candidates_cands_per_s" in r0 else "runs"
+    head = (f"**Grid evaluation throughput** ({d['dtype']}, best of {d['repeats']} {rounds}, {r0['devices']} XLA host "
             f"devices; JAX: one profile table of {r0['profile_nodes']} RK4 steps per scenario, "
             f"{r0['fov_samples']} FOV samples and Newton refinement per arc; NumPy: "
             f"{r0['numpy_steps_per_arc']} RK4 steps and {r0['numpy_fov_samples']} FOV samples per arc, best "
@@ -67,7 +69,8 @@ def grid_table(d):
                   f"{r0['devices']} host devices: {split}"
                   + ("; the same fuel bit for bit." if same else "; the fuel differs (see the JSON).")]  # fmt: skip
     return "\n".join([head, "", _table(
-        ["grid (candidates)", "JAX grid_search [cand/s]", "JAX jit+vmap evaluate [cand/s]", "NumPy [cand/s]",
+        ["grid (candidates)", "JAX grid_search [cand/s]", "JAX jit+vmap evaluate [cand/s]",
+         "JAX jit evaluate_candidates [cand/s]", "NumPy [cand/s]",
          "NumPy at 1e-9 fuel [cand/s]", "grid_search vs NumPy (both)", "JAX compile [s]"], rows), *extra, "",
         machine_line(d["machine"])])  # fmt: skip
 

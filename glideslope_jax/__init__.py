@@ -13,6 +13,7 @@ from ._batch import evaluate_batch as evaluate_batch
 from ._batch import plan_batch as plan_batch
 from ._batch import stack_scenarios as stack_scenarios
 from ._batch import trim_plan as trim_plan
+from ._candidates import evaluate_candidates as evaluate_candidates
 from ._cases import PAPER_T as PAPER_T
 from ._cases import TABLE1 as TABLE1
 from ._cases import paper_approach as paper_approach

@@ -31,9 +31,10 @@ def _plan_one(d, validate=True, seed=0, note=None):
     input error it finds stays the only line on stderr."""
     import jax.numpy as jnp
 
+    from ._failures import describe_failure
     from ._io import explicit_times, parse_scenario, plan_to_dict
     from ._pipeline import STAGES, plan
-    from ._plan import describe_failure, evaluate
+    from ._plan import evaluate
     from ._results import RESULTS
 
     parsed = parse_scenario(d, validate=validate)

@@ -24,7 +24,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import _scalar
-from ._plan import Plan, describe_failure
+from ._failures import describe_failure
+from ._plan import Plan
 from ._results import RESULTS
 from ._scenario import Scenario, brief
 from ._timing import MAX_IMPULSES, check_impulses, check_times

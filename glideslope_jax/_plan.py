@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._failures import describe_singular
 from ._fov import arc_fov_max, norm3
 from ._jit import jit
 from ._numerics import fsum
@@ -124,20 +125,32 @@ def impulses_on_table(scn: Scenario, times, table: ProfileTable, count=None):
     return pos, v_minus, v_plus, dv, singular
 
 
-def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov_samples, *, compact=False, count=None):
-    """Traceable core of :func:`evaluate`: the Plan and the sampled angles (N-1, fov_samples)
-    [rad] that the smoothed constraints of the optimisers need. Never raises.
+class _Parts(NamedTuple):
+    # What an evaluation knows before its field-of-view search (one plan, or stacked).
+    times: jnp.ndarray
+    pos: tuple
+    v_minus: tuple
+    v_plus: tuple
+    dv: tuple
+    dv_norm: jnp.ndarray
+    total: jnp.ndarray
+    dts: jnp.ndarray
+    invalid: jnp.ndarray
+    unreachable: jnp.ndarray
+    singular: jnp.ndarray
 
-    ``table`` is the profile of the plan's duration (built once and shared by every candidate
-    of a grid or an optimiser run); ``check_root`` (static) checks the table's beta against
-    the plan's last firing time (:func:`root_checked`: candidates that share a duration
-    share the check). ``compact`` (static) runs the field-of-view search as loops: the same
-    numbers from a much smaller program, for evaluations that compile more than they run.
-    ``count``: optional () traced number of impulses <= N; the slots after it are ghosts
-    (no impulse, no arc; their times must equal the last firing time, as
-    :func:`glideslope_jax.equal_times` and :func:`glideslope_jax.logmap_times` give them):
-    one compiled program then evaluates plans of any N up to the slots' number exactly.
-    """
+
+class _Arcs(NamedTuple):
+    # The field-of-view search's inputs: each arc's start time, duration and end states.
+    t_start: jnp.ndarray
+    dts: jnp.ndarray
+    start: tuple
+    v_plus: tuple
+    end: tuple
+
+
+def _evaluate_parts(scn: Scenario, times, table: ProfileTable, count=None):
+    """Impulses, fuel and input flags of one plan, and its arcs for the field-of-view search."""
     dtype = jnp.result_type(times, scn.r0)
     times = jnp.asarray(times, dtype)
     N = times.shape[0]
@@ -155,18 +168,24 @@ def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov
     rho_safe = jnp.where(rho_T > 0, rho_T, 1.0)
     # The plan's own T is its last firing time, which need not be scn.duration.
     unreachable = (unreachable | ~reachable(times[-1], rd0, rdT, rho_safe)) & ~invalid
-    dyn = dynamics(scn)
     pos, v_minus, v_plus, dv, singular = impulses_on_table(scn, times, table, count)
     arc = arc_slots(N, count)
     start, end = tuple(arc(p[:-1]) for p in pos), tuple(arc(p[1:]) for p in pos)
     vp_arc = tuple(arc(v[:-1]) for v in v_plus)
     dv_norm = norm3(dv)
-    total = fsum(dv_norm)
-    fov_arc, theta = arc_fov_max(
-        dyn, arc(times[:-1]), arc(dts), start, vp_arc, end, scn.axis, fov_samples, compact=compact
-    )
+    parts = _Parts(times, pos, v_minus, v_plus, dv, dv_norm, fsum(dv_norm), dts, invalid, unreachable, singular)
+    return parts, _Arcs(arc(times[:-1]), arc(dts), start, vp_arc, end)
+
+
+def _assemble(scn: Scenario, table: ProfileTable, parts: _Parts, fov_arc, theta, count=None):
+    """The Plan of one evaluation from its parts and its arcs' field-of-view maxima [rad]."""
+    N = parts.times.shape[0]
+    _, rho_T, _, _ = line(scn)
+    rho_safe = jnp.where(rho_T > 0, rho_T, 1.0)
+    dts, dv_norm, total = parts.dts, parts.dv_norm, parts.total
     if count is not None:
         # A ghost arc computed the last real arc's numbers: angles are >= 0, so 0 drops it.
+        real_arc = slot_index(N - 1, count) < count - 1
         fov_arc = jnp.where(real_arc, fov_arc, 0.0)
         theta = jnp.where(real_arc[:, None], theta, 0.0)
     max_fov = jnp.max(fov_arc)
@@ -176,11 +195,11 @@ def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov
     gap_ok = min_gap >= scn.min_gap
     dv_ok = largest <= scn.max_dv
     # An overflowing input shows as a non-finite impulse: an input error, never zero fuel.
-    invalid |= ~jnp.isfinite(total) | ~jnp.isfinite(max_fov)
+    invalid = parts.invalid | ~jnp.isfinite(total) | ~jnp.isfinite(max_fov)
     code = code_from_flags(
         invalid=invalid,
-        unreachable=unreachable,
-        singular=jnp.any(singular),
+        unreachable=parts.unreachable,
+        singular=jnp.any(parts.singular),
         not_converged=False,
         infeasible=~(fov_ok & gap_ok & dv_ok),
     )
@@ -189,9 +208,32 @@ def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov
     b = jnp.exp(table.beta / rho_safe)
     vec = lambda c: jnp.stack(c, axis=-1)  # noqa: E731
     plan = Plan(
-        times, vec(pos), vec(v_minus), vec(v_plus), vec(dv), dv_norm, total, jnp.degrees(fov_arc),
-        jnp.degrees(max_fov), min_gap, largest, fov_ok, gap_ok, dv_ok, feasible, table.beta, b, code,
+        parts.times, vec(parts.pos), vec(parts.v_minus), vec(parts.v_plus), vec(parts.dv), dv_norm, total,
+        jnp.degrees(fov_arc), jnp.degrees(max_fov), min_gap, largest, fov_ok, gap_ok, dv_ok, feasible, table.beta, b,
+        code,
     )  # fmt: skip
+    return plan, theta
+
+
+def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov_samples, *, compact=False, count=None):
+    """Traceable core of :func:`evaluate`: the Plan and the sampled angles (N-1, fov_samples)
+    [rad] that the smoothed constraints of the optimisers need. Never raises.
+
+    ``table`` is the profile of the plan's duration (built once and shared by every candidate
+    of a grid or an optimiser run); ``check_root`` (static) checks the table's beta against
+    the plan's last firing time (:func:`root_checked`: candidates that share a duration
+    share the check). ``compact`` (static) runs the field-of-view search as loops: the same
+    numbers from a much smaller program, for evaluations that compile more than they run.
+    ``count``: optional () traced number of impulses <= N; the slots after it are ghosts
+    (no impulse, no arc; their times must equal the last firing time, as
+    :func:`glideslope_jax.equal_times` and :func:`glideslope_jax.logmap_times` give them):
+    one compiled program then evaluates plans of any N up to the slots' number exactly.
+    """
+    parts, arcs = _evaluate_parts(scn, times, table, count)
+    fov_arc, theta = arc_fov_max(
+        dynamics(scn), arcs.t_start, arcs.dts, arcs.start, arcs.v_plus, arcs.end, scn.axis, fov_samples, compact=compact
+    )
+    plan, theta = _assemble(scn, table, parts, fov_arc, theta, count)
     if check_root:
         plan = root_checked(plan, scn, table)
     return plan, theta
@@ -332,64 +374,6 @@ def _check_times(times):
     t = check_times(times)
     if t[-1] > MAX_DURATION:
         raise ValueError(f"times: the last firing time must be at most {MAX_DURATION:g} s, got {t[-1]}")
-
-
-def singular_arcs(scn: Scenario, plan: Plan):
-    """Indices of the arcs of a (concrete, single) plan whose targeting is singular."""
-    pos = jnp.asarray(plan.positions)
-    times = jnp.asarray(plan.times)
-    comp = lambda a: (a[:, 0], a[:, 1], a[:, 2])  # noqa: E731
-    singular = dynamics(scn).target(times[:-1], jnp.diff(times), comp(pos[:-1]), comp(pos[1:]))[2]
-    return np.nonzero(np.asarray(singular))[0].tolist()
-
-
-def describe_singular(scn: Scenario, plan: Plan) -> str:
-    """A one-line message naming the first singular arc of a plan: which firing times, the gap
-    in orbital periods, and which singularity (in-plane or out-of-plane)."""
-    arcs = singular_arcs(scn, plan)
-    if not arcs:
-        return f"times: {RESULTS.singular_arc.message} (singular_arc)"
-    m = arcs[0]
-    t = np.asarray(plan.times, float)
-    n = float(scn.mean_motion)
-    dt = t[m + 1] - t[m]
-    x = n * dt
-    period = 2 * np.pi / n
-    dy = float(np.asarray(plan.positions)[m + 1, 1] - np.cos(x) * np.asarray(plan.positions)[m, 1])
-    half = abs(x / np.pi - round(x / np.pi)) < 1e-6 and dy != 0 and round(x / np.pi) % 2 == 1
-    if scn.target is not None:
-        why = "the eccentric target's transition matrix cannot be inverted over this arc"
-    elif abs(x / (2 * np.pi) - round(x / (2 * np.pi))) < 1e-6:
-        why = "the gap is a whole number of orbital periods"
-    elif half:
-        why = "the gap is an odd number of half orbital periods and the arc has out-of-plane motion"
-    else:
-        why = f"n dt = {x:.6g} rad is a root of the in-plane targeting determinant 8 (1 - cos n dt) - 3 n dt sin n dt"
-    more = f" ({len(arcs)} singular arcs in all)" if len(arcs) > 1 else ""
-    return (
-        f"times: arc {m} from t[{m}] = {t[m]:.6g} s to t[{m + 1}] = {t[m + 1]:.6g} s (gap {dt:.6g} s = "
-        f"{dt / period:.6g} orbital periods) cannot be targeted: {why}{more} (singular_arc)"
-    )
-
-
-def describe_failure(plan: Plan, scn: Scenario | None, code) -> str:
-    """One line saying why a (concrete, single) plan's status is not ok."""
-    code = RESULTS(int(code))
-    if code is RESULTS.singular_arc and scn is not None:
-        return describe_singular(scn, plan)
-    if code is RESULTS.infeasible_constraints:
-        parts = []
-        if not bool(plan.fov_ok):
-            parts.append(f"largest field-of-view angle {float(plan.max_fov_deg):.6g} deg over half the cone")
-        if not bool(plan.gap_ok):
-            parts.append(f"smallest gap {float(plan.min_gap):.6g} s under min_gap")
-        if not bool(plan.dv_ok):
-            parts.append(f"largest impulse {float(plan.largest_dv):.6g} m/s over max_dv")
-        detail = "; ".join(parts) if parts else "no stage met every constraint"
-        return f"{code.name}: {code.message} (best plan: {detail})"
-    if code is RESULTS.invalid_input and not np.all(np.isfinite(np.asarray(plan.dv_norm))):
-        return f"{code.name}: the impulses overflow to non-finite numbers (an input too large for the arithmetic)"
-    return f"{code.name}: {code.message}"
 
 
 def raise_for(code, allow_infeasible=False):

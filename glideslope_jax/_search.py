@@ -11,6 +11,7 @@ import numpy as np
 from jax import lax
 from jax.sharding import PartitionSpec
 
+from ._candidates import assemble_candidates, candidate_parts
 from ._jit import jit
 from ._plan import (
     FOV_SAMPLES,
@@ -60,22 +61,50 @@ class GridResult(NamedTuple):
     plan: Plan
 
 
-def _candidate_plans(scn, table, times, chunk, fov_samples, *, compact=False, count=None):
-    """Exactly evaluated Plans (C,) of candidate firing times (C, N) [s] on one shared profile
-    table. The beta root is not checked here: every candidate of a grid ends at the
-    scenario's duration, so one check (:func:`root_converged`) serves them all."""
+class _Candidates(NamedTuple):
+    # Every candidate's verdict (C,), and the rows its Plans are built from: (Plans,) of a
+    # compact evaluation, or candidate_parts' (parts, fov_arc, theta) of a flat one, whose
+    # Plan is assembled for the best candidate alone (none of the others' is kept).
+    result: jnp.ndarray
+    total_dv: jnp.ndarray
+    feasible: jnp.ndarray
+    rows: tuple
 
-    def one(t):
-        return evaluate_on_table(scn, t, table, False, fov_samples, compact=compact, count=count)[0]
 
-    # lax.map with batch_size evaluates vmapped chunks in sequence, so the evaluation's working
-    # memory is bounded by the chunk whatever the grid's size (the output keeps each
-    # candidate's Plan: about 15 N numbers); chunks of ROW_GROUP multiples keep rows bit-stable.
-    size = times.shape[0]
+def _candidates(scn, table, times, chunk, fov_samples, *, compact=False, count=None) -> _Candidates:
+    """Exactly evaluated candidate firing times (C, N) [s] on one shared profile table. The
+    beta root is not checked here: every candidate of a grid ends at the scenario's
+    duration, so one check (:func:`root_converged`) serves them all."""
+
+    def some(t):
+        if compact:
+            # A planner's small grid: one vmapped evaluation, as its other stages run it.
+            one = lambda x: evaluate_on_table(scn, x, table, False, fov_samples, compact=True, count=count)[0]  # noqa: E731
+            plans = jax.vmap(one)(t)
+            return _Candidates(plans.result, plans.total_dv, plans.feasible, (plans,))
+        rows = candidate_parts(scn, t, table, fov_samples, count=count)
+        plans = assemble_candidates(scn, table, *rows, count)[0]
+        return _Candidates(plans.result, plans.total_dv, plans.feasible, rows)
+
+    # Chunks evaluated in sequence (lax.map), so the evaluation's working memory is bounded by
+    # the chunk whatever the grid's size; chunks of ROW_GROUP multiples keep rows bit-stable.
+    size, N = times.shape
     batch = max(ROW_GROUP, chunk // ROW_GROUP * ROW_GROUP)
     if size <= batch:
-        return jax.vmap(one)(times)
-    return lax.map(one, times, batch_size=batch)
+        return some(times)
+    full = size // batch * batch
+    head = lax.map(some, times[:full].reshape(-1, batch, N))
+    head = jax.tree_util.tree_map(lambda x: x.reshape((full,) + x.shape[2:]), head)
+    if full == size:
+        return head
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), head, some(times[full:]))
+
+
+def _candidate_plans(scn, table, cands: _Candidates, count=None) -> Plan:
+    """The Plans of candidates (a slice of ``cands``), or of one (``cands`` indexed by k)."""
+    if len(cands.rows) == 1:
+        return cands.rows[0]
+    return assemble_candidates(scn, table, *cands.rows, count)[0]
 
 
 def _grid_times(T, N, a_grid, n_grid, count=None):
@@ -84,21 +113,22 @@ def _grid_times(T, N, a_grid, n_grid, count=None):
     return jax.vmap(lambda a, n: logmap_times(T, N, a, n, count))(aa.ravel(), nn.ravel())
 
 
-def _grid_select(scn, table, a_grid, n_grid, plans, N, *, enforce_bounds, converged, count=None):
-    """The best candidate of a grid, from its candidates' Plans (C,); ``converged`` is the
-    beta root's check for the scenario's duration."""
+def _grid_select(scn, table, a_grid, n_grid, cands: _Candidates, N, *, enforce_bounds, converged, count=None):
+    """The best candidate of a grid, from its candidates (C,); ``converged`` is the beta
+    root's check for the scenario's duration."""
     _, _, rd0, rdT = line(scn)
     aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
     flat_a, flat_n = aa.ravel(), nn.ravel()
-    ok_code = (plans.result == RESULTS.ok) | (plans.result == RESULTS.infeasible_constraints)
-    fuel = jnp.where(ok_code & jnp.isfinite(plans.total_dv), plans.total_dv, jnp.inf)
+    ok_code = (cands.result == RESULTS.ok) | (cands.result == RESULTS.infeasible_constraints)
+    fuel = jnp.where(ok_code & jnp.isfinite(cands.total_dv), cands.total_dv, jnp.inf)
     bound_ok = logmap_valid(flat_a, flat_n, N, is_approach(rd0, rdT), count)
-    feas = plans.feasible & converged
+    feas = cands.feasible & converged
     if enforce_bounds:
         feas = feas & bound_ok
     score = jnp.where(feas, fuel, jnp.inf)
     k = jnp.argmin(score)
-    plan = root_checked(jax.tree_util.tree_map(lambda x: x[k], plans), scn, table, converged)
+    best = jax.tree_util.tree_map(lambda x: x[k], cands)
+    plan = root_checked(_candidate_plans(scn, table, best, count), scn, table, converged)
     shape = aa.shape
     return GridResult(
         a_grid, n_grid, fuel.reshape(shape), feas.reshape(shape), bound_ok.reshape(shape),
@@ -122,15 +152,16 @@ def _grid_core(
     E = 0 if extra_times is None else extra_times.shape[0]
     if E:
         times = jnp.concatenate([extra_times.astype(times.dtype), times])
-    plans = _candidate_plans(scn, table, times, chunk, fov_samples, compact=compact, count=count)
+    cands = _candidates(scn, table, times, chunk, fov_samples, compact=compact, count=count)
     converged = root_converged(scn, table, scn.duration)
-    rows = lambda lo, hi: jax.tree_util.tree_map(lambda x: x[lo:hi], plans)  # noqa: E731
+    rows = lambda lo, hi: jax.tree_util.tree_map(lambda x: x[lo:hi], cands)  # noqa: E731
     grid = _grid_select(
         scn, table, a_grid, n_grid, rows(E, None), N, enforce_bounds=enforce_bounds, converged=converged, count=count
     )
     if extra_times is None:
         return grid
-    return grid, jax.vmap(lambda p: root_checked(p, scn, table, converged))(rows(0, E))
+    extra = _candidate_plans(scn, table, rows(0, E), count)
+    return grid, jax.vmap(lambda p: root_checked(p, scn, table, converged))(extra)
 
 
 @functools.cache
@@ -153,14 +184,15 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
         pad = padded_size(C, ndev) - C
         times = jnp.concatenate([times, jnp.broadcast_to(times[-1:], (pad, N))])
         cands = jax.shard_map(
-            lambda s, tab, t: _candidate_plans(s, tab, t, chunk, fov_samples),
+            lambda s, tab, t: _candidates(s, tab, t, chunk, fov_samples),
             mesh=mesh,
             in_specs=(PartitionSpec(), PartitionSpec(), spec),
             out_specs=spec,
-        )
-        plans = jax.tree_util.tree_map(lambda x: x[:C], cands(scn, table, times))
+        )(scn, table, times)
+        # The padding goes from the verdicts; the rows are only read at the best candidate.
+        cands = cands._replace(result=cands.result[:C], total_dv=cands.total_dv[:C], feasible=cands.feasible[:C])
         converged = root_converged(scn, table, scn.duration)
-        return _grid_select(scn, table, a_grid, n_grid, plans, N, enforce_bounds=enforce_bounds, converged=converged)
+        return _grid_select(scn, table, a_grid, n_grid, cands, N, enforce_bounds=enforce_bounds, converged=converged)
 
     return jit(run)
 

@@ -1,0 +1,56 @@
+"""Many candidate firing times evaluated on one profile table (a grid's candidates): the
+same functions as :func:`glideslope_jax.evaluate_on_table`, composed so that the
+field-of-view search runs once on every candidate's arcs as flat arrays."""
+
+from __future__ import annotations
+
+import jax
+
+from ._fov import arc_fov_max
+from ._plan import _assemble, _evaluate_parts
+from ._profile_table import ProfileTable
+from ._scenario import Scenario, dynamics
+
+
+def candidate_parts(scn: Scenario, times, table: ProfileTable, fov_samples, *, compact=False, count=None):
+    """What :func:`evaluate_candidates` assembles its Plans from: the parts (C,) before the
+    field-of-view search, the arcs' maxima (C, N-1) [rad] and sampled angles (C, N-1, S)."""
+    C, N = times.shape
+    parts, arcs = jax.vmap(lambda t: _evaluate_parts(scn, t, table, count))(times)
+    flat = jax.tree_util.tree_map(lambda x: x.reshape(-1), arcs)
+    fov_arc, theta = arc_fov_max(
+        dynamics(scn), flat.t_start, flat.dts, flat.start, flat.v_plus, flat.end, scn.axis, fov_samples, compact=compact
+    )
+    return parts, fov_arc.reshape(C, N - 1), theta.reshape(C, N - 1, fov_samples)
+
+
+def assemble_candidates(scn: Scenario, table: ProfileTable, parts, fov_arc, theta, count=None):
+    """Plans (C,) and sampled angles from :func:`candidate_parts` (vmapped over candidates);
+    one candidate's, unbatched, from its row of them."""
+    if fov_arc.ndim == 1:
+        return _assemble(scn, table, parts, fov_arc, theta, count)
+    return jax.vmap(lambda p, f, th: _assemble(scn, table, p, f, th, count))(parts, fov_arc, theta)
+
+
+def evaluate_candidates(scn: Scenario, times, table: ProfileTable, fov_samples, *, compact=False, count=None):
+    """:func:`evaluate_on_table` (``check_root`` off) of many plans on one table: Plans (C,)
+    and sampled angles (C, N-1, fov_samples) [rad] for firing times (C, N) [s].
+
+    The same functions on the same numbers, composed for speed: the impulses and the Plans
+    are vmapped over the candidates, while the field-of-view search, most of the work, runs
+    once on all C (N - 1) arcs as flat arrays. Vmapped, it would work on (C, N - 1) arrays,
+    which XLA's CPU code runs several times slower when N - 1 is not a multiple of its
+    vector width (5 arcs for N = 6).
+
+    >>> import jax; jax.config.update("jax_enable_x64", True)
+    >>> import jax.numpy as jnp
+    >>> from glideslope_jax import paper_approach, scenario_beta, plan_table, logmap_times
+    >>> scn = paper_approach()
+    >>> table = plan_table(scn, scenario_beta(scn), scn.duration)
+    >>> times = jnp.stack([logmap_times(scn.duration, 6, a, 1.3) for a in (2.0, 8.6)])
+    >>> plans, _ = evaluate_candidates(scn, times, table, 32)
+    >>> [round(float(f), 4) for f in plans.total_dv]
+    [20.7285, 18.4021]
+    """
+    parts, fov_arc, theta = candidate_parts(scn, times, table, fov_samples, compact=compact, count=count)
+    return assemble_candidates(scn, table, parts, fov_arc, theta, count)
