@@ -92,12 +92,16 @@ def _candidates(scn, table, times, chunk, fov_samples, *, compact=False, count=N
     batch = max(ROW_GROUP, chunk // ROW_GROUP * ROW_GROUP)
     if size <= batch:
         return some(times)
-    full = size // batch * batch
-    head = lax.map(some, times[:full].reshape(-1, batch, N))
-    head = jax.tree_util.tree_map(lambda x: x.reshape((full,) + x.shape[2:]), head)
-    if full == size:
-        return head
-    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), head, some(times[full:]))
+    # Every chunk the same shape (the last one padded with copies of the last candidate):
+    # one compiled evaluation, and a candidate's arithmetic the same in whichever chunk it
+    # falls (a grid split over devices comes out bit for bit).
+    chunks = -(-size // batch)
+    pad = chunks * batch - size
+    times = jnp.concatenate([times, jnp.broadcast_to(times[-1:], (pad, N))])
+    out = lax.map(some, times.reshape(chunks, batch, N))
+    out = jax.tree_util.tree_map(lambda x: x.reshape((chunks * batch,) + x.shape[2:]), out)
+    # The padding leaves the verdicts; the rows are read at real candidates only.
+    return out._replace(result=out.result[:size], total_dv=out.total_dv[:size], feasible=out.feasible[:size])
 
 
 def _candidate_plans(scn, table, cands: _Candidates, count=None) -> Plan:
