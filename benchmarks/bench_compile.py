@@ -89,7 +89,7 @@ def entry_points():
     times0 = gs.logmap_times(scn.duration, 6, a0, n0)
     key = jax.random.PRNGKey(0)
     f = jnp.asarray
-    grid = grid_program(6, True, 4096, 32, device_mesh())
+    grid = grid_program(6, True, 16384, 32, device_mesh())
     # plan()'s own program (one row), and the same with XLA's default CPU options (plain
     # jax.jit), for the README's note on COMPILER_OPTIONS.
     planner = single_planner(6, SolverConfig(), True)
@@ -138,7 +138,7 @@ def precision_worker(repeats):
     eval_run = _best(lambda: ev(cols["logmap"]), repeats)
     plans = {c: ev(t) for c, t in cols.items()}
     a, n = jnp.asarray(PAPER_A), jnp.asarray(PAPER_N)
-    grid = lambda: grid_program(6, True, 4096, 32, device_mesh())(scn, a, n)  # noqa: E731
+    grid = lambda: grid_program(6, True, 16384, 32, device_mesh())(scn, a, n)  # noqa: E731
     g, grid_first, grid_first_cpu = _clock(lambda: jax.block_until_ready(grid()))
     grid_run = _best(grid, repeats)
     return {

@@ -208,7 +208,7 @@ def grid_search(
     n_values=None,
     *,
     enforce_bounds: bool = True,
-    chunk: int = 4096,
+    chunk: int = 16384,
     fov_samples: int = FOV_SAMPLES,
     devices=None,
     throw: bool = True,
