@@ -70,6 +70,16 @@ class _Candidates(NamedTuple):
     feasible: jnp.ndarray
     rows: tuple
 
+    def first(self, size):
+        """The first ``size`` candidates' verdicts (padding dropped); the rows stay as they
+        are: they are read only at real candidates."""
+        return self._replace(result=self.result[:size], total_dv=self.total_dv[:size], feasible=self.feasible[:size])
+
+
+def _pad_candidates(times, size):
+    """Firing times (C, N) padded to ``size`` rows with copies of the last candidate."""
+    return jnp.concatenate([times, jnp.broadcast_to(times[-1:], (size - times.shape[0], times.shape[1]))])
+
 
 def _candidates(scn, table, times, chunk, fov_samples, *, compact=False, count=None) -> _Candidates:
     """Exactly evaluated candidate firing times (C, N) [s] on one shared profile table. The
@@ -96,12 +106,8 @@ def _candidates(scn, table, times, chunk, fov_samples, *, compact=False, count=N
     # one compiled evaluation, and a candidate's arithmetic the same in whichever chunk it
     # falls (a grid split over devices comes out bit for bit).
     chunks = -(-size // batch)
-    pad = chunks * batch - size
-    times = jnp.concatenate([times, jnp.broadcast_to(times[-1:], (pad, N))])
-    out = lax.map(some, times.reshape(chunks, batch, N))
-    out = jax.tree_util.tree_map(lambda x: x.reshape((chunks * batch,) + x.shape[2:]), out)
-    # The padding leaves the verdicts; the rows are read at real candidates only.
-    return out._replace(result=out.result[:size], total_dv=out.total_dv[:size], feasible=out.feasible[:size])
+    out = lax.map(some, _pad_candidates(times, chunks * batch).reshape(chunks, batch, N))
+    return jax.tree_util.tree_map(lambda x: x.reshape((chunks * batch,) + x.shape[2:]), out).first(size)
 
 
 def _candidate_plans(scn, table, cands: _Candidates, count=None) -> Plan:
@@ -185,16 +191,13 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
         table = plan_table(scn, jnp.where(jnp.isfinite(beta), beta, 0.0), scn.duration)
         times = _grid_times(scn.duration, N, a_grid, n_grid)
         C = times.shape[0]
-        pad = padded_size(C, ndev) - C
-        times = jnp.concatenate([times, jnp.broadcast_to(times[-1:], (pad, N))])
+        times = _pad_candidates(times, padded_size(C, ndev))
         cands = jax.shard_map(
             lambda s, tab, t: _candidates(s, tab, t, chunk, fov_samples),
             mesh=mesh,
             in_specs=(PartitionSpec(), PartitionSpec(), spec),
             out_specs=spec,
-        )(scn, table, times)
-        # The padding goes from the verdicts; the rows are only read at the best candidate.
-        cands = cands._replace(result=cands.result[:C], total_dv=cands.total_dv[:C], feasible=cands.feasible[:C])
+        )(scn, table, times).first(C)
         converged = root_converged(scn, table, scn.duration)
         return _grid_select(scn, table, a_grid, n_grid, cands, N, enforce_bounds=enforce_bounds, converged=converged)
 
