@@ -138,7 +138,7 @@ def precision_worker(repeats):
     eval_run = _best(lambda: ev(cols["logmap"]), repeats)
     plans = {c: ev(t) for c, t in cols.items()}
     a, n = jnp.asarray(PAPER_A), jnp.asarray(PAPER_N)
-    grid = lambda: grid_program(6, True, 16384, 32, device_mesh())(scn, a, n)  # noqa: E731
+    grid = lambda: grid_program(6, True, 16384, 32, device_mesh())(scn, a, n)[0]  # noqa: E731
     g, grid_first, grid_first_cpu = _clock(lambda: jax.block_until_ready(grid()))
     grid_run = _best(grid, repeats)
     return {

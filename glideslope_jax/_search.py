@@ -180,7 +180,10 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
 
     Each device evaluates its share of the candidates (shard_map); the selection of the best
     runs on the gathered Plans. Candidates are padded with copies of the last one to a
-    multiple of ROW_GROUP per device.
+    multiple of ROW_GROUP per device. The program maps ``(scn, a_grid, n_grid)`` to
+    ``(GridResult, flags)``, ``flags`` (4,) bool: some value of a is not finite and > 0,
+    the same of n, the scenario is invalid, unreachable in its duration
+    (:func:`glideslope_jax.input_flags`).
     """
     ndev = mesh.devices.size
     spec = PartitionSpec("batch")
@@ -199,7 +202,11 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
             out_specs=spec,
         )(scn, table, times).first(C)
         converged = root_converged(scn, table, scn.duration)
-        return _grid_select(scn, table, a_grid, n_grid, cands, N, enforce_bounds=enforce_bounds, converged=converged)
+        grid = _grid_select(scn, table, a_grid, n_grid, cands, N, enforce_bounds=enforce_bounds, converged=converged)
+        # The input checks ride in the same program: grid_search reads them with the verdicts
+        # in one transfer instead of a dispatch (or a copy of the grids) and a wait of their own.
+        bad = lambda v: ~jnp.all(jnp.isfinite(v) & (v > 0))  # noqa: E731
+        return grid, jnp.stack([bad(a_grid), bad(n_grid), *input_flags(scn)])
 
     return jit(run)
 
@@ -239,17 +246,39 @@ def grid_search(
     (8.6, 1.3, 18.4021)
     """
     dtype = jnp.result_type(float)
-    a_grid = jnp.asarray(PAPER_A if a_values is None else a_values, dtype)
-    n_grid = jnp.asarray(PAPER_N if n_values is None else n_values, dtype)
+    a_grid = _grid_values(PAPER_A if a_values is None else a_values, dtype)
+    n_grid = _grid_values(PAPER_N if n_values is None else n_values, dtype)
     if throw:
-        _check_search_inputs(scn, N, a_grid, n_grid)
+        check_impulses(N)
+        for name, v in (("a", a_grid), ("n", n_grid)):
+            if v.ndim != 1 or v.size == 0:
+                raise ValueError(_GRID_VALUES.format(name=name))
     run = grid_program(int(N), bool(enforce_bounds), int(chunk), int(fov_samples), local_mesh(grid_devices(devices)))
-    res = run(scn, a_grid, n_grid)
+    res, flags = run(scn, a_grid, n_grid)
     if throw:
-        raise_for(res.plan.result, allow_infeasible=True)
-        if not bool(res.found):
+        # One wait for everything the checks read (each bool() of a device value is a sync).
+        (bad_a, bad_n, *bad_scn), code, found = jax.device_get((flags, res.plan.result, res.found))
+        for name, bad in (("a", bad_a), ("n", bad_n)):
+            if bad:
+                raise ValueError(_GRID_VALUES.format(name=name))
+        if any(bad_scn):
+            raise ValueError("scenario: invalid or unreachable; build it with Scenario.create to see which field")
+        raise_for(code, allow_infeasible=True)
+        if not found:
             raise_for(RESULTS.infeasible_constraints)
     return res
+
+
+@functools.cache
+def _default_grid(values: tuple, dtype):
+    return jnp.asarray(values, dtype)
+
+
+def _grid_values(values, dtype):
+    # The paper's grids are converted once per process, not on every call.
+    if values is PAPER_A or values is PAPER_N:
+        return _default_grid(tuple(values.tolist()), dtype)
+    return jnp.asarray(values, dtype)
 
 
 def grid_devices(devices=None):
@@ -266,16 +295,4 @@ def grid_devices(devices=None):
     return mine[:1] if all(d.platform == "cpu" for d in mine) else jax.devices()
 
 
-_input_flags_jit = jit(input_flags)
-
-
-def _check_search_inputs(scn, N, a_grid, n_grid):
-    check_impulses(N)
-    a, n = np.asarray(a_grid), np.asarray(n_grid)
-    if a.ndim != 1 or a.size == 0 or not np.all(np.isfinite(a)) or not np.all(a > 0):
-        raise ValueError("a: the values of a must be a non-empty 1-D list of finite numbers > 0")
-    if n.ndim != 1 or n.size == 0 or not np.all(np.isfinite(n)) or not np.all(n > 0):
-        raise ValueError("n: the values of n must be a non-empty 1-D list of finite numbers > 0")
-    invalid, unreachable = _input_flags_jit(scn)
-    if bool(invalid) or bool(unreachable):
-        raise ValueError("scenario: invalid or unreachable; build it with Scenario.create to see which field")
+_GRID_VALUES = "{name}: the values of {name} must be a non-empty 1-D list of finite numbers > 0"
