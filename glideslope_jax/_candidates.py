@@ -16,7 +16,7 @@ def candidate_parts(scn: Scenario, times, table: ProfileTable, fov_samples, *, c
     """What :func:`evaluate_candidates` assembles its Plans from: the parts (C,) before the
     field-of-view search, the arcs' maxima (C, N-1) [rad] and sampled angles (C, N-1, S)."""
     C, N = times.shape
-    parts, arcs = jax.vmap(lambda t: _evaluate_parts(scn, t, table, count))(times)
+    parts, arcs = jax.vmap(lambda t: _evaluate_parts(scn, t, table, count, compact=compact))(times)
     flat = jax.tree_util.tree_map(lambda x: x.reshape(-1), arcs)
     fov_arc, theta = arc_fov_max(
         dynamics(scn), flat.t_start, flat.dts, flat.start, flat.v_plus, flat.end, scn.axis, fov_samples, compact=compact

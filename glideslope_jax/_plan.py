@@ -92,7 +92,7 @@ def arc_slots(N, count):
     return lambda x: x[src]
 
 
-def impulses_on_table(scn: Scenario, times, table: ProfileTable, count=None):
+def impulses_on_table(scn: Scenario, times, table: ProfileTable, count=None, *, compact=True):
     """The impulse points on the ideal line and the CW-targeted impulses (MODEL.md section 5).
 
     Returns (x, y, z) component tuples, each (N,): positions [m], v_minus, v_plus, dv [m/s],
@@ -102,10 +102,11 @@ def impulses_on_table(scn: Scenario, times, table: ProfileTable, count=None):
     ``count``: optional () traced number of impulses <= N, the rest ghosts
     (:func:`glideslope_jax._timing.ghost_mask`; their times must be the last firing time):
     a ghost sits at rT with v_minus = v_plus = vT, no impulse and no singular arc.
+    ``compact``: the profile table's node search as a loop (:func:`sigma_at`).
     """
     N = times.shape[0]
     u, rho_T, _, _ = line(scn)
-    rho = sigma_at_times(table, times) * rho_T
+    rho = sigma_at_times(table, times, compact=compact) * rho_T
     if count is None:
         pos = tuple((scn.r0[i] + rho * u[i]).at[-1].set(scn.rT[i]) for i in range(3))
     else:
@@ -149,7 +150,7 @@ class _Arcs(NamedTuple):
     end: tuple
 
 
-def _evaluate_parts(scn: Scenario, times, table: ProfileTable, count=None):
+def _evaluate_parts(scn: Scenario, times, table: ProfileTable, count=None, *, compact=True):
     """Impulses, fuel and input flags of one plan, and its arcs for the field-of-view search."""
     dtype = jnp.result_type(times, scn.r0)
     times = jnp.asarray(times, dtype)
@@ -168,7 +169,7 @@ def _evaluate_parts(scn: Scenario, times, table: ProfileTable, count=None):
     rho_safe = jnp.where(rho_T > 0, rho_T, 1.0)
     # The plan's own T is its last firing time, which need not be scn.duration.
     unreachable = (unreachable | ~reachable(times[-1], rd0, rdT, rho_safe)) & ~invalid
-    pos, v_minus, v_plus, dv, singular = impulses_on_table(scn, times, table, count)
+    pos, v_minus, v_plus, dv, singular = impulses_on_table(scn, times, table, count, compact=compact)
     arc = arc_slots(N, count)
     start, end = tuple(arc(p[:-1]) for p in pos), tuple(arc(p[1:]) for p in pos)
     vp_arc = tuple(arc(v[:-1]) for v in v_plus)
@@ -222,14 +223,15 @@ def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov
     ``table`` is the profile of the plan's duration (built once and shared by every candidate
     of a grid or an optimiser run); ``check_root`` (static) checks the table's beta against
     the plan's last firing time (:func:`root_checked`: candidates that share a duration
-    share the check). ``compact`` (static) runs the field-of-view search as loops: the same
-    numbers from a much smaller program, for evaluations that compile more than they run.
+    share the check). ``compact`` (static) runs the field-of-view search and the profile
+    table's node search as loops: the same numbers from a much smaller program, for
+    evaluations that compile more than they run.
     ``count``: optional () traced number of impulses <= N; the slots after it are ghosts
     (no impulse, no arc; their times must equal the last firing time, as
     :func:`glideslope_jax.equal_times` and :func:`glideslope_jax.logmap_times` give them):
     one compiled program then evaluates plans of any N up to the slots' number exactly.
     """
-    parts, arcs = _evaluate_parts(scn, times, table, count)
+    parts, arcs = _evaluate_parts(scn, times, table, count, compact=compact)
     fov_arc, theta = arc_fov_max(
         dynamics(scn), arcs.t_start, arcs.dts, arcs.start, arcs.v_plus, arcs.end, scn.axis, fov_samples, compact=compact
     )

@@ -7,6 +7,7 @@ The profile itself (paper eq. 5-7) and the beta root are in :mod:`._profile`.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -116,11 +117,14 @@ def profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes=PROFILE_NODES):
     return ProfileTable(t, sig, rate, beta, rhodot_0, rhodot_T, rho_T, T)
 
 
-def _hermite(q, t, sig, sd):
+def _hermite(q, t, sig, sd, compact):
     # Cubic Hermite on the node interval holding q (the last interval past either end). The
-    # bisection as a loop ("scan"): the same interval as the unrolled one, a sixth of the
-    # planner's program less to compile, every read site being a copy.
-    k = jnp.clip(jnp.searchsorted(t, q, side="right", method="scan") - 1, 0, t.shape[-1] - 2)
+    # bisection as a loop when compact ("scan": the planner's program a sixth smaller, every
+    # read site being a copy), else unrolled (the same interval, bit for bit; a grid's one
+    # read site of thousands of candidates runs about a fifth faster, as one fusion instead
+    # of a loop of twelve).
+    method = "scan" if compact else "scan_unrolled"
+    k = jnp.clip(jnp.searchsorted(t, q, side="right", method=method) - 1, 0, t.shape[-1] - 2)
     t0, t1 = t[k], t[k + 1]
     H = t1 - t0
     x = (q - t0) / H
@@ -129,42 +133,44 @@ def _hermite(q, t, sig, sd):
     return y0 + x * d0 + x2 * (3.0 * (y1 - y0) - 2.0 * d0 - d1) + x2 * x * (2.0 * (y0 - y1) + d0 + d1)
 
 
-@jax.custom_jvp
-def _sigma_interp(q, t, sig, sd, profile):
+@functools.partial(jax.custom_jvp, nondiff_argnums=(5,))
+def _sigma_interp(q, t, sig, sd, profile, compact):
     # profile: (beta, rhodot_0, rhodot_T, rho_T), for the exact slope of the JVP.
-    return _hermite(q, t, sig, sd)
+    return _hermite(q, t, sig, sd, compact)
 
 
 @_sigma_interp.defjvp
-def _sigma_interp_jvp(primals, tangents):
+def _sigma_interp_jvp(compact, primals, tangents):
     # d sigma / dq is the ODE itself at the interpolated sigma (exact, where the cubic's own
     # slope is only third-order); the table's tangents flow through the interpolation.
     q, t, sig, sd, (beta, rd0, rdT, rho_T) = primals
     dq, dt, dsig, dsd = tangents[:4]
-    out, d_table = jax.jvp(lambda a, b, c: _hermite(q, a, b, c), (t, sig, sd), (dt, dsig, dsd))
+    out, d_table = jax.jvp(lambda a, b, c: _hermite(q, a, b, c, compact), (t, sig, sd), (dt, dsig, dsd))
     rate, _ = _rate_and_bend(out, beta, rd0, rdT, rho_T)
     return out, d_table + rate * dq
 
 
-def sigma_at(table: ProfileTable, t):
+def sigma_at(table: ProfileTable, t, *, compact=True):
     """sigma = rho / rho_T at times ``t`` (any shape) [-], from the table.
 
-    d sigma / dt is rhodot(sigma) / rho_T exactly (custom JVP).
+    d sigma / dt is rhodot(sigma) / rho_T exactly (custom JVP). ``compact`` (static): the
+    node search as a loop, a smaller program (the same numbers; False unrolls it, faster
+    where one read serves many times).
     """
     t = jnp.asarray(t, table.t.dtype)
-    f = _sigma_interp
+    f = functools.partial(_sigma_interp, compact=compact)
     for _ in range(t.ndim):
         f = jax.vmap(f, in_axes=(0,) + (None,) * 4)
     return f(t, table.t, table.sigma, table.sigma_dot, (table.beta, table.rhodot_0, table.rhodot_T, table.rho_T))
 
 
-def sigma_at_times(table: ProfileTable, times):
+def sigma_at_times(table: ProfileTable, times, *, compact=True):
     """sigma at the N firing times (N,), ends pinned: sigma(t_0) = 0 and sigma(t_{N-1}) = 1.
 
     The root makes the table's end agree with 1 to solver and RK4 precision; pinning puts the
     first and last impulse points exactly on r0 and rT.
     """
-    inner = sigma_at(table, times[1:-1])
+    inner = sigma_at(table, times[1:-1], compact=compact)
     return jnp.concatenate([jnp.zeros(1, inner.dtype), inner, jnp.ones(1, inner.dtype)])
 
 
