@@ -104,7 +104,11 @@ def logmap_fraction(s, a, n):
     s^n [1 + (a - 1)(1 - s^n)/2] is used, which is the a -> 1 limit s^n plus its first
     correction, so the map is smooth (and differentiable) through a = 1.
     """
-    p = s**n
+    # exp(n ln s) rather than s**n: XLA's pow carries the special cases of a general base
+    # (about half of the log-map's time on a grid); s = 0 (the first time) stays 0 with a
+    # zero derivative in n.
+    pos = s > 0
+    p = jnp.where(pos, jnp.exp(n * jnp.log(jnp.where(pos, s, 1.0))), 0.0)
     e = a - 1.0
     near = jnp.abs(e) < 1e-5
     safe_a = jnp.where(near, 2.0, a)
