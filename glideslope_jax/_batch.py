@@ -12,7 +12,6 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import NamedSharding, PartitionSpec
 
 # The executor's pieces, importable from here as before.
 from ._executor import BatchResult as BatchResult
@@ -26,11 +25,10 @@ from ._executor import _run_chunks as _run_chunks
 from ._executor import chunk_planner as chunk_planner
 from ._executor import plan_group as plan_group
 from ._executor import summarize as summarize
-from ._jit import jit
 from ._pipeline import STAGES, SolverConfig, bucket_supported
 from ._plan import FOV_SAMPLES, Plan, _evaluate, scenario_beta
 from ._scenario import Scenario
-from ._sharding import local_mesh
+from ._sharding import local_mesh, rows_program
 from ._timing import MAX_IMPULSES, check_impulses
 from ._ya import TargetOrbit
 
@@ -226,13 +224,11 @@ def _plan_group(scenarios, counts, N, config, optimize, mesh, *, chunk, key, bar
 
 @functools.cache
 def _eval_fn(mesh, fov_samples):
-    shard = NamedSharding(mesh, PartitionSpec("batch"))
-
     def one(scn, times):
         beta = scenario_beta(scn, times[-1])
         return _evaluate(scn, times, jnp.where(jnp.isfinite(beta), beta, 0.0), True, fov_samples)
 
-    return jit(jax.vmap(one), in_shardings=(shard, shard), out_shardings=shard), shard
+    return rows_program(jax.vmap(one), mesh, (True, True))
 
 
 def evaluate_batch(

@@ -15,13 +15,11 @@ from typing import NamedTuple
 
 import jax
 import numpy as np
-from jax.sharding import NamedSharding, PartitionSpec
 
-from ._jit import jit
 from ._pipeline import _plan_core
 from ._plan import Plan
 from ._results import RESULTS
-from ._sharding import ROW_GROUP
+from ._sharding import ROW_GROUP, rows_program
 
 
 class BatchResult(NamedTuple):
@@ -77,18 +75,18 @@ def summarize(status, total_dv) -> str:
 
 @functools.cache
 def chunk_planner(N, cfg, optimize, mesh, bucket=False):
-    """The compiled planner of one chunk: jit(vmap(_plan_core)) with rows sharded over ``mesh``.
+    """The compiled planner of one chunk: vmap(_plan_core), each device planning its own rows
+    of it (:func:`glideslope_jax._sharding.rows_program`).
 
     With a multiple of ROW_GROUP rows per device, a row's result does not depend on the
     chunk it is planned in. ``bucket``: the program takes each row's impulse count (ghost
     slots up to N) as a third, (rows,) int32, argument.
     """
-    shard = NamedSharding(mesh, PartitionSpec("batch"))
     if bucket:
         fn = jax.vmap(lambda s, k, c: _plan_core(s, k, N, cfg, optimize, c), in_axes=(0, None, 0))
-        return jit(fn, in_shardings=(shard, None, shard), out_shardings=shard), shard
+        return rows_program(fn, mesh, (True, False, True))
     fn = jax.vmap(lambda s, k: _plan_core(s, k, N, cfg, optimize), in_axes=(0, None))
-    return jit(fn, in_shardings=(shard, None), out_shardings=shard), shard
+    return rows_program(fn, mesh, (True, False))
 
 
 def _batch_rows(r, optimize):

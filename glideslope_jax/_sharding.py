@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import jax
 import numpy as np
-from jax.sharding import Mesh
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from ._jit import jit
 
 ROW_GROUP = 4
 """Rows per device come in multiples of this (four float64 lanes of a 256-bit vector):
@@ -33,3 +35,20 @@ def local_mesh(devices=None) -> Mesh:
     if not mine:
         raise ValueError(f"devices: none of them belongs to this process ({jax.process_index()})")
     return Mesh(np.array(mine), ("batch",))
+
+
+def rows_program(fn, mesh: Mesh, split):
+    """``fn`` over rows, compiled once, its rows split over ``mesh``: (jitted program, the
+    rows' NamedSharding). ``split``: per argument, whether it is split over the rows (True)
+    or given whole to every device (False); outputs are split.
+
+    Each device runs ``fn`` on its own rows (shard_map): under a plain sharded jit a vmapped
+    solver's while loops are global, each iteration an all-reduce of the rows' "go on" flags
+    and a wait for the other devices' rows (256 sampled rows planned over 2 host devices:
+    116 rows/s that way, 144 so, bit for bit the same plans).
+    """
+    spec = PartitionSpec("batch")
+    shard = NamedSharding(mesh, spec)
+    specs = tuple(spec if s else PartitionSpec() for s in split)
+    local = jax.shard_map(fn, mesh=mesh, in_specs=specs, out_specs=spec, check_vma=False)
+    return jit(local, in_shardings=tuple(shard if s else None for s in split), out_shardings=shard), shard
