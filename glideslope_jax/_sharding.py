@@ -44,8 +44,7 @@ def rows_program(fn, mesh: Mesh, split):
 
     Each device runs ``fn`` on its own rows (shard_map): under a plain sharded jit a vmapped
     solver's while loops are global, each iteration an all-reduce of the rows' "go on" flags
-    and a wait for the other devices' rows (256 sampled rows planned over 2 host devices:
-    116 rows/s that way, 144 so, bit for bit the same plans).
+    and a wait for the other devices' rows. The rows come out bit for bit the same either way.
     """
     spec = PartitionSpec("batch")
     shard = NamedSharding(mesh, spec)

@@ -165,6 +165,22 @@ def test_nan_is_never_zero_fuel(scn):
     assert "invalid_input" in repr(p)
 
 
+def test_grid_search_names_the_bad_input(scn):
+    """grid_search checks its grids and scenario inside its program; the error names the field.
+    One grid shape throughout (one compile); the good grid finds the paper's case-2 optimum."""
+    a, n = [8.6, 9.0], [1.3, 1.4]
+    assert float(g.grid_search(scn, 6, a, n).best_a) == 8.6
+    for bad_a, bad_n, field in [([8.6, -1.0], n, "a"), ([8.6, float("nan")], n, "a"), (a, [1.3, 0.0], "n"),
+                                ([[8.6, 9.0]], n, "a"), ([], n, "a")]:  # fmt: skip
+        with pytest.raises(ValueError, match=f"^{field}:"):
+            g.grid_search(scn, 6, bad_a, bad_n)
+    raw = g.Scenario.create(BASE["r0"], [float("nan"), 0, 0], BASE["rT"], BASE["vT"], T, validate=False)
+    with pytest.raises(ValueError, match="^scenario:"):
+        g.grid_search(raw, 6, a, n)
+    # Without throw the bad row is marked, not raised.
+    assert not bool(g.grid_search(raw, 6, a, n, throw=False).found)
+
+
 # ---- 3 and 5. malformed values: CLI exit 2 naming the field ----------------------------------
 
 TIMES3 = {"firing": {"times": [0, 1000, T]}, "impulses": 3}
