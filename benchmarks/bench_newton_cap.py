@@ -1,4 +1,4 @@
-"""What the Newton stage's iteration cap and start count cost and buy in a batch.
+"""What the Newton stage's iteration cap, start count and line search cost and buy in a batch.
 
 A vmapped chunk runs its Newton loop until the slowest of its rows' starts stops, so the
 cap sets the chunk's cost. Plans the same sampled N = 6 rows (the CLI's sampler) with the
@@ -8,7 +8,7 @@ the default's, row by row. Writes benchmarks/results/bench_newton_cap.json.
 
 Usage: python benchmarks/bench_newton_cap.py [--rows 128] [VARIANT ...], a variant being
 NewtonConfig fields such as ``max_iter=40`` or ``max_iter=25,starts=6`` (default: the caps
-15, 20, 25, 30, 40, and 6 starts).
+15, 20, 25, 30, 40, 6 starts, and 2, 6 and 10 trial steps per line search).
 """
 
 from __future__ import annotations
@@ -31,7 +31,16 @@ import glideslope_jax as gs  # noqa: E402
 from glideslope_jax import sample_scenarios, scenario_from_dict  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results" / "bench_newton_cap.json"
-DEFAULT_VARIANTS = ["max_iter=15", "max_iter=20", "max_iter=30", "max_iter=40", "starts=6"]
+DEFAULT_VARIANTS = [
+    "max_iter=15",
+    "max_iter=20",
+    "max_iter=30",
+    "max_iter=40",
+    "starts=6",
+    "line_search=2",
+    "line_search=6",
+    "line_search=10",
+]
 
 
 def main(argv=None):

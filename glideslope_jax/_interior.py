@@ -82,8 +82,9 @@ def _interior_point(fc, x0, m, *, max_iter, line_search, mu0, tol, fixed=None, p
     evaluation of the trial steps (the field of view's humps polished from the current ones). Newton steps on grad f - J^T lam = 0,
     lam c = mu with the exact Hessian of the Lagrangian (made positive definite by its
     eigenvalues' magnitudes); the barrier merit f - mu sum log c picks the step by a
-    vectorised backtracking search that also keeps c > 0; mu falls superlinearly once the
-    barrier problem is solved to 10 mu (Fiacco-McCormick). mu and the tolerance are relative
+    vectorised backtracking search that also keeps c > 0, its trial steps fractions of the
+    longest step the linearised constraints allow (0.99 of it, at most 1: the fraction to the
+    boundary of interior-point methods); mu falls superlinearly once the barrier problem is solved to 10 mu (Fiacco-McCormick). mu and the tolerance are relative
     to f at the first strictly feasible iterate. A start outside the constraints is first
     brought inside by Gauss-Newton steps on the violations (phase 1: least squares of
     min(0, c - margin) over the same derivatives and trial steps); one that cannot be stops
@@ -97,8 +98,10 @@ def _interior_point(fc, x0, m, *, max_iter, line_search, mu0, tol, fixed=None, p
     Returns the final _State (best_* is the best iterate; best_kkt its scaled KKT residual).
     """
     dtype = x0.dtype
-    # Trial steps 1, 1/2, ..., 1/16, then ever coarser (1/64, 1/256, 1/2048, ...): a short
-    # search that still reaches the small steps an iterate near the boundary can need.
+    # Trial steps 1, 1/2, ..., 1/16, then ever coarser (1/64, 1/256, 1/2048, ...), of the
+    # step to the linearised boundary (below). Unscaled, the search needed ten trials, the
+    # coarse tail reaching the small steps of an iterate near the boundary; scaled, four do
+    # as well (benchmarks/bench_newton_cap.py compares other counts).
     k = np.arange(line_search)
     alphas = jnp.asarray(0.5 ** np.where(k < 5, k, 5 + (k - 5) * (k - 4) // 2 + (k - 5)), dtype)
     eps = jnp.finfo(dtype).eps
@@ -171,10 +174,16 @@ def _interior_point(fc, x0, m, *, max_iter, line_search, mu0, tol, fixed=None, p
         # The trial steps at once (one vmapped evaluation); the longest that passes Armijo.
         # Trial points polish the current humps instead of searching (a third of the cost);
         # the accepted point is judged with the full search at the next iteration.
-        fs, cs, _ = jax.vmap(lambda a: fc(s.x + a * dx, hint))(alphas)
+        # The longest step the linearised constraints that hold allow, c + alpha J dx >= 0:
+        # a step that leaves them has an infinite merit (phase 1: a larger violation).
+        jdx = matvec(J, dx)
+        falls = (jdx < 0) & (c > 0)
+        a_lin = jnp.min(jnp.where(falls, c / jnp.where(falls, -jdx, 1.0), inf))
+        trial = jnp.minimum(1.0, 0.99 * a_lin) * alphas
+        fs, cs, _ = jax.vmap(lambda a: fc(s.x + a * dx, hint))(trial)
         phis = jax.vmap(lambda f_, c_: merit(f_, c_, mu))(fs, cs)
         phi0 = merit(f, c, mu)
-        ok = phis <= phi0 + 1e-4 * alphas * vdot(grad_phi, dx) + 10 * eps * jnp.abs(phi0)
+        ok = phis <= phi0 + 1e-4 * trial * vdot(grad_phi, dx) + 10 * eps * jnp.abs(phi0)
         k = jnp.argmax(ok)
         # Phase 1 takes the longest step that reduces the violation (or gets inside).
         vs = jax.vmap(violation)(cs)
@@ -182,7 +191,7 @@ def _interior_point(fc, x0, m, *, max_iter, line_search, mu0, tol, fixed=None, p
         ok = jnp.where(feasible, ok, (vs < violation(c)) | in_trial)
         k = jnp.argmax(ok)
         found = ok[k] & ~conv
-        x_new = jnp.where(found, s.x + alphas[k] * dx, s.x)
+        x_new = jnp.where(found, s.x + trial[k] * dx, s.x)
         c_new = jnp.where(found, cs[k], c)
         # Fraction to the boundary for the multipliers, then IPOPT's safeguard around mu/c.
         neg = dlam < 0

@@ -40,7 +40,8 @@ class NewtonConfig(NamedTuple):
 
     Attributes:
         max_iter: static cap on Newton iterations (per start).
-        line_search: static number of trial steps (1, 1/2, ..., 1/16, then coarser), evaluated at once.
+        line_search: static number of trial steps, evaluated at once: 1, 1/2, 1/4, 1/8, 1/16,
+            then coarser, of the step to the linearised constraints' boundary (at most 1).
         starts: static number of starts (see :func:`glideslope_jax.plan`).
         mu0: first barrier weight (relative to the start's fuel). tol: KKT residual at which
             a start stops (scaled: fuel relative to the start's, times relative to T).
@@ -48,7 +49,7 @@ class NewtonConfig(NamedTuple):
     """
 
     max_iter: int = 40
-    line_search: int = 10
+    line_search: int = 4
     starts: int = 8
     mu0: float = 1e-3
     tol: float = 1e-8
