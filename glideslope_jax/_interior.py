@@ -33,6 +33,7 @@ class _State(NamedTuple):
     best_c: jnp.ndarray
     best_lam: jnp.ndarray
     best_kkt: jnp.ndarray
+    step: jnp.ndarray
 
 
 _COLORS = 5
@@ -84,7 +85,9 @@ def _interior_point(fc, x0, m, *, max_iter, line_search, mu0, tol, fixed=None, p
     eigenvalues' magnitudes); the barrier merit f - mu sum log c picks the step by a
     vectorised backtracking search that also keeps c > 0, its trial steps fractions of the
     longest step the linearised constraints allow (0.99 of it, at most 1: the fraction to the
-    boundary of interior-point methods); mu falls superlinearly once the barrier problem is solved to 10 mu (Fiacco-McCormick). mu and the tolerance are relative
+    boundary of interior-point methods), shorter ones at the next iteration if none passes
+    (down to 1e-6 of the Newton step, then the start stops); mu falls superlinearly once the
+    barrier problem is solved to 10 mu (Fiacco-McCormick). mu and the tolerance are relative
     to f at the first strictly feasible iterate. A start outside the constraints is first
     brought inside by Gauss-Newton steps on the violations (phase 1: least squares of
     min(0, c - margin) over the same derivatives and trial steps); one that cannot be stops
@@ -101,7 +104,8 @@ def _interior_point(fc, x0, m, *, max_iter, line_search, mu0, tol, fixed=None, p
     # Trial steps 1, 1/2, ..., 1/16, then ever coarser (1/64, 1/256, 1/2048, ...), of the
     # step to the linearised boundary (below). Unscaled, the search needed ten trials, the
     # coarse tail reaching the small steps of an iterate near the boundary; scaled, four do
-    # as well (benchmarks/bench_newton_cap.py compares other counts).
+    # as well, and an iteration where none passes is followed by one with shorter steps
+    # (benchmarks/bench_newton_cap.py compares other counts).
     k = np.arange(line_search)
     alphas = jnp.asarray(0.5 ** np.where(k < 5, k, 5 + (k - 5) * (k - 4) // 2 + (k - 5)), dtype)
     eps = jnp.finfo(dtype).eps
@@ -174,12 +178,14 @@ def _interior_point(fc, x0, m, *, max_iter, line_search, mu0, tol, fixed=None, p
         # The trial steps at once (one vmapped evaluation); the longest that passes Armijo.
         # Trial points polish the current humps instead of searching (a third of the cost);
         # the accepted point is judged with the full search at the next iteration.
-        # The longest step the linearised constraints that hold allow, c + alpha J dx >= 0:
-        # a step that leaves them has an infinite merit (phase 1: a larger violation).
+        # The longest step the linearised constraints allow, c + alpha J dx >= 0: a step that
+        # leaves them has an infinite merit. Not in phase 1, whose steps may break a
+        # constraint that holds on the way to the violated ones (scaled there, fewer
+        # starts got inside). s.step < 1 after an iteration where no trial passed.
         jdx = matvec(J, dx)
         falls = (jdx < 0) & (c > 0)
         a_lin = jnp.min(jnp.where(falls, c / jnp.where(falls, -jdx, 1.0), inf))
-        trial = jnp.minimum(1.0, 0.99 * a_lin) * alphas
+        trial = s.step * jnp.where(feasible, jnp.minimum(1.0, 0.99 * a_lin), 1.0) * alphas
         fs, cs, _ = jax.vmap(lambda a: fc(s.x + a * dx, hint))(trial)
         phis = jax.vmap(lambda f_, c_: merit(f_, c_, mu))(fs, cs)
         phi0 = merit(f, c, mu)
@@ -201,8 +207,11 @@ def _interior_point(fc, x0, m, *, max_iter, line_search, mu0, tol, fixed=None, p
         lam_new = jnp.where(found & feasible, lam_new, lam)
         # The accepted point becomes the best only once the next iteration has judged it
         # with the full field-of-view search (a trial's humps were only polished).
-        done = conv | ~found | (s.it + 1 >= max_iter)
-        return _State(x_new, lam_new, mu, scale, s.inside | feasible, s.it + 1, done, conv, *best)
+        # No trial passed: the next iteration (the same point) tries shorter steps, down to
+        # about 1e-6 of the Newton step before the start gives up.
+        step = jnp.where(found | conv, 1.0, s.step * alphas[-1] * 0.5)
+        done = conv | (step < 1e-6) | (s.it + 1 >= max_iter)
+        return _State(x_new, lam_new, mu, scale, s.inside | feasible, s.it + 1, done, conv, *best, step)
 
     # Every field of the start state derives from x0: under vmap the whole carry is then
     # batched from the start, and the while loop's batching rule traces its (large) body
@@ -211,5 +220,5 @@ def _interior_point(fc, x0, m, *, max_iter, line_search, mu0, tol, fixed=None, p
     lam0 = jnp.zeros(m, dtype) + zero
     no = zero != 0
     inf0 = inf + zero
-    s0 = _State(x0, lam0, zero, zero + 1, no, zero.astype(jnp.int32), no, no, x0, inf0, lam0, lam0, inf0)
+    s0 = _State(x0, lam0, zero, zero + 1, no, zero.astype(jnp.int32), no, no, x0, inf0, lam0, lam0, inf0, zero + 1)
     return lax.while_loop(lambda s: ~s.done, body, s0)
