@@ -340,9 +340,10 @@ class CW(NamedTuple):
         pz = spread(4 * z0 - 2 * u0) + s * spread(q0) + c * spread(2 * u0 - 3 * z0)
         return px, py, pz
 
-    def phase(self, t0, tau):
-        """sin and cos of the arc's phase n tau, for :meth:`state_near`."""
-        del t0
+    def phase(self, t0, tau, r0, v0):
+        """sin and cos of the arc's phase n tau, for :meth:`state_near` (the arc's start
+        state is not needed)."""
+        del t0, r0, v0
         return sincos(self.mean_motion * tau)
 
     def target(self, t0, dt, r_start, r_end):

@@ -162,7 +162,7 @@ def _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, *, h, samples, newton
     # sample spacing away.
     x1 = lax.stop_gradient(x1)
     lo, hi = jnp.maximum(x1 - h2, 0.0), jnp.minimum(x1 + h2, h2 * (samples - 1))
-    ref = dyn_c.phase(t0c2, x1)
+    ref = dyn_c.phase(t0c2, x1, rs2, vs2)
 
     def newton(_, t):
         rt, vt = dyn_c.state_near(t0c2, t, x1, ref, rs2, vs2)
@@ -186,8 +186,9 @@ def _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, *, h, samples, newton
     # fbroadcast: reverse mode sums the two humps' cotangents in a fixed order (a plain
     # broadcast's transpose is a reduction whose rounding follows the batch shape).
     spread = lambda v: fbroadcast(v, 2, 1)  # noqa: E731
-    ref1 = dyn.phase(spread(t_start), x1)
-    pts = dyn.state_near(spread(t_start), t, x1, ref1, tuple(map(spread, r_comp)), tuple(map(spread, v_comp)))[0]
+    r_s, v_s = tuple(map(spread, r_comp)), tuple(map(spread, v_comp))
+    ref1 = dyn.phase(spread(t_start), x1, r_s, v_s)
+    pts = dyn.state_near(spread(t_start), t, x1, ref1, r_s, v_s)[0]
     humps = [tuple(c[:, j] for c in pts) for j in range(2)]
     return humps, t
 

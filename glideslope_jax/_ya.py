@@ -313,15 +313,21 @@ class YA(NamedTuple):
         return (jnp.stack([jnp.broadcast_to(x, shape) for x in r], axis=-1),
                 jnp.stack([jnp.broadcast_to(x, shape) for x in v], axis=-1))  # fmt: skip
 
-    def phase(self, t0, tau):
-        """Nothing to precompute (see :meth:`state_near`): zeros of the broadcast shape."""
-        z = jnp.zeros(jnp.broadcast_shapes(jnp.shape(t0), jnp.shape(tau)), jnp.result_type(tau))
-        return z, z
+    def phase(self, t0, tau, r0, v0):
+        """What every state of an arc shares, for :meth:`state_near`: the true anomaly at its
+        start ``t0`` [s] and the Tschauner-Hempel constants of its start state (r0, v0), so
+        that the field-of-view polish pays one Kepler solve per step, not two and a matrix
+        inverse. ``tau`` (the reference sample) buys nothing here."""
+        del tau
+        th0 = self.orbit.anomaly(t0)
+        return th0, self._constants(th0, r0, v0)
 
     def state_near(self, t0, tau, tau_ref, ref_phase, r0, v0):
-        """:meth:`state_components` (the reference sample buys nothing here)."""
-        del tau_ref, ref_phase
-        return self.state_components(t0, tau, r0, v0)
+        """:meth:`state_components` from the arc's :meth:`phase` (``r0``, ``v0`` are in it)."""
+        del tau_ref, r0, v0
+        th0, consts = ref_phase
+        th1 = self.orbit.anomaly(t0 + tau)
+        return self._evaluate(th0, th1, self.orbit.k2() * tau, consts)
 
     def acceleration(self, t, r, v):
         """Acceleration of the linearised relative motion at time t [m/s^2], components.
