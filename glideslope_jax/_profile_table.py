@@ -12,6 +12,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 PROFILE_NODES = 2048
@@ -117,19 +118,44 @@ def profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes=PROFILE_NODES):
     return ProfileTable(t, sig, rate, beta, rhodot_0, rhodot_T, rho_T, T)
 
 
+def _interval(t, q):
+    """Index k of the node interval [t_k, t_k+1] holding q (K+1 sorted nodes t; the first or
+    last interval for a q outside them, the first for NaN): the last k <= K - 1 with
+    t_k <= q, by bisection unrolled.
+
+    Written out rather than ``jnp.searchsorted``, which maps every float key through a
+    total-order bit transform at each level and bounds-checks each probe: the same index.
+    """
+    K = t.shape[-1] - 1
+    levels = int(np.ceil(np.log2(K))) if K > 1 else 0
+    k = jnp.zeros(jnp.shape(q), jnp.int32)
+    # Steps 2^(levels-1), ..., 1 from k = 0 reach every index up to 2^levels - 1 >= K - 1; a
+    # probe past the last node reads the last node instead.
+    for i in range(levels):
+        probe = jnp.minimum(k + 2 ** (levels - 1 - i), K)
+        k = jnp.where(t.at[probe].get(mode="promise_in_bounds") <= q, probe, k)
+    return jnp.minimum(k, K - 1)
+
+
 def _hermite(q, t, sig, sd, compact):
-    # Cubic Hermite on the node interval holding q (the last interval past either end). The
-    # bisection as a loop when compact ("scan": the planner's program a sixth smaller, every
-    # read site being a copy), else unrolled (the same interval, bit for bit; a grid's one
-    # read site of thousands of candidates runs about a fifth faster, as one fusion instead
-    # of a loop of twelve).
-    method = "scan" if compact else "scan_unrolled"
-    k = jnp.clip(jnp.searchsorted(t, q, side="right", method=method) - 1, 0, t.shape[-1] - 2)
-    t0, t1 = t[k], t[k + 1]
+    # Cubic Hermite on the node interval holding q (the last interval past either end).
+    if compact:
+        # The bisection as a loop ("scan": the planner's program a sixth smaller, every read
+        # site being a copy), six gathers.
+        k = jnp.clip(jnp.searchsorted(t, q, side="right", method="scan") - 1, 0, t.shape[-1] - 2)
+        t0, t1, y0, y1, s0, s1 = t[k], t[k + 1], sig[k], sig[k + 1], sd[k], sd[k + 1]
+    else:
+        # A grid's one read site of thousands of candidates: the bisection unrolled (one
+        # fusion instead of a loop of eleven), and an interval's six numbers read as one row
+        # of a packed table instead of six gathers (the same interval and values, bit for
+        # bit, in less time).
+        k = _interval(t, q)
+        rows = jnp.stack([t[:-1], t[1:], sig[:-1], sig[1:], sd[:-1], sd[1:]], axis=-1)
+        t0, t1, y0, y1, s0, s1 = jnp.moveaxis(rows.at[k].get(mode="promise_in_bounds"), -1, 0)
     H = t1 - t0
     x = (q - t0) / H
     x2 = x * x
-    y0, y1, d0, d1 = sig[k], sig[k + 1], H * sd[k], H * sd[k + 1]
+    d0, d1 = H * s0, H * s1
     return y0 + x * d0 + x2 * (3.0 * (y1 - y0) - 2.0 * d0 - d1) + x2 * x * (2.0 * (y0 - y1) + d0 + d1)
 
 

@@ -240,6 +240,27 @@ def test_sincos_is_exact_to_an_ulp():
 # --------------------------------------------------------------------------------------------
 
 
+def test_node_search_equals_searchsorted_and_both_reads_agree_bit_for_bit():
+    """The grid's unrolled node search finds the interval jnp.searchsorted finds (random
+    node sets of several sizes, queries inside, on the nodes, at and past both ends), and
+    the grid's read (packed rows) and the planner's (a loop, six gathers) give the same
+    sigma bit for bit on a real table."""
+    from glideslope_jax._profile_table import _interval
+
+    rng = np.random.default_rng(3)
+    for K in (1, 2, 7, 1000, 2048):
+        t = jnp.asarray(np.sort(rng.uniform(0.0, 10.0, K + 1)))
+        q = jnp.asarray(np.concatenate([rng.uniform(-1.0, 11.0, 3000), np.asarray(t), [np.inf, -np.inf]]))
+        want = np.clip(np.searchsorted(np.asarray(t), np.asarray(q), side="right") - 1, 0, K - 1)
+        np.testing.assert_array_equal(np.asarray(_interval(t, q)), want)
+    T = 6000.0
+    tab = g.profile_table(g.solve_beta(T, RD0, RDT, RHO_T), RD0, RDT, RHO_T, T)
+    q = jnp.asarray(np.concatenate([rng.uniform(0.0, T, 2000), np.asarray(tab.t)[::97], [0.0, T, T + 1.0]]))
+    a, b = g.sigma_at(tab, q, compact=False), g.sigma_at(tab, q, compact=True)
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert np.all(np.isfinite(np.asarray(a)))
+
+
 def test_sigma_time_derivative_is_the_ode():
     T = 6000.0
     beta = g.solve_beta(T, RD0, RDT, RHO_T)
