@@ -50,8 +50,8 @@ def _eccentric_anomaly_jvp(primals, tangents):
     M, e = primals
     dM, de = tangents
     E = eccentric_anomaly(M, e)
-    d = 1.0 - e * jnp.cos(E)
-    return E, (dM + jnp.sin(E) * de) / d
+    s, c = sincos(E)
+    return E, (dM + s * de) / (1.0 - e * c)
 
 
 def true_anomaly(t, e, a, theta0, mu=MU_EARTH):

@@ -39,10 +39,14 @@ def _k2(e, a, mu):
 def _fundamental_rows(theta, J, e):
     # YA eq. 83, entry by entry (rows of arrays), shared by the matrix and the kernel's
     # component-wise propagation.
-    rho = 1.0 + e * jnp.cos(theta)
-    s, c = rho * jnp.sin(theta), rho * jnp.cos(theta)
-    sp = jnp.cos(theta) + e * jnp.cos(2 * theta)
-    cp = -(jnp.sin(theta) + e * jnp.sin(2 * theta))
+    # One polynomial sin and cos of theta (sincos), the double angle from them: XLA's own
+    # transcendental calls here, differentiated twice by the Newton stage, were the largest
+    # part of the eccentric planner's program.
+    sn, cs = sincos(theta)
+    rho = 1.0 + e * cs
+    s, c = rho * sn, rho * cs
+    sp = cs + e * ((cs - sn) * (cs + sn))
+    cp = -(sn + e * (2.0 * sn * cs))
     one, zero = jnp.ones_like(rho), jnp.zeros_like(rho)
     return [
         [one, -c * (1 + 1 / rho), s * (1 + 1 / rho), 3 * rho**2 * J],
@@ -54,8 +58,9 @@ def _fundamental_rows(theta, J, e):
 
 def _fundamental_inverse_rows(theta, e):
     # YA eq. 84 without its factor 1 / (1 - e^2).
-    rho = 1.0 + e * jnp.cos(theta)
-    s, c = rho * jnp.sin(theta), rho * jnp.cos(theta)
+    sn, cs = sincos(theta)
+    rho = 1.0 + e * cs
+    s, c = rho * sn, rho * cs
     zero = jnp.zeros_like(rho)
     return [
         [1.0 - e * e + zero, 3 * e * s * (1 / rho + 1 / rho**2), -e * s * (1 + 1 / rho), -e * c + 2],
