@@ -11,7 +11,9 @@ second run of a day). The scenario is the README's
 ``--suite`` also times the whole test suite (``python -m pytest``) with an empty cache, as
 CI runs it (several minutes). Writes benchmarks/results/bench_first_calls.json.
 
-Run: ``python benchmarks/bench_first_calls.py [--suite]`` (about 5 minutes without the suite).
+The last row is the README's eccentric-target snippet (a YA planner, compiled by nothing
+before it). Run: ``python benchmarks/bench_first_calls.py [--suite]`` (about 6 minutes
+without the suite).
 """
 
 from __future__ import annotations
@@ -46,6 +48,17 @@ best = gs.plan(scn, 6)
 print(float(best.best.total_dv))
 """
 
+ECCENTRIC_SNIPPET = """
+import jax
+jax.config.update("jax_enable_x64", True)
+import glideslope_jax as gs
+scn = gs.Scenario.create([10000, 0, 0], [-10, 0, 0], [150, 0, 0], [-0.1, 0, 0], 4581.91,
+                         fov_deg=40, min_gap=100, max_dv=15,
+                         target={"eccentricity": 0.1, "perigee_altitude": 400e3, "true_anomaly_deg": 0})
+best = gs.plan(scn, 6)
+print(float(best.best.total_dv))
+"""
+
 
 def commands(work: Path):
     """(name, argv) of every timed command, in the order a newcomer meets them."""
@@ -59,6 +72,7 @@ def commands(work: Path):
         ("glideslope trade approach.json", gl + ["trade", scn, "--out", str(work / "trade")]),
         ("glideslope montecarlo --runs 1000", gl + ["montecarlo", scn, "--runs", "1000", "--out", str(work / "mc")]),
         ("glideslope reproduce", gl + ["reproduce", "--out", str(work / "out")]),
+        ("README eccentric snippet (plan() on YA)", [sys.executable, "-c", ECCENTRIC_SNIPPET]),
     ]  # fmt: skip
 
 

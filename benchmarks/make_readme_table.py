@@ -158,7 +158,8 @@ def batch_table(d):
 
 def first_calls_table(d):
     rows = [[f"`{r['command']}`", f"{r['cold_s']:.1f}", f"{r['cached_s']:.1f}"] for r in d["rows"]]
-    head = (f"**First calls** (`python benchmarks/bench_first_calls.py --suite`: each command in a fresh process "
+    cmd = "python benchmarks/bench_first_calls.py" + (" --suite" if d.get("suite_cold_s") else "")
+    head = (f"**First calls** (`{cmd}`: each command in a fresh process "
             f"on {d['cores']} cores, in this order, with one XLA compile cache that starts empty (a command reuses "
             "what the ones above it compiled, as on a fresh machine), then each again with the cache filled; "
             f"wall time, start-up included; commit {d.get('commit', '?')})")  # fmt: skip
