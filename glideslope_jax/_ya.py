@@ -39,9 +39,9 @@ def _k2(e, a, mu):
 def _fundamental_rows(theta, J, e):
     # YA eq. 83, entry by entry (rows of arrays), shared by the matrix and the kernel's
     # component-wise propagation.
-    # One polynomial sin and cos of theta (sincos), the double angle from them: XLA's own
-    # transcendental calls here, differentiated twice by the Newton stage, were the largest
-    # part of the eccentric planner's program.
+    # One polynomial sin and cos of theta (sincos), the double angle from them: with XLA's own
+    # cos and sin here (differentiated twice by the Newton stage) the eccentric planner took
+    # about twice as long to trace and compile (commit 8ae66bb).
     sn, cs = sincos(theta)
     rho = 1.0 + e * cs
     s, c = rho * sn, rho * cs
