@@ -37,9 +37,28 @@ def test_sym_eig_matches_lapack(n):
     rebuilt = np.einsum("bij,bj,bkj->bik", V, w, V)
     assert np.max(np.max(np.abs(rebuilt - A), axis=(1, 2)) / scale) < 1e-13
     assert np.max(np.abs(np.einsum("bji,bjk->bik", V, V) - np.eye(n))) < 1e-13
-    # Both are backward stable: eigenvalues agree to O(n eps) of the matrix's scale.
-    ref = np.linalg.eigvalsh(A)
-    assert np.max(np.abs(np.sort(w, axis=-1) - ref) / scale[:, None]) < 4 * n * np.finfo(float).eps
+    # Each decomposition's eigenvalues are those of A up to its own backward error (Weyl, and
+    # Ostrowski for V's departure from orthogonality), so the two agree within the sum of both
+    # bounds. (A fixed multiple of n eps, once used here, is no theorem: the rounding of both
+    # differs with the CPU's vector units, and on an AVX2 machine sym_eig was 5n eps off at
+    # n = 17 where LAPACK was n eps off, both within their bounds.)
+    w_ref, V_ref = np.linalg.eigh(A)
+    order = np.argsort(w, axis=-1)
+    bound = np.take_along_axis(_weyl_bound(A, w, V), order, -1) + _weyl_bound(A, w_ref, V_ref)
+    assert np.all(np.abs(np.take_along_axis(w, order, -1) - w_ref) <= bound)
+    assert np.max(bound / scale[:, None]) < 1e-13
+
+
+def _weyl_bound(A, w, V):
+    """(B, n): first-order bound on |w_i - lambda_i(A)| of a computed decomposition, from its
+    residual E = V diag(w) V^T - A and its orthogonality error F = V^T V - I (both in long
+    double, so their own rounding does not enter): ||E||_2 + |w_i| ||O||_2."""
+    n = A.shape[-1]
+    Vl, wl = V.astype(np.longdouble), w.astype(np.longdouble)
+    E = np.einsum("bij,bj,bkj->bik", Vl, wl, Vl) - A.astype(np.longdouble)
+    F = np.einsum("bji,bjk->bik", Vl, Vl) - np.eye(n, dtype=np.longdouble)
+    norm = lambda M: np.linalg.norm(M.astype(float), 2, axis=(1, 2))[:, None]  # noqa: E731
+    return norm(E) + np.abs(w) * norm(F)
 
 
 def test_sym_eig_rows_independent_of_batch():
