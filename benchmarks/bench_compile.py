@@ -94,8 +94,13 @@ def entry_points():
     # jax.jit), for the README's note on COMPILER_OPTIONS.
     planner = single_planner(6, SolverConfig(), True)
     default_xla = jax.jit(lambda s, k: plan_core(s, k, 6, SolverConfig(), True))
+    # The one-scenario programs compile with FAST_COMPILE_OPTIONS; the same two compiled with
+    # COMPILER_OPTIONS (LLVM's optimiser on, as the grid and batch programs), for comparison.
+    plan_opt = jax.jit(lambda s, k: plan_core(s, k, 6, SolverConfig(), True), compiler_options=gs.COMPILER_OPTIONS)
+    eval_opt = jax.jit(evaluate_jit.__wrapped__, static_argnums=(3, 4), compiler_options=gs.COMPILER_OPTIONS)
     yield from [
         ("evaluate", evaluate_jit, (scn, times, beta, False, 32), (scn, times, beta)),
+        ("evaluate, COMPILER_OPTIONS", eval_opt, (scn, times, beta, False, 32), (scn, times, beta)),
         ("grid_search", grid, (scn, a, n), (scn, a, n)),
         ("refine_logmap", refine_logmap_jit, (scn, beta, a0, n0, 6, True, dict(steps=300, lr=f(0.02), fov_samples=32)),
          (scn, beta, a0, n0, dict(lr=f(0.02)))),
@@ -104,6 +109,7 @@ def entry_points():
                                              fov_samples=32)),
          (scn, beta, times0, key, dict(lr=f(0.01), spread=f(0.5), time_weight=f(0.0)))),
         ("plan", planner, (scn, key), (scn, key)),
+        ("plan, COMPILER_OPTIONS", plan_opt, (scn, key), (scn, key)),
         ("plan, XLA defaults", default_xla, (scn, key), (scn, key)),
     ]  # fmt: skip
 

@@ -40,6 +40,7 @@ from ._guidance_errors import NO_ERRORS as NO_ERRORS
 from ._guidance_errors import GuidanceErrors as GuidanceErrors
 from ._io import scenario_from_dict as scenario_from_dict
 from ._jit import COMPILER_OPTIONS as COMPILER_OPTIONS
+from ._jit import FAST_COMPILE_OPTIONS as FAST_COMPILE_OPTIONS
 from ._kepler import true_anomaly as true_anomaly
 from ._mc_report import format_summary as format_summary
 from ._montecarlo import MonteCarloResult as MonteCarloResult

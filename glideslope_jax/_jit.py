@@ -23,12 +23,24 @@ changed). Other backends ignore CPU options.
   device (``tests/test_batch.py``), at no measured cost in speed.
 """
 
+FAST_COMPILE_OPTIONS = {**COMPILER_OPTIONS, "xla_backend_optimization_level": 0}
+"""XLA options of the programs that plan or evaluate one scenario per call (:func:`plan`,
+:func:`evaluate`, :func:`newton_times`, the beta root, the Adam stages, one simulated run):
+:data:`COMPILER_OPTIONS` without LLVM's optimisation passes. Such a program's first call is
+almost all compilation: these halve the CPU time of its XLA compile (``plan``, two runs
+beside each other: 24 -> 11 s and 47 -> 23 s) for a run 1.4-2.2x as long (16 -> 35 ms, 36
+-> 49 ms). ``benchmarks/bench_compile.py`` times both (its ``COMPILER_OPTIONS`` rows). The
+numbers agree to rounding, a few ulps, not bit for bit (the optimised machine code rounds
+some steps otherwise). The throughput programs (``grid_search``, batches, Monte Carlo
+chunks) keep :data:`COMPILER_OPTIONS`.
+"""
+
 
 class _Jitted:
     # jax.jit accepts compiler options only on an outermost program: called inside another
     # trace, the plain jit runs (the outer program's options then apply).
-    def __init__(self, fun, kwargs):
-        self._outer = jax.jit(fun, compiler_options=COMPILER_OPTIONS, **kwargs)
+    def __init__(self, fun, kwargs, options):
+        self._outer = jax.jit(fun, compiler_options=options, **kwargs)
         self._inner = jax.jit(fun, **kwargs)
         functools.update_wrapper(self, fun)
 
@@ -42,8 +54,9 @@ class _Jitted:
         return self._outer.trace(*args, **kwargs)
 
 
-def jit(fun=None, **kwargs):
-    """``jax.jit`` with :data:`COMPILER_OPTIONS`; usable as ``functools.partial(jit, ...)``."""
+def jit(fun=None, *, fast_compile=False, **kwargs):
+    """``jax.jit`` with :data:`COMPILER_OPTIONS` (:data:`FAST_COMPILE_OPTIONS` with
+    ``fast_compile``); usable as ``functools.partial(jit, ...)``."""
     if fun is None:
-        return functools.partial(jit, **kwargs)
-    return _Jitted(fun, kwargs)
+        return functools.partial(jit, fast_compile=fast_compile, **kwargs)
+    return _Jitted(fun, kwargs, FAST_COMPILE_OPTIONS if fast_compile else COMPILER_OPTIONS)

@@ -264,7 +264,7 @@ def solve_beta(T, rhodot_0, rhodot_T, rho_T, *, max_iter=100):
     return _solve_beta_jit(T, rhodot_0, rhodot_T, rho_T, max_iter)
 
 
-@functools.partial(jit, static_argnums=(4,))
+@functools.partial(jit, fast_compile=True, static_argnums=(4,))
 def _solve_beta_jit(T, rhodot_0, rhodot_T, rho_T, max_iter):
     root = _beta_root
     for _ in range(T.ndim):
