@@ -75,8 +75,8 @@ def lagrangian_derivs(fc, x, lam, pattern=None):
     return f, c, g + vecmat(lam, J), J, 0.5 * (H + H.T), hint
 
 
-def _interior_point(fc, x0, m, *, max_iter, line_search, mu0, tol, fixed=None, pattern=None):
-    """Primal-dual interior-point Newton on min f(x) s.t. c(x) >= 0, from a strictly feasible x0.
+def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, pattern=None):
+    """Primal-dual interior-point Newton on min f(x) s.t. c(x) >= 0, from each row of x0s (K, n).
 
     ``fc(x, hint) -> (f, c, hint)`` with c of static size m; ``hint`` (None: a full
     evaluation) is what the full evaluation at the current iterate returns, for the cheaper
@@ -91,16 +91,18 @@ def _interior_point(fc, x0, m, *, max_iter, line_search, mu0, tol, fixed=None, p
     to f at the first strictly feasible iterate. A start outside the constraints is first
     brought inside by Gauss-Newton steps on the violations (phase 1: least squares of
     min(0, c - margin) over the same derivatives and trial steps); one that cannot be stops
-    with best_f = inf. Traceable and vmappable. Only two copies of fc are traced (the
-    Newton derivatives and the trial steps), which keeps the compile small.
+    with best_f = inf. Traceable and vmappable (over scenarios; the starts are its own
+    batch). Only two copies of fc are traced (the Newton derivatives and the trial steps),
+    which keeps the compile small.
 
     ``fixed``: optional (n,) bool, variables fc does not depend on (a ghost impulse's time):
     their block of the Newton systems is the identity and their step zero. ``pattern``: the
     static sparsity of c's Jacobian for the compressed Hessian (:func:`lagrangian_derivs`).
 
-    Returns the final _State (best_* is the best iterate; best_kkt its scaled KKT residual).
+    Returns the final _State of each start, (K, ...) (best_* is the best iterate; best_kkt its
+    scaled KKT residual).
     """
-    dtype = x0.dtype
+    dtype = x0s.dtype
     # Trial steps 1, 1/2, ..., 1/16, then ever coarser (1/64, 1/256, 1/2048, ...), of the
     # step to the linearised boundary (below). Unscaled, the search needed ten trials, the
     # coarse tail reaching the small steps of an iterate near the boundary; scaled, four do
@@ -213,12 +215,25 @@ def _interior_point(fc, x0, m, *, max_iter, line_search, mu0, tol, fixed=None, p
         done = conv | (step < 1e-6) | (s.it + 1 >= max_iter)
         return _State(x_new, lam_new, mu, scale, s.inside | feasible, s.it + 1, done, conv, *best, step)
 
-    # Every field of the start state derives from x0: under vmap the whole carry is then
-    # batched from the start, and the while loop's batching rule traces its (large) body
-    # once instead of once per field it would promote.
-    zero = 0.0 * x0[0]
-    lam0 = jnp.zeros(m, dtype) + zero
-    no = zero != 0
-    inf0 = inf + zero
-    s0 = _State(x0, lam0, zero, zero + 1, no, zero.astype(jnp.int32), no, no, x0, inf0, lam0, lam0, inf0, zero + 1)
-    return lax.while_loop(lambda s: ~s.done, body, s0)
+    def start(x0):
+        zero = 0.0 * x0[0]
+        lam0 = jnp.zeros(m, dtype) + zero
+        no = zero != 0
+        inf0 = inf + zero
+        return _State(
+            x0, lam0, zero, zero + 1, no, zero.astype(jnp.int32), no, no, x0, inf0, lam0, lam0, inf0, zero + 1
+        )
+
+    def starts_body(s: _State):
+        # The starts' steps at once; a start that has stopped keeps its state. The loop runs
+        # over the batched state, not vmapped itself: vmap would trace the large body once
+        # and then batch its jaxpr again, which costs a second pass of tracing.
+        new = jax.vmap(body)(s)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(_rows(s.done, a), b, a), new, s)
+
+    return lax.while_loop(lambda s: ~jnp.all(s.done), starts_body, jax.vmap(start)(x0s))
+
+
+def _rows(mask, like):
+    # (K,) mask against a (K, ...) array.
+    return mask.reshape(mask.shape + (1,) * (like.ndim - 1))

@@ -204,11 +204,9 @@ def _newton_core(
     # The time constraints' Hessian is banded: five seed directions instead of N - 2 (the
     # duration couples every time, so a free duration keeps the dense form).
     pattern = band_pattern(N) if free is None else None
-    runs = jax.vmap(
-        lambda x0: _interior_point(
-            fc, x0, m, max_iter=max_iter, line_search=line_search, mu0=mu0, tol=tol, fixed=fixed, pattern=pattern
-        )
-    )(x0s)
+    runs = _interior_point(
+        fc, x0s, m, max_iter=max_iter, line_search=line_search, mu0=mu0, tol=tol, fixed=fixed, pattern=pattern
+    )
     k = jnp.argmin(runs.best_f)
     found = jnp.isfinite(runs.best_f[k])
     # The winner (and the start, unless given), evaluated exactly: default sampling, the
