@@ -6,7 +6,10 @@ apart, then the compiled executable is run (best of several repeats). Entry poin
 default static settings: ``solve_beta``, ``evaluate`` (the profile table and 32 FOV samples
 per arc), ``grid_search`` (the paper's 90 x 30 grid, candidates over every device), ``refine_logmap`` (300 Adam steps),
 ``optimize_times`` (8 starts x 600 steps) and ``plan`` (all stages, ``SolverConfig()``, one row as
-``plan()`` runs it; again with XLA's default options instead of ``COMPILER_OPTIONS``).
+``plan()`` runs it). ``evaluate`` and ``plan`` run with ``FAST_COMPILE_OPTIONS``; the rows
+``evaluate, COMPILER_OPTIONS`` and ``plan, COMPILER_OPTIONS`` compile the same programs with
+LLVM's optimiser on (their tracing partly reuses the row above, so compare their XLA columns),
+and ``plan, XLA defaults`` with plain ``jax.jit``.
 
 Part 2: the same evaluation work in float64 and in float32, each in a fresh subprocess
 (``jax_enable_x64`` is process-global): compile and run times of ``evaluate`` on the three

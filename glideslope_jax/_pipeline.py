@@ -281,7 +281,7 @@ def plan(
         config: static :class:`SolverConfig`. seed: seed of the optimiser's random starts.
         throw: raise GlideslopeError when no stage gives a feasible plan or the input is bad.
         progress: say on stderr when a call compiles the planner (the first one per N,
-            method and config in a process: about 15-25 s on 2 cores) and how long it took
+            method and config in a process: about 10-30 s on 2 cores) and how long it took
             (default: when stderr is a terminal).
 
     >>> import jax; jax.config.update("jax_enable_x64", True)
@@ -302,7 +302,7 @@ def plan(
     key = (int(N), config, method, jnp.result_type(scn.r0))
     say = key not in _COMPILED and (sys.stderr.isatty() if progress is None else progress)
     if say:
-        print(f"glideslope_jax: compiling the planner for N={N} ({method}; once per process, about 15-25 s "
+        print(f"glideslope_jax: compiling the planner for N={N} ({method}; once per process, about 10-30 s "
               "on 2 cores; JAX's persistent compilation cache makes later processes faster)",
               file=sys.stderr, flush=True)  # fmt: skip
         t0 = time.perf_counter()
