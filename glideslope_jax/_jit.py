@@ -27,9 +27,9 @@ FAST_COMPILE_OPTIONS = {**COMPILER_OPTIONS, "xla_backend_optimization_level": 0}
 """XLA options of the programs that plan or evaluate one scenario per call (:func:`plan`,
 :func:`evaluate`, :func:`newton_times`, the beta root, the Adam stages, one simulated run):
 :data:`COMPILER_OPTIONS` without LLVM's optimisation passes. Such a program's first call is
-almost all compilation: these halve the CPU time of its XLA compile (``plan``, two runs
-beside each other: 24 -> 11 s and 47 -> 23 s) for a run 1.4-2.2x as long (16 -> 35 ms, 36
--> 49 ms). ``benchmarks/bench_compile.py`` times both (its ``COMPILER_OPTIONS`` rows). The
+almost all compilation: these about halve the CPU time of its XLA compile for a run up to
+about twice as long (``benchmarks/bench_compile.py`` times both, its ``COMPILER_OPTIONS``
+rows beside ``plan`` and ``evaluate``; commit e39dbb3's message has more pairs). The
 numbers agree to rounding, a few ulps, not bit for bit (the optimised machine code rounds
 some steps otherwise). The throughput programs (``grid_search``, batches, Monte Carlo
 chunks) keep :data:`COMPILER_OPTIONS`.

@@ -52,7 +52,7 @@ def test_sym_eig_matches_lapack(n):
 def _weyl_bound(A, w, V):
     """(B, n): first-order bound on |w_i - lambda_i(A)| of a computed decomposition, from its
     residual E = V diag(w) V^T - A and its orthogonality error F = V^T V - I (both in long
-    double, so their own rounding does not enter): ||E||_2 + |w_i| ||O||_2."""
+    double, so their own rounding does not enter): ||E||_2 + |w_i| ||F||_2."""
     n = A.shape[-1]
     Vl, wl = V.astype(np.longdouble), w.astype(np.longdouble)
     E = np.einsum("bij,bj,bkj->bik", Vl, wl, Vl) - A.astype(np.longdouble)
