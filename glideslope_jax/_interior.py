@@ -34,6 +34,7 @@ class _State(NamedTuple):
     best_lam: jnp.ndarray
     best_kkt: jnp.ndarray
     step: jnp.ndarray
+    best_keep: object = None
 
 
 _COLORS = 5
@@ -75,7 +76,7 @@ def lagrangian_derivs(fc, x, lam, pattern=None):
     return f, c, g + vecmat(lam, J), J, 0.5 * (H + H.T), hint
 
 
-def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, pattern=None):
+def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, pattern=None, keep=None):
     """Primal-dual interior-point Newton on min f(x) s.t. c(x) >= 0, from each row of x0s (K, n).
 
     ``fc(x, hint) -> (f, c, hint)`` with c of static size m; ``hint`` (None: a full
@@ -98,6 +99,9 @@ def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, 
     ``fixed``: optional (n,) bool, variables fc does not depend on (a ghost impulse's time):
     their block of the Newton systems is the identity and their step zero. ``pattern``: the
     static sparsity of c's Jacobian for the compressed Hessian (:func:`lagrangian_derivs`).
+    ``keep``: optional pytree; then the full evaluation ``fc(x, None)`` returns
+    ``(f, c, (hint, extra))`` with ``extra`` shaped like ``keep``, and each start keeps the
+    ``extra`` of its best iterate in ``best_keep`` (``keep`` until it has one).
 
     Returns the final _State of each start, (K, ...) (best_* is the best iterate; best_kkt its
     scaled KKT residual).
@@ -134,6 +138,7 @@ def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, 
 
     def body(s: _State):
         f, c, df, J, H, hint = derivs(s.x, s.lam)
+        hint, extra = hint if keep is not None else (hint, None)
         feasible = jnp.all(c > 0) & jnp.isfinite(f) & jnp.all(jnp.isfinite(c))
         first = feasible & ~s.inside
         # The first point inside fixes the scale of mu and of the tolerance, and the first
@@ -155,6 +160,9 @@ def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, 
             jnp.where(better, a, b)
             for a, b in ((s.x, s.best_x), (f, s.best_f), (c, s.best_c), (lam, s.best_lam), (kkt, s.best_kkt))
         ]
+        best_keep = (
+            None if keep is None else jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), extra, s.best_keep)
+        )
         sig = lam / c
         M = H + gram(J, sig[:, None] * J)
         # Phase 1 (outside): a Gauss-Newton step on the violated constraints.
@@ -213,7 +221,7 @@ def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, 
         # about 1e-6 of the Newton step before the start gives up.
         step = jnp.where(found | conv, 1.0, s.step * alphas[-1] * 0.5)
         done = conv | (step < 1e-6) | (s.it + 1 >= max_iter)
-        return _State(x_new, lam_new, mu, scale, s.inside | feasible, s.it + 1, done, conv, *best, step)
+        return _State(x_new, lam_new, mu, scale, s.inside | feasible, s.it + 1, done, conv, *best, step, best_keep)
 
     def start(x0):
         zero = 0.0 * x0[0]
@@ -221,7 +229,7 @@ def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, 
         no = zero != 0
         inf0 = inf + zero
         return _State(
-            x0, lam0, zero, zero + 1, no, zero.astype(jnp.int32), no, no, x0, inf0, lam0, lam0, inf0, zero + 1
+            x0, lam0, zero, zero + 1, no, zero.astype(jnp.int32), no, no, x0, inf0, lam0, lam0, inf0, zero + 1, keep
         )
 
     def starts_body(s: _State):

@@ -27,6 +27,8 @@ from ._plan import (
     evaluate_on_table,
     plan_table,
     raise_for,
+    root_checked,
+    root_converged,
     scenario_beta,
 )
 from ._results import RESULTS
@@ -148,6 +150,10 @@ class NewtonResult(NamedTuple):
         return f"iteration cap or line search stall, KKT residual {float(self.kkt_residual):.1e}"
 
 
+def _choose(cond, a, b):
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(cond, x, y), a, b)
+
+
 def _newton_core(
     scn, table, starts_times, N, cfg_static, cfg_traced, *, fov_samples, c_shift=None, start_plan=None, count=None,
     free=None,
@@ -184,9 +190,16 @@ def _newton_core(
     def table_of(T):
         return table if free is None else plan_table(scn, scenario_beta(scn, T), T)
 
+    # With the start's exact Plan given and T fixed, each start keeps its best iterate's Plan
+    # from its own full evaluation (the same impulses and humps, at the default sampling):
+    # the winner needs no evaluation of its own, a seventh of the planner's program.
+    keep_plans = start_plan is not None and free is None and fov_samples == FOV_SAMPLES
+
     def fc(x, hint):
         T = duration(x)
-        f, c, frac = _time_constraints(scn, times_of(x), table_of(T), fov_samples, count, hint)
+        f, c, frac = _time_constraints(
+            scn, times_of(x), table_of(T), fov_samples, count, hint, with_plan=keep_plans and hint is None
+        )
         c = jnp.concatenate(c)
         if free is not None:
             lo, hi, w = free
@@ -205,12 +218,13 @@ def _newton_core(
     # duration couples every time, so a free duration keeps the dense form).
     pattern = band_pattern(N) if free is None else None
     runs = _interior_point(
-        fc, x0s, m, max_iter=max_iter, line_search=line_search, mu0=mu0, tol=tol, fixed=fixed, pattern=pattern
-    )
+        fc, x0s, m, max_iter=max_iter, line_search=line_search, mu0=mu0, tol=tol, fixed=fixed, pattern=pattern,
+        keep=start_plan if keep_plans else None,
+    )  # fmt: skip
     k = jnp.argmin(runs.best_f)
     found = jnp.isfinite(runs.best_f[k])
-    # The winner (and the start, unless given), evaluated exactly: default sampling, the
-    # beta root checked; compact, since it runs once.
+    # Otherwise the winner (and the start, unless given) is evaluated exactly here: default
+    # sampling, the beta root checked; compact, since it runs once.
     win = jnp.where(found, times_of(runs.best_x[k]), starts_times[0])
 
     def exact_one(t):
@@ -218,7 +232,12 @@ def _newton_core(
         return evaluate_on_table(scn, t, tab, True, FOV_SAMPLES, compact=True, count=count)[0]
 
     exact = jax.vmap(exact_one)
-    if start_plan is None:
+    if keep_plans:
+        # The winner's Plan from its own full evaluation; its root check for T_ref, where
+        # every plan of a fixed duration ends.
+        best = jax.tree_util.tree_map(lambda x: x[k], runs.best_keep)
+        plan = _choose(found, root_checked(best, scn, table, root_converged(scn, table, T_ref)), start_plan)
+    elif start_plan is None:
         both = exact(jnp.stack([starts_times[0], win]))
         start_plan = jax.tree_util.tree_map(lambda x: x[0], both)
         plan = jax.tree_util.tree_map(lambda x: x[1], both)

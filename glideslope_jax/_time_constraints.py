@@ -16,12 +16,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ._fov import arc_fov_humps_hinted, norm3, point_angle
-from ._numerics import fsum
-from ._plan import (
-    arc_slots,
-    impulses_on_table,
-)
+from ._fov import arc_fov_humps_hinted, point_angle
+from ._plan import _assemble, _evaluate_parts
 from ._profile_table import ProfileTable
 from ._scenario import Scenario, dynamics
 from ._timing import ghost_mask, slot_index
@@ -49,20 +45,24 @@ def time_constraints(scn: Scenario, times, table: ProfileTable, fov_samples: int
     return _time_constraints(scn, times, table, fov_samples, count)[:2]
 
 
-def _time_constraints(scn, times, table, fov_samples, count=None, hint=None):
+def _time_constraints(scn, times, table, fov_samples, count=None, hint=None, with_plan=False):
     """:func:`time_constraints`, and the fractions (N-1, 2) of each arc at its refined humps
     (:func:`glideslope_jax._fov.arc_fov_humps_hinted`); with ``hint`` (such fractions from a nearby
-    point) the humps are polished from there instead of searched (trial points)."""
+    point) the humps are polished from there instead of searched (trial points).
+
+    ``with_plan`` (static; not with ``hint``): the third output is (fractions, Plan), the
+    Plan of these times from the same impulses and humps, as
+    :func:`glideslope_jax.evaluate_on_table` (``check_root`` off) would give it: each arc's
+    maximum is the largest of its humps' and its ends' angles. The Newton stage keeps its
+    best iterate's instead of evaluating the winner again (one copy fewer of the evaluation).
+    """
     N = times.shape[0]
     T = times[-1]
-    pos, _, v_plus, dv, _ = impulses_on_table(scn, times, table, count)
-    dv_norm = norm3(dv)
-    arc = arc_slots(N, count)
-    first = lambda v: tuple(arc(x[:-1]) for x in v)  # noqa: E731
+    parts, arc_ = _evaluate_parts(scn, times, table, count)
+    pos, dv_norm = parts.pos, parts.dv_norm
     humps, frac = arc_fov_humps_hinted(
-        dynamics(scn), arc(times[:-1]), arc(jnp.diff(times)), first(pos), first(v_plus), scn.axis, samples=fov_samples,
-        hint=hint,
-    )  # fmt: skip
+        dynamics(scn), arc_.t_start, arc_.dts, arc_.start, arc_.v_plus, scn.axis, samples=fov_samples, hint=hint
+    )
     knots = point_angle(tuple(x[1:-1] for x in pos), scn.axis)
     # An absent limit (inf) is a constant constraint, as an absent impulse limit below.
     lim = jnp.degrees(0.5 * scn.fov)
@@ -78,7 +78,12 @@ def _time_constraints(scn, times, table, fov_samples, count=None, hint=None):
     dv_c = jnp.where(finite, jnp.where(finite, scn.max_dv, 0.0) - dv_norm, 1.0)
     if count is not None:
         fov, gap, dv_c = (jnp.where(g, 1.0, c) for g, c in zip(ghost_constraints(N, count), (fov, gap, dv_c)))
-    return fsum(dv_norm), (fov, gap, dv_c), frac
+    if not with_plan:
+        return parts.total, (fov, gap, dv_c), frac
+    ends = jnp.maximum(point_angle(arc_.start, scn.axis), point_angle(arc_.end, scn.axis))
+    fov_arc = jnp.maximum(jnp.maximum(humps[:, 0], humps[:, 1]), ends)
+    plan, _ = _assemble(scn, table, parts, fov_arc, jnp.zeros((N - 1, 1), fov_arc.dtype), count)
+    return parts.total, (fov, gap, dv_c), (frac, plan)
 
 
 def ghost_constraints(N, count):
