@@ -45,7 +45,7 @@ def time_constraints(scn: Scenario, times, table: ProfileTable, fov_samples: int
     return _time_constraints(scn, times, table, fov_samples, count)[:2]
 
 
-def _time_constraints(scn, times, table, fov_samples, count=None, hint=None, with_plan=False):
+def _time_constraints(scn, times, table, fov_samples, count=None, hint=None, *, with_plan=False):
     """:func:`time_constraints`, and the fractions (N-1, 2) of each arc at its refined humps
     (:func:`glideslope_jax._fov.arc_fov_humps_hinted`); with ``hint`` (such fractions from a nearby
     point) the humps are polished from there instead of searched (trial points).
