@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ._numerics import gram, matvec, psum, sym_eig, vdot, vecmat
+from ._numerics import gram, matvec, psum, sym_eig, tree_where, vdot, vecmat
 
 
 class _State(NamedTuple):
@@ -160,9 +160,7 @@ def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, 
             jnp.where(better, a, b)
             for a, b in ((s.x, s.best_x), (f, s.best_f), (c, s.best_c), (lam, s.best_lam), (kkt, s.best_kkt))
         ]
-        best_keep = (
-            None if keep is None else jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), extra, s.best_keep)
-        )
+        best_keep = None if keep is None else tree_where(better, extra, s.best_keep)
         sig = lam / c
         M = H + gram(J, sig[:, None] * J)
         # Phase 1 (outside): a Gauss-Newton step on the violated constraints.

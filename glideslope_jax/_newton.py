@@ -21,6 +21,7 @@ import numpy as np
 
 from ._interior import _interior_point
 from ._jit import jit
+from ._numerics import tree_where
 from ._plan import (
     FOV_SAMPLES,
     Plan,
@@ -150,10 +151,6 @@ class NewtonResult(NamedTuple):
         return f"iteration cap or line search stall, KKT residual {float(self.kkt_residual):.1e}"
 
 
-def _choose(cond, a, b):
-    return jax.tree_util.tree_map(lambda x, y: jnp.where(cond, x, y), a, b)
-
-
 def _newton_core(
     scn, table, starts_times, N, cfg_static, cfg_traced, *, fov_samples, c_shift=None, start_plan=None, count=None,
     free=None,
@@ -236,7 +233,7 @@ def _newton_core(
         # The winner's Plan from its own full evaluation; its root check for T_ref, where
         # every plan of a fixed duration ends.
         best = jax.tree_util.tree_map(lambda x: x[k], runs.best_keep)
-        plan = _choose(found, root_checked(best, scn, table, root_converged(scn, table, T_ref)), start_plan)
+        plan = tree_where(found, root_checked(best, scn, table, root_converged(scn, table, T_ref)), start_plan)
     elif start_plan is None:
         both = exact(jnp.stack([starts_times[0], win]))
         start_plan = jax.tree_util.tree_map(lambda x: x[0], both)
@@ -247,7 +244,7 @@ def _newton_core(
     start_fuel = jnp.where(start_plan.feasible, start_plan.total_dv + w * start_plan.times[-1], jnp.inf)
     improved = found & plan.feasible & (plan.total_dv + w * plan.times[-1] < start_fuel)
     keep_start = ~improved & start_plan.feasible
-    plan = jax.tree_util.tree_map(lambda a, b: jnp.where(keep_start, a, b), start_plan, plan)
+    plan = tree_where(keep_start, start_plan, plan)
     lam, c = runs.best_lam[k], runs.best_c[k]
     T_win = T_ref if free is None else plan.times[-1]
     if free is not None:

@@ -57,6 +57,11 @@ def _fbroadcast_jvp(size, axis, primals, tangents):
     return fbroadcast(x, size, axis), jnp.stack([t] * size, axis=axis)
 
 
+def tree_where(cond, a, b):
+    """``jnp.where(cond, a, b)`` leaf by leaf over two pytrees of the same structure."""
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(cond, x, y), a, b)
+
+
 def last_axis(v, ndim):
     """The (k,) array ``v`` as the trailing axis of a rank-``ndim`` array, (1, ..., 1, k): an
     explicit broadcast against (..., k) operands (the package runs under JAX's

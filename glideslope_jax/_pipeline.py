@@ -15,7 +15,7 @@ import numpy as np
 
 from ._jit import jit
 from ._newton import NewtonConfig, NewtonResult, _newton_core
-from ._numerics import fcumsum
+from ._numerics import fcumsum, tree_where
 from ._optimize import _optimize_core
 from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, plan_table, raise_for, scenario_beta
 from ._refine import RefineResult, _refine_logmap_core
@@ -103,10 +103,6 @@ class PlanResult(NamedTuple):
 STAGES = ("equal", "grid", "refined", "optimized")
 
 
-def _choose(cond, a, b):
-    return jax.tree_util.tree_map(lambda x, y: jnp.where(cond, x, y), a, b)
-
-
 def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, count=None) -> PlanResult:
     """Traceable pipeline for one scenario; never raises (batches vmap it).
 
@@ -155,7 +151,7 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, co
         )
     else:
         refined = _skipped_refinement(grid)
-    start = _choose(refined.plan.feasible, refined.plan, _choose(grid.plan.feasible, grid.plan, equal))
+    start = tree_where(refined.plan.feasible, refined.plan, tree_where(grid.plan.feasible, grid.plan, equal))
     if count is not None and not bucket_supported(cfg):
         raise ValueError("config: plans with ghost slots need refine_steps = 0 and times_method 'newton'")
     if optimize and N >= 3 and cfg.times_method == "newton":
