@@ -46,7 +46,25 @@ def stack_scenarios(scenarios) -> Scenario:
         scenarios = [
             s if s.target is not None else s._replace(target=TargetOrbit.circular(s.mean_motion)) for s in scenarios
         ]
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *scenarios)
+    return jax.tree_util.tree_map(_stack_rows, *scenarios)
+
+
+def _stack_rows(*xs):
+    # Concrete rows of one dtype stack on the host and go to the device once: jnp.stack of
+    # thousands of arrays compiles a concatenation with that many operands (about 26 s for
+    # 2,000 scenarios on 2 cores), once per row count. Anything else (tracers, weak types,
+    # mixed dtypes) keeps jnp.stack's semantics.
+    dtype = getattr(xs[0], "dtype", None)
+    host = all(
+        isinstance(x, (np.ndarray, jax.Array))
+        and not isinstance(x, jax.core.Tracer)
+        and x.dtype == dtype
+        and not getattr(x, "weak_type", False)
+        for x in xs
+    )
+    if not host:
+        return jnp.stack(xs)
+    return jax.device_put(np.stack([np.asarray(x) for x in xs]))
 
 
 BUCKETS = (2, 10, 16, 24, 32, 48, 64, MAX_IMPULSES)

@@ -122,6 +122,12 @@ def linear_transfer_time(rhodot_0, rhodot_T, rho_T):
     return rho_T / rhodot_0 * g
 
 
+linear_transfer_time_host = jit(linear_transfer_time, fast_compile=True)
+""":func:`linear_transfer_time` for host code calling it row by row with Python floats (the
+sampler, :meth:`Scenario.create`): one dispatch instead of a dozen eager operations, the
+same numbers."""
+
+
 def reachable(T, rhodot_0, rhodot_T, rho_T):
     """Whether some beta gives transfer time T (MODEL.md section 3).
 

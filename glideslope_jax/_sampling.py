@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._profile import linear_transfer_time
+from ._profile import linear_transfer_time_host
 
 
 def sample_scenarios(count, seed=0):
@@ -26,7 +26,7 @@ def sample_scenarios(count, seed=0):
         fast_rate = rho_T / rng.uniform(300, 2000)
         slow_rate = rng.uniform(0.02, 0.3)
         rd0, rdT = (fast_rate, slow_rate) if approach else (slow_rate, fast_rate)
-        t_lin = float(linear_transfer_time(rd0, rdT, rho_T))
+        t_lin = float(linear_transfer_time_host(rd0, rdT, rho_T))
         t_lim = rho_T / rd0
         if approach:
             T = rng.uniform(max(1.05 * t_lim, 0.6 * t_lin), 1.6 * t_lin)

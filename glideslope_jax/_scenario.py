@@ -10,15 +10,21 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ._checks import _is_number, _scalar, brief
 from ._cw import CW, R_EARTH
 from ._cw import mean_motion as _mean_motion
+from ._jit import jit
 from ._numerics import dot3
-from ._profile import is_approach, linear_transfer_time, reachable
+from ._profile import is_approach, linear_transfer_time_host, reachable
 from ._ya import MAX_SEMI_MAJOR_AXIS, YA, TargetOrbit
+
+# Host checks of one scenario at a time: one dispatch each instead of a dozen eager operations.
+_reachable_host = jit(reachable, fast_compile=True)
+_mean_motion_host = jit(_mean_motion, fast_compile=True)
 
 # Input limits (README, "Input limits and errors"): far beyond any rendezvous, and small
 # enough that no intermediate of the kernel (squares of positions, n t phases) overflows or
@@ -133,7 +139,7 @@ class Scenario(NamedTuple):
                 raise ValueError(f"altitude: {alt} m is below the Earth's surface; must be >= 0")
             if validate and alt > MAX_ALTITUDE:
                 raise ValueError(f"altitude: must be at most {MAX_ALTITUDE:g} m, got {alt}")
-            n = float(_mean_motion(alt)) if math.isfinite(alt) and alt > -6378137.0 else math.nan
+            n = float(_mean_motion_host(alt)) if math.isfinite(alt) and alt > -6378137.0 else math.nan
         else:
             n = _scalar("mean_motion", mean_motion, validate, positive=True)
             if validate and n > MAX_MEAN_MOTION:
@@ -158,7 +164,7 @@ class Scenario(NamedTuple):
                     "(u points from r0 to rT)"
                 )
         if duration is None:
-            T = float(linear_transfer_time(rd0, rdT, rho_T)) if rd0 > 0 and rdT > 0 else float("nan")
+            T = float(linear_transfer_time_host(rd0, rdT, rho_T)) if rd0 > 0 and rdT > 0 else float("nan")
         else:
             T = _scalar("duration", duration, validate, positive=True)
         if validate and T > MAX_DURATION:
@@ -187,11 +193,9 @@ class Scenario(NamedTuple):
             e = e / ne if ne > 0 else np.array([1.0, 0.0, 0.0])
         else:
             e = default_axis(vec["r0"], vec["rT"])
-        arr = lambda v: jnp.asarray(v, dtype)  # noqa: E731
-        return cls(
-            arr(vec["r0"]), arr(vec["v0"]), arr(vec["rT"]), arr(vec["vT"]), arr(T), arr(n),
-            arr(fov), arr(gap), arr(dvm), arr(e), orbit,
-        )  # fmt: skip
+        # One transfer of every field (one jnp.asarray each cost more than the checks above).
+        fields = (vec["r0"], vec["v0"], vec["rT"], vec["vT"], T, n, fov, gap, dvm, e)
+        return cls(*jax.device_put([np.asarray(v, dtype) for v in fields]), orbit)
 
 
 TARGET_KEYS = ("eccentricity", "semi_major_axis", "perigee_altitude", "true_anomaly_deg")
@@ -264,7 +268,7 @@ def _vector(name, v, validate, limit):
 
 def check_reachable(T, rhodot_0, rhodot_T, rho_T):
     """Raise ValueError naming ``duration`` and the reachable range if T has no beta."""
-    if bool(reachable(T, rhodot_0, rhodot_T, rho_T)):
+    if bool(_reachable_host(T, rhodot_0, rhodot_T, rho_T)):
         return
     lim = rho_T / rhodot_0
     if is_approach(rhodot_0, rhodot_T):
