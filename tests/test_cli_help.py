@@ -75,13 +75,24 @@ def test_every_subcommand_has_an_example(subparsers, name):
     assert subparsers[name].formatter_class is argparse.RawDescriptionHelpFormatter  # examples keep their lines
 
 
-@pytest.mark.parametrize("name", ("", *_cli.COMMANDS))
-def test_help_runs(name):
-    cmd = [sys.executable, "-m", "glideslope_jax._cli", *([name] if name else []), "--help"]
+def test_help_runs_as_a_command():
+    # A fresh interpreter, as a user runs it; the subcommands' --help below run in this
+    # process (the same parser and main(), without a start-up of JAX each).
+    cmd = [sys.executable, "-m", "glideslope_jax._cli", "--help"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.startswith(f"usage: glideslope {name}".rstrip())
+    assert r.stdout.startswith("usage: glideslope")
     assert "example" in r.stdout
+
+
+@pytest.mark.parametrize("name", _cli.COMMANDS)
+def test_help_runs(name, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        _cli.main([name, "--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"usage: glideslope {name}")
+    assert "example" in out
 
 
 def test_montecarlo_help_shows_the_default_errors(subparsers):
