@@ -56,12 +56,11 @@ def _stack_rows(*xs):
     # mixed dtypes) keeps jnp.stack's semantics.
     dtype = getattr(xs[0], "dtype", None)
     host = all(
-        isinstance(x, (np.ndarray, jax.Array))
-        and not isinstance(x, jax.core.Tracer)
+        (isinstance(x, np.ndarray) or (isinstance(x, jax.Array) and not isinstance(x, jax.core.Tracer)
+                                       and x.is_fully_addressable and not x.weak_type))
         and x.dtype == dtype
-        and not getattr(x, "weak_type", False)
         for x in xs
-    )
+    )  # fmt: skip
     if not host:
         return jnp.stack(xs)
     return jax.device_put(np.stack([np.asarray(x) for x in xs]))
