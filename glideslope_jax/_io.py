@@ -25,10 +25,11 @@ import numpy as np
 
 from ._checks import _scalar
 from ._failures import describe_failure
+from ._jit import jit
 from ._plan import Plan
 from ._results import RESULTS
 from ._scenario import Scenario, brief
-from ._timing import MAX_IMPULSES, check_impulses, check_times
+from ._timing import MAX_IMPULSES, check_impulses, check_times, equal_times, logmap_times
 
 SCENARIO_KEYS = {"id", "r0", "v0", "rT", "vT", "altitude", "mean_motion", "target", "duration", "impulses", "constraints",
                  "firing"}  # fmt: skip
@@ -121,11 +122,12 @@ def scenario_from_dict(d, validate=True, extra_keys=()):
     return p.scenario, p.N, p.firing
 
 
-def parse_scenario(d, validate=True, extra_keys=()) -> ParsedScenario:
+def parse_scenario(d, validate=True, extra_keys=(), *, host=False) -> ParsedScenario:
     """Parse a scenario object into a :class:`ParsedScenario`: the scenario to plan against,
     N, the firing, the scenario with the sensor's real cone and the FOV margin [deg].
 
-    ``validate`` and ``extra_keys`` as for :func:`scenario_from_dict`. A bad
+    ``validate`` and ``extra_keys`` as for :func:`scenario_from_dict`; ``host`` as for
+    :meth:`Scenario.create` (NumPy fields, for rows to be stacked). A bad
     ``constraints.fov_margin_deg`` (not a number, not finite, negative, given without
     ``fov_deg``, or not less than the half-angle fov_deg / 2) is an error naming it.
     """
@@ -172,13 +174,13 @@ def parse_scenario(d, validate=True, extra_keys=()) -> ParsedScenario:
             kw[k] = _number(k, d[k]) if validate else _loose(d[k])
     if d.get("target") is not None:
         kw["target"] = d["target"]
-    sensor = Scenario.create(vec["r0"], vec["v0"], vec["rT"], vec["vT"], duration, validate=validate, **kw)
+    sensor = Scenario.create(vec["r0"], vec["v0"], vec["rT"], vec["vT"], duration, validate=validate, host=host, **kw)
     scn = sensor
     if margin != 0:
         # The planner's cone: the real half-angle less the margin (checked to stay > 0 above;
         # with validate=False a bad margin is NaN, an invalid_input row).
         fov = math.radians(kw.get("fov_deg", math.nan) - 2 * margin)
-        scn = sensor._replace(fov=jnp.asarray(fov, sensor.fov.dtype))
+        scn = sensor._replace(fov=(np.asarray if host else jnp.asarray)(fov, sensor.fov.dtype))
     return ParsedScenario(scn, N, (kind, payload), sensor, margin)
 
 
@@ -237,22 +239,27 @@ def explicit_times(parsed: ParsedScenario) -> np.ndarray | None:
     return firing_times(parsed.scenario, parsed.N, kind, payload)
 
 
+# Called once per row of a batch file: one dispatch each instead of a dozen eager operations
+# (the log mapping took 8 ms a row, most of an evaluated row's time); the same numbers bit for
+# bit (compiled with the library's default options, as the eager operations are).
+_equal_times_host = jit(equal_times, static_argnums=1)
+_logmap_times_host = jit(logmap_times, static_argnums=1)
+
+
 def firing_times(scn: Scenario, N: int, kind: str, payload) -> np.ndarray:
     """The (N,) firing times [s] of an explicit firing (equal, logmap, times), checked.
 
     A log mapping whose times collapse (n so large that s^n underflows, say) is an error
     naming ``firing.logmap``.
     """
-    from ._timing import equal_times, logmap_times
-
     if kind == "equal":
-        return np.asarray(equal_times(scn.duration, N), float)
+        return np.asarray(_equal_times_host(scn.duration, N), float)
     if kind == "times":
         return np.asarray(payload, float)
     if kind != "logmap":
         raise ValueError(f"firing: {kind!r} has no explicit times")
     a, n = payload
-    t = np.asarray(logmap_times(scn.duration, N, a, n), float)
+    t = np.asarray(_logmap_times_host(scn.duration, N, a, n), float)
     if not np.all(np.isfinite(t)):
         raise ValueError(f"firing.logmap: a = {a:g}, n = {n:g} give non-finite firing times")
     bad = np.nonzero(np.diff(t) <= 0)[0]

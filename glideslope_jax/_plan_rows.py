@@ -49,7 +49,7 @@ def plan_rows(rows, method="optimize", *, chunk=64, seed=0, config=None, progres
                 raise ValueError(d.error)
             if isinstance(d, dict) and "firing" not in d:
                 d = {**d, "firing": method}
-            parsed = parse_scenario(d)
+            parsed = parse_scenario(d, host=True)  # NumPy fields: stacked below, moved once
             scn, N, (kind, _) = parsed.scenario, parsed.N, parsed.firing
             times = explicit_times(parsed)
         except UnreachableDurationError as e:

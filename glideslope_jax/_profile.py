@@ -122,10 +122,11 @@ def linear_transfer_time(rhodot_0, rhodot_T, rho_T):
     return rho_T / rhodot_0 * g
 
 
-linear_transfer_time_host = jit(linear_transfer_time, fast_compile=True)
+linear_transfer_time_host = jit(linear_transfer_time)
 """:func:`linear_transfer_time` for host code calling it row by row with Python floats (the
 sampler, :meth:`Scenario.create`): one dispatch instead of a dozen eager operations, the
-same numbers."""
+same numbers (the library's default XLA options, which compile an operation the way an eager call
+does: bit for bit the eager result; without LLVM's optimiser some ulps differed)."""
 
 
 def reachable(T, rhodot_0, rhodot_T, rho_T):

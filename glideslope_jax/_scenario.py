@@ -23,8 +23,8 @@ from ._profile import is_approach, linear_transfer_time_host, reachable
 from ._ya import MAX_SEMI_MAJOR_AXIS, YA, TargetOrbit
 
 # Host checks of one scenario at a time: one dispatch each instead of a dozen eager operations.
-_reachable_host = jit(reachable, fast_compile=True)
-_mean_motion_host = jit(_mean_motion, fast_compile=True)
+_reachable_host = jit(reachable)
+_mean_motion_host = jit(_mean_motion)
 
 # Input limits (README, "Input limits and errors"): far beyond any rendezvous, and small
 # enough that no intermediate of the kernel (squares of positions, n t phases) overflows or
@@ -97,6 +97,7 @@ class Scenario(NamedTuple):
         axis=None,
         target=None,
         validate=True,
+        host=False,
     ) -> Scenario:
         """Build and check a scenario; errors name the offending field.
 
@@ -115,6 +116,10 @@ class Scenario(NamedTuple):
                 ``altitude`` or ``mean_motion``.
             validate: raise ValueError on bad input (default). Batches pass False and read
                 the row's status instead.
+            host: keep the fields NumPy arrays (of JAX's float dtype) instead of putting them
+                on the device: for many rows built to be stacked
+                (:func:`glideslope_jax.stack_scenarios` moves each stacked field once), as
+                ``glideslope batch`` builds its rows.
 
         >>> s = Scenario.create([10000, 0, 0], [-10, 0, 0], [150, 0, 0], [-0.1, 0, 0])
         >>> round(float(s.duration), 2)
@@ -194,8 +199,8 @@ class Scenario(NamedTuple):
         else:
             e = default_axis(vec["r0"], vec["rT"])
         # One transfer of every field (one jnp.asarray each cost more than the checks above).
-        fields = (vec["r0"], vec["v0"], vec["rT"], vec["vT"], T, n, fov, gap, dvm, e)
-        return cls(*jax.device_put([np.asarray(v, dtype) for v in fields]), orbit)
+        fields = [np.asarray(v, dtype) for v in (vec["r0"], vec["v0"], vec["rT"], vec["vT"], T, n, fov, gap, dvm, e)]
+        return cls(*(fields if host else jax.device_put(fields)), orbit)
 
 
 TARGET_KEYS = ("eccentricity", "semi_major_axis", "perigee_altitude", "true_anomaly_deg")
