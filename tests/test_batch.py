@@ -14,7 +14,7 @@ import pytest
 import glideslope_jax as gs
 from glideslope_jax._batch_cli import plan_rows, sample_scenarios
 from glideslope_jax._cli import _plan_one
-from glideslope_jax._io import scenario_from_dict
+from glideslope_jax._io import parse_scenario, scenario_from_dict
 
 jax.config.update("jax_enable_x64", True)
 
@@ -205,3 +205,30 @@ def test_rows_do_not_depend_on_chunk_size():
         r = gs.plan(scns[i], 6, config=CFG, throw=False)
         np.testing.assert_allclose(b32.best.total_dv[i], float(r.best.total_dv), rtol=1e-10)
         np.testing.assert_allclose(b32.best.times[i], np.asarray(r.best.times), rtol=1e-10, atol=1e-9)
+
+
+def test_host_rows_stack_like_device_rows():
+    """Rows built with NumPy fields (Scenario.create(host=True), what glideslope batch
+    parses) hold the same numbers as device rows, and stack_scenarios of either (its host
+    path) equals jnp.stack leaf for leaf, eccentric and circular rows mixed; a traced row
+    still stacks (jnp.stack)."""
+    rows = sample_scenarios(40, seed=4)
+    rows[3]["target"] = {"eccentricity": 0.2, "perigee_altitude": 5e5}
+    rows[5]["duration"] = -1.0  # a bad row stays a row (its status says why)
+    dev = [scenario_from_dict(r, validate=False)[0] for r in rows]
+    host = [parse_scenario(r, validate=False, host=True).scenario for r in rows]
+    assert all(isinstance(x, np.ndarray) for x in (host[0].r0, host[0].duration, host[0].axis))
+    for d, h in zip(dev, host):
+        for x, y in zip(jax.tree_util.tree_leaves(d), jax.tree_util.tree_leaves(h)):
+            np.testing.assert_array_equal(np.asarray(x), y)
+            assert np.asarray(x).dtype == y.dtype
+    circ = gs.TargetOrbit.circular
+    ref = jax.tree_util.tree_map(
+        lambda *xs: jnp.stack(xs), *[s if s.target is not None else s._replace(target=circ(s.mean_motion)) for s in dev]
+    )
+    for stacked in (gs.stack_scenarios(dev), gs.stack_scenarios(host)):
+        for x, y in zip(jax.tree_util.tree_leaves(stacked), jax.tree_util.tree_leaves(ref), strict=True):
+            assert isinstance(x, jax.Array) and x.dtype == y.dtype and x.shape == y.shape
+            np.testing.assert_array_equal(x, y)
+    traced = jax.jit(lambda T: gs.stack_scenarios([dev[0]._replace(duration=T), dev[1]]).duration)(5000.0)
+    np.testing.assert_array_equal(traced, [5000.0, float(dev[1].duration)])
