@@ -284,8 +284,11 @@ _evaluate_jit = jit(_evaluate, fast_compile=True, static_argnums=(3, 4))
 
 def scenario_beta(scn: Scenario, T=None):
     """beta for a scenario's duration (or for T [s]), by the jitted Newton; traceable."""
-    _, rho_T, rd0, rdT = line(scn)
-    T = scn.duration if T is None else T
+    return _beta_on_line(line(scn), scn.duration if T is None else T)
+
+
+def _beta_on_line(ln, T):
+    _, rho_T, rd0, rdT = ln
     return solve_beta(T, rd0, rdT, jnp.where(rho_T > 0, rho_T, 1.0))
 
 
@@ -323,14 +326,17 @@ def evaluate(scn: Scenario, times, beta=None, *, fov_samples=FOV_SAMPLES, throw=
         bad_beta = not np.isfinite(float(beta))
         if throw and bad_beta:
             raise ValueError(f"beta: must be finite, got {float(beta)}")
+    # The line once for the check and the root (eagerly it is some 40 operations, each a
+    # dispatch: two of them were 80 % of a compiled evaluate()'s 17 ms).
+    ln = line(scn) if (throw and not _traced(times, beta, scn)) or beta is None else None
     if throw and not _traced(times, beta, scn):
         _check_times(times)
-        rho_T, rd0, rdT = (float(x) for x in line(scn)[1:])
+        rho_T, rd0, rdT = (float(x) for x in ln[1:])
         if rho_T > 0 and rd0 > 0 and rdT > 0:
             check_reachable(float(np.asarray(times)[-1]), rd0, rdT, rho_T)
     check_root = beta is None
     if beta is None:
-        beta = scenario_beta(scn, jnp.asarray(times)[-1])
+        beta = _beta_on_line(ln, jnp.asarray(times)[-1])
     plan = _evaluate_jit(scn, jnp.asarray(times), beta, check_root, fov_samples)
     if bad_beta:
         # A NaN beta must not come back as fuel: the plan is invalid input.
