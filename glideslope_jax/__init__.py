@@ -27,6 +27,8 @@ from ._cw import cw_stm as cw_stm
 from ._cw import cw_target as cw_target
 from ._cw import mean_motion as mean_motion
 from ._cw import sincos as sincos
+from ._executable_cache import enable_executable_cache as enable_executable_cache
+from ._executable_cache import executable_cache_dir as executable_cache_dir
 from ._executor import summarize as summarize
 from ._figures import FIG3_CASES as FIG3_CASES
 from ._figures import trajectory as trajectory

@@ -245,7 +245,7 @@ def _eval_fn(mesh, fov_samples):
         beta = scenario_beta(scn, times[-1])
         return _evaluate(scn, times, jnp.where(jnp.isfinite(beta), beta, 0.0), True, fov_samples)
 
-    return rows_program(jax.vmap(one), mesh, (True, True))
+    return rows_program(jax.vmap(one), mesh, (True, True), cache_key=("evaluate_batch", fov_samples))
 
 
 def evaluate_batch(

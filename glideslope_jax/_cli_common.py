@@ -42,18 +42,36 @@ _host_devices = split_host_devices
 
 def _x64():
     """float64 for every command, and a persistent XLA cache so that the planners compile once
-    per machine rather than once per run (override with JAX_COMPILATION_CACHE_DIR). Returns
-    the cache folder in use."""
+    per machine rather than once per run (override with JAX_COMPILATION_CACHE_DIR), with the
+    compiled planners kept whole beside it (:func:`executables_dir`). Returns the XLA cache
+    folder in use."""
     import os
 
     import jax
+
+    from ._executable_cache import enable_executable_cache
 
     jax.config.update("jax_enable_x64", True)
     if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
         cache = os.path.join(os.path.expanduser("~"), ".cache", "glideslope_jax", "xla")
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    enable_executable_cache(executables_dir())
     return cache_dir()
+
+
+def executables_dir():
+    """Where the commands keep compiled planners whole (:mod:`glideslope_jax._executable_cache`:
+    a second run loads them instead of tracing them again): GLIDESLOPE_EXECUTABLE_CACHE if
+    set ("off" for none), else the XLA cache's folder with "-executables" appended; None
+    without an XLA cache."""
+    import os
+
+    env = os.environ.get("GLIDESLOPE_EXECUTABLE_CACHE")
+    if env:
+        return None if env.lower() == "off" else env
+    where = cache_dir()
+    return None if where is None else str(where).rstrip("/\\") + "-executables"
 
 
 def cache_dir():

@@ -84,9 +84,9 @@ def chunk_planner(N, cfg, optimize, mesh, bucket=False):
     """
     if bucket:
         fn = jax.vmap(lambda s, k, c: _plan_core(s, k, N, cfg, optimize, c), in_axes=(0, None, 0))
-        return rows_program(fn, mesh, (True, False, True))
+        return rows_program(fn, mesh, (True, False, True), cache_key=("chunk_planner", N, cfg, optimize, bucket))
     fn = jax.vmap(lambda s, k: _plan_core(s, k, N, cfg, optimize), in_axes=(0, None))
-    return rows_program(fn, mesh, (True, False))
+    return rows_program(fn, mesh, (True, False), cache_key=("chunk_planner", N, cfg, optimize, bucket))
 
 
 def _batch_rows(r, optimize):

@@ -82,7 +82,7 @@ class MonteCarloResult(NamedTuple):
 _PER_RUN = ("pos_error", "vel_error", "fuel", "max_fov_deg", "singular")
 
 
-@functools.partial(jit, static_argnames=("truth", "steps", "samples", "keep"))
+@functools.partial(jit, static_argnames=("truth", "steps", "samples", "keep"), cache_key=())
 def _mc_chunk(scn, plan, errors, keys, radius, truth, *, steps, samples, keep):
     N = plan.times.shape[0]
 

@@ -274,7 +274,7 @@ def _newton_core(
     )  # fmt: skip
 
 
-@functools.partial(jit, fast_compile=True, static_argnums=(3, 4), static_argnames=("fov_samples",))
+@functools.partial(jit, fast_compile=True, static_argnums=(3, 4), static_argnames=("fov_samples",), cache_key=())
 def _newton_jit(scn, beta, starts_times, N, cfg_static, cfg_traced, *, fov_samples, c_shift, free=None):
     table = plan_table(scn, beta, scn.duration)
     return _newton_core(

@@ -102,7 +102,9 @@ def _optimize_core(scn, table0, times0, key, N, starts, *, steps, lr, spread, t_
     return _result(plan, start_plan, params, improved, out)
 
 
-@functools.partial(jit, fast_compile=True, static_argnums=(4, 5), static_argnames=("steps", "t_bounds", "fov_samples"))
+@functools.partial(
+    jit, fast_compile=True, static_argnums=(4, 5), static_argnames=("steps", "t_bounds", "fov_samples"), cache_key=()
+)
 def _optimize_jit(scn, beta0, times0, key, N, starts, *, steps, lr, spread, t_bounds, time_weight, fov_samples):
     table = plan_table(scn, beta0, scn.duration)
     return _optimize_core(scn, table, times0, key, N, starts, steps=steps, lr=lr, spread=spread, t_bounds=t_bounds,

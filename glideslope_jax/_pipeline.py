@@ -256,7 +256,7 @@ def _single_planner(N, cfg, optimize):
     # One scenario is one row of the same traceable core the batch planner vmaps; Newton's
     # method converges to the same KKT point whatever the vector layout, so plan() and a
     # batch row agree to the solver's tolerance without planning padding copies.
-    return jit(lambda s, k: _plan_core(s, k, N, cfg, optimize), fast_compile=True)
+    return jit(lambda s, k: _plan_core(s, k, N, cfg, optimize), fast_compile=True, cache_key=(N, cfg, optimize))
 
 
 def plan(

@@ -279,7 +279,7 @@ def _evaluate(scn: Scenario, times, beta, check_root, fov_samples):
     return evaluate_on_table(scn, times, plan_table(scn, beta, times[-1]), check_root, fov_samples, compact=True)[0]
 
 
-_evaluate_jit = jit(_evaluate, fast_compile=True, static_argnums=(3, 4))
+_evaluate_jit = jit(_evaluate, fast_compile=True, static_argnums=(3, 4), cache_key=())
 
 
 def scenario_beta(scn: Scenario, T=None):

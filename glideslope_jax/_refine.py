@@ -222,7 +222,9 @@ def _result(plan, start_plan, params, improved, out: _RunOutcome):
                         out.history_fuel, out.history_penalty, out.grads_finite, code.astype(jnp.int32))  # fmt: skip
 
 
-@functools.partial(jit, fast_compile=True, static_argnums=(4, 5), static_argnames=("steps", "fov_samples"))
+@functools.partial(
+    jit, fast_compile=True, static_argnums=(4, 5), static_argnames=("steps", "fov_samples"), cache_key=()
+)
 def _refine_logmap_jit(scn, beta, a0, n0, N, enforce_bounds, *, steps, lr, fov_samples):
     table = plan_table(scn, beta, scn.duration)
     return _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, steps=steps, lr=lr, fov_samples=fov_samples)

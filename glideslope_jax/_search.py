@@ -208,7 +208,7 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
         bad = lambda v: ~jnp.all(jnp.isfinite(v) & (v > 0))  # noqa: E731
         return grid, jnp.stack([bad(a_grid), bad(n_grid), *input_flags(scn)])
 
-    return jit(run)
+    return jit(run, cache_key=("grid_program", N, enforce_bounds, chunk, fov_samples, mesh))
 
 
 def grid_search(

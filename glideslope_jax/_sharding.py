@@ -37,10 +37,11 @@ def local_mesh(devices=None) -> Mesh:
     return Mesh(np.array(mine), ("batch",))
 
 
-def rows_program(fn, mesh: Mesh, split):
+def rows_program(fn, mesh: Mesh, split, cache_key=None):
     """``fn`` over rows, compiled once, its rows split over ``mesh``: (jitted program, the
     rows' NamedSharding). ``split``: per argument, whether it is split over the rows (True)
-    or given whole to every device (False); outputs are split.
+    or given whole to every device (False); outputs are split. ``cache_key``: the settings
+    ``fn`` was built with, for the executable cache (:func:`glideslope_jax._jit.jit`).
 
     Each device runs ``fn`` on its own rows (shard_map): under a plain sharded jit a vmapped
     solver's while loops are global, each iteration an all-reduce of the rows' "go on" flags
@@ -50,4 +51,7 @@ def rows_program(fn, mesh: Mesh, split):
     shard = NamedSharding(mesh, spec)
     specs = tuple(spec if s else PartitionSpec() for s in split)
     local = jax.shard_map(fn, mesh=mesh, in_specs=specs, out_specs=spec, check_vma=False)
-    return jit(local, in_shardings=tuple(shard if s else None for s in split), out_shardings=shard), shard
+    program = jit(
+        local, in_shardings=tuple(shard if s else None for s in split), out_shardings=shard, cache_key=cache_key
+    )
+    return program, shard

@@ -114,7 +114,7 @@ def _simulate(scn, plan, errors, draws, radius, closed, *, truth, steps, samples
     )  # fmt: skip
 
 
-@functools.partial(jit, fast_compile=True, static_argnames=("closed", "truth", "steps", "samples"))
+@functools.partial(jit, fast_compile=True, static_argnames=("closed", "truth", "steps", "samples"), cache_key=())
 def _simulate_key(scn, plan, errors, key, radius, closed, *, truth, steps, samples):
     draws = draw_errors(key, plan.times.shape[0], scn.r0.dtype)
     return _simulate(scn, plan, errors, draws, radius, closed, truth=truth, steps=steps, samples=samples)

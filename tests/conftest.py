@@ -10,6 +10,12 @@ import os
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(REPO_ROOT, ".cache", "xla"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
+# Compiled planners whole beside it (glideslope_jax._executable_cache), where the command-line
+# tool keeps them for that XLA folder: a program one process has compiled, the others load
+# without tracing it again.
+os.environ.setdefault(
+    "GLIDESLOPE_EXECUTABLE_CACHE", os.environ["JAX_COMPILATION_CACHE_DIR"].rstrip("/") + "-executables"
+)
 
 import jax  # noqa: E402
 

@@ -1,0 +1,197 @@
+"""Compiled planners kept on disk whole, so a later process skips tracing them too.
+
+JAX's persistent compilation cache (``JAX_COMPILATION_CACHE_DIR``) skips XLA's compile, but
+its key is the lowered program, so every process still traces and lowers each planner first:
+for ``glideslope plan`` about 13 of its 18 s with a filled XLA cache, for a mixed-N batch
+about 25 s. This cache stores the compiled executable itself
+(``jax.experimental.serialize_executable``) under a key made of everything the program is
+built from: the package's own source, the versions of Python, jax, jaxlib, numpy and optax,
+the backend, devices and ``XLA_FLAGS``, the JAX settings that change a trace, the program's
+name and static settings, and each argument's shape, dtype, weak type and sharding. Any
+change gives another key, never a stale program; a program whose static settings have no
+stable text (an object printed with its address) is not cached.
+
+Off unless switched on: :func:`enable_executable_cache` (or ``GLIDESLOPE_EXECUTABLE_CACHE``
+set to a folder; ``off`` keeps it off, in the command-line tool too). The command-line tool switches it on beside its XLA cache. A program that
+opts in (``jit(..., cache_key=...)``) then loads from the folder when it can; nothing else
+changes, and a file that cannot be read is compiled again and replaced.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+import sys
+import tempfile
+from pathlib import Path
+
+import jax
+import numpy as np
+
+_ENV = os.environ.get("GLIDESLOPE_EXECUTABLE_CACHE", "")
+_STATE = {"dir": None if _ENV.lower() in ("", "off") else _ENV, "source": None}
+_LOADED: dict = {}
+# JAX settings that change what a trace produces (dtypes, promotion, random bits, precision).
+_CONFIGS = (
+    "jax_enable_x64",
+    "jax_numpy_dtype_promotion",
+    "jax_numpy_rank_promotion",
+    "jax_default_matmul_precision",
+    "jax_default_prng_impl",
+    "jax_threefry_partitionable",
+    "jax_enable_custom_prng",
+)
+
+
+def enable_executable_cache(directory) -> Path | None:
+    """Keep compiled planners in ``directory`` (created if missing), or stop with None.
+
+    With it, the second process to plan the same kind of problem (same N, configuration,
+    devices and settings) loads the compiled program in about a second instead of tracing
+    and compiling it. The folder can be deleted at any time.
+
+    >>> import tempfile
+    >>> enable_executable_cache(tempfile.mkdtemp()) is not None
+    True
+    >>> enable_executable_cache(None) is None
+    True
+    """
+    _STATE["dir"] = None if directory is None else str(directory)
+    _LOADED.clear()
+    return None if directory is None else Path(directory)
+
+
+def executable_cache_dir() -> Path | None:
+    """The folder :func:`enable_executable_cache` set, or None when the cache is off."""
+    return None if _STATE["dir"] is None else Path(_STATE["dir"])
+
+
+def _source_hash() -> str:
+    # The package's own code: an edited module gives every program a new key.
+    if _STATE["source"] is None:
+        h = hashlib.sha256()
+        pkg = Path(__file__).resolve().parent
+        for path in sorted(pkg.rglob("*.py")):
+            h.update(path.relative_to(pkg).as_posix().encode())
+            h.update(path.read_bytes())
+        _STATE["source"] = h.hexdigest()
+    return _STATE["source"]
+
+
+def _environment() -> str:
+    import jaxlib
+
+    try:
+        import optax
+
+        optax_version = optax.__version__
+    except ImportError:  # a dependency, but the key should not need it
+        optax_version = "-"
+    d0 = jax.devices()[0]
+    platform = (d0.platform, getattr(d0.client, "platform_version", None))
+    devices = [(d.id, d.process_index, d.device_kind) for d in jax.devices()]
+    configs = [(name, getattr(jax.config, name, None)) for name in _CONFIGS]
+    return repr(
+        (
+            _source_hash(), sys.version, jax.__version__, jaxlib.__version__, np.__version__, optax_version,
+            platform, devices, jax.process_count(), jax.process_index(), os.environ.get("XLA_FLAGS", ""), configs,
+        )
+    )  # fmt: skip
+
+
+def _leaf_signature(x):
+    sharding = getattr(x, "sharding", None)
+    committed = getattr(x, "_committed", None)
+    if isinstance(x, (bool, int, float, complex)):
+        return ("py", type(x).__name__)
+    aval = jax.typeof(x)
+    return (str(aval), getattr(aval, "weak_type", None), type(x).__name__, repr(sharding), committed)
+
+
+def cache_key(program: str, statics, args, kwargs) -> tuple | None:
+    """(in-memory key, file name) of a program call, or None when it cannot be keyed stably.
+
+    ``program``: the program's name and build settings (text). ``statics``: the call's
+    static arguments. ``args, kwargs``: its traced arguments."""
+    leaves, tree = jax.tree_util.tree_flatten((args, kwargs))
+    text = repr((program, statics, str(tree), [_leaf_signature(x) for x in leaves]))
+    if " at 0x" in text:  # an address: the next process would never find it
+        return None
+    digest = hashlib.sha256((_environment() + text).encode()).hexdigest()
+    return text, digest
+
+
+def _device_ids(compiled):
+    # The devices the program runs on, in its order (a one-device program would otherwise be
+    # loaded onto every device of the process).
+    leaves = jax.tree_util.tree_leaves((compiled.input_shardings, compiled.output_shardings))
+    for sharding in leaves:
+        assignment = getattr(sharding, "_device_assignment", None)
+        if assignment:
+            return [d.id for d in assignment]
+    raise ValueError("a program without device placement")
+
+
+def load_or_compile(jitted, key, args, kwargs, dyn_args, dyn_kwargs):
+    """Call the compiled program for ``key`` (:func:`cache_key`): from memory, else from the
+    folder, else lowered and compiled here (and written there). ``jitted``: the jax.jit
+    function; args/kwargs: the full call; dyn_args/dyn_kwargs: without the static ones."""
+    text, digest = key
+    compiled = _LOADED.get(text)
+    if compiled is None:
+        from jax.experimental import serialize_executable as se
+
+        folder = Path(_STATE["dir"])
+        path = folder / f"{digest}.exe"
+        try:
+            payload, in_tree, out_tree, ids = pickle.loads(path.read_bytes())
+            by_id = {d.id: d for d in jax.devices()}
+            compiled = se.deserialize_and_load(payload, in_tree, out_tree, execution_devices=[by_id[i] for i in ids])
+        except Exception:  # missing, truncated, or from another build: compile it again
+            compiled = _fresh_compile(jitted, args, kwargs)
+            if compiled is None:  # this jax cannot be kept out of its own cache: plain jit
+                return jitted(*args, **kwargs)
+            try:
+                folder.mkdir(parents=True, exist_ok=True)
+                blob = pickle.dumps((*se.serialize(compiled), _device_ids(compiled)))
+                # Written aside and renamed, so a reader in another process never sees half.
+                fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+                try:
+                    with os.fdopen(fd, "wb") as f:
+                        f.write(blob)
+                    os.replace(tmp, path)
+                finally:
+                    if os.path.exists(tmp):
+                        os.unlink(tmp)
+            except Exception:  # a read-only or full disk: the program still runs
+                pass
+        else:
+            try:
+                out = compiled(*dyn_args, **dyn_kwargs)
+            except jax.errors.JaxRuntimeError:  # a file that loads but cannot run
+                path.unlink(missing_ok=True)
+                return load_or_compile(jitted, key, args, kwargs, dyn_args, dyn_kwargs)
+            _LOADED[text] = compiled
+            return out
+        _LOADED[text] = compiled
+    return compiled(*dyn_args, **dyn_kwargs)
+
+
+def _fresh_compile(jitted, args, kwargs):
+    """Lower and compile without JAX's persistent cache (None if that cannot be done).
+
+    A CPU executable that XLA's cache has loaded serialises without its kernels (its next
+    load fails with "Function ... not found"), so a program written here is compiled anew.
+    """
+    try:
+        from jax._src import compilation_cache as cc
+
+        saved = cc._cache_checked, cc._cache_used
+    except (ImportError, AttributeError):
+        return None
+    cc._cache_checked, cc._cache_used = True, False
+    try:
+        return jitted.lower(*args, **kwargs).compile()
+    finally:
+        cc._cache_checked, cc._cache_used = saved

@@ -1,0 +1,111 @@
+"""The executable cache: a compiled program written whole, loaded back, and the same numbers.
+
+Each test points the cache at its own temporary folder and then back where it was (the suite
+runs with the cache in <repo>/.cache/xla-executables, tests/conftest.py). The program is
+evaluate()'s, small; JAX's in-memory caches are cleared first, so what a test writes is a
+fresh compile, as a new process would write it.
+"""
+
+import os
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+import glideslope_jax as gs
+from glideslope_jax import _executable_cache as ec
+
+jax.config.update("jax_enable_x64", True)
+
+
+@pytest.fixture
+def cache(tmp_path):
+    before = gs.executable_cache_dir()
+    jax.clear_caches()
+    folder = tmp_path / "exe"
+    gs.enable_executable_cache(folder)
+    yield folder
+    gs.enable_executable_cache(before)
+
+
+def _leaves_equal(a, b):
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    return len(la) == len(lb) and all(
+        np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True) for x, y in zip(la, lb)
+    )
+
+
+@pytest.fixture(scope="module")
+def case():
+    scn = gs.paper_approach()
+    times = np.asarray(gs.TABLE1["logmap"]["times"], float)
+    # The reference: the plain jitted program, the cache off.
+    before = gs.executable_cache_dir()
+    gs.enable_executable_cache(None)
+    ref = gs.evaluate(scn, times)
+    gs.enable_executable_cache(before)
+    return scn, times, ref
+
+
+def test_written_then_loaded_with_the_same_numbers(cache, case, monkeypatch):
+    scn, times, ref = case
+    first = gs.evaluate(scn, times)
+    files = sorted(cache.glob("*.exe"))
+    assert len(files) == 1 and files[0].stat().st_size > 0
+    assert _leaves_equal(first, ref)
+    # A new process's view: nothing in memory, so the program must come from the file; a
+    # compile now would be a miss.
+    ec._LOADED.clear()
+
+    def no_compile(*a, **k):
+        raise AssertionError("compiled again instead of loading the file")
+
+    monkeypatch.setattr(ec, "_fresh_compile", no_compile)
+    again = gs.evaluate(scn, times)
+    assert _leaves_equal(again, ref)
+    assert sorted(cache.glob("*.exe")) == files
+
+
+def test_keys_follow_static_settings_and_argument_types(cache, case):
+    scn, times, _ = case
+    gs.evaluate(scn, times)
+    gs.evaluate(scn, times, fov_samples=16)  # a static setting: another program
+    gs.evaluate(scn, list(times))  # the same shapes and dtypes: the same program
+    assert len(list(cache.glob("*.exe"))) == 2
+    gs.evaluate(scn, [*times[:4], times[-1]])  # N = 5: another shape, another program
+    assert len(list(cache.glob("*.exe"))) == 3
+    key = ec.cache_key("p", (), (np.ones(3),), {})
+    assert key == ec.cache_key("p", (), (np.zeros(3),), {})  # values do not matter
+    assert key != ec.cache_key("p", (), (np.ones(4),), {})
+    assert key != ec.cache_key("p", (), (np.ones(3, np.float32),), {})
+    assert key != ec.cache_key("p", (6,), (np.ones(3),), {})
+    assert ec.cache_key("p", (object(),), (np.ones(3),), {}) is None  # no stable text: not cached
+
+
+def test_a_broken_file_is_compiled_again_and_replaced(cache, case):
+    scn, times, ref = case
+    gs.evaluate(scn, times)
+    (path,) = cache.glob("*.exe")
+    path.write_bytes(b"not an executable")
+    ec._LOADED.clear()
+    assert _leaves_equal(gs.evaluate(scn, times), ref)
+    assert path.stat().st_size > 1000
+
+
+def test_off_by_default_and_beside_the_cli_xla_cache(tmp_path):
+    # A library user gets no files unless they ask: the default is off, and the command-line
+    # tool's folder sits beside its XLA cache.
+    env = {k: v for k, v in os.environ.items() if k != "GLIDESLOPE_EXECUTABLE_CACHE"}
+    env["JAX_COMPILATION_CACHE_DIR"] = str(tmp_path / "xla")
+    code = (
+        "import glideslope_jax as gs, glideslope_jax._cli_common as c\n"
+        "print(gs.executable_cache_dir())\n"
+        "c._x64(); print(gs.executable_cache_dir())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["None", str(tmp_path / "xla") + "-executables"]
+    env["GLIDESLOPE_EXECUTABLE_CACHE"] = "off"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["None", "None"]
