@@ -248,9 +248,10 @@ examples:
   glideslope COMMAND --help                    what COMMAND does, its options, an example
 
 Every command runs in float64. reproduce, plan, batch, trade and montecarlo keep compiled
-programs in ~/.cache/glideslope_jax/xla, so a second run skips most of the compilation
-(JAX_COMPILATION_CACHE_DIR overrides the folder; rm -rf ~/.cache/glideslope_jax/xla clears
-it); each says on stderr when it starts compiling. On a CPU the tool
+programs in ~/.cache/glideslope_jax (xla and xla-executables), so a second run loads its
+planners instead of compiling them (JAX_COMPILATION_CACHE_DIR overrides the folder,
+GLIDESLOPE_EXECUTABLE_CACHE=off keeps the planners out; rm -rf ~/.cache/glideslope_jax
+clears both); each says on stderr when it starts compiling. On a CPU the tool
 makes one XLA host device per core, at most 8 (GLIDESLOPE_HOST_DEVICES=1 turns this off;
 a device count already in XLA_FLAGS wins).
 Exit codes: 0 done, 2 bad input or argument (the message names the field).

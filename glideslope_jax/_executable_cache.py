@@ -110,10 +110,13 @@ def _leaf_signature(x):
 
 
 def cache_key(program: str, statics, args, kwargs) -> tuple | None:
-    """(in-memory key, file name) of a program call, or None when it cannot be keyed stably.
+    """(in-memory key, file name) of a program call, or None when it cannot be keyed stably
+    (or runs in a multi-process job).
 
     ``program``: the program's name and build settings (text). ``statics``: the call's
     static arguments. ``args, kwargs``: its traced arguments."""
+    if jax.process_count() > 1:  # a multi-controller job's programs are compiled afresh
+        return None
     leaves, tree = jax.tree_util.tree_flatten((args, kwargs))
     text = repr((program, statics, str(tree), [_leaf_signature(x) for x in leaves]))
     if " at 0x" in text:  # an address: the next process would never find it
