@@ -1,5 +1,5 @@
 """Primal-dual interior-point Newton on min f(x) s.t. c(x) >= 0, with the exact Hessian of the
-Lagrangian from JAX (forward over reverse, compressed to five passes for a banded problem).
+Lagrangian from JAX (forward over reverse, compressed to three passes for a banded problem).
 
 Every iterate is strictly inside every constraint (the line search rejects any step that
 leaves them), so the best iterate is exactly feasible, and the multipliers at the optimum say
@@ -9,6 +9,7 @@ the firing times.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -37,18 +38,55 @@ class _State(NamedTuple):
     best_keep: object = None
 
 
-_COLORS = 5
-"""Seed directions of the compressed Hessian: variable j gets seed j mod 5, so the five
-columns a row of a bandwidth-2 Hessian touches have five different seeds."""
+_COLORS = 3
+"""Seed directions of the compressed derivatives: variable j gets seed j mod 3. A row of the
+constraints' Jacobian spans at most three consecutive times, so its columns have three
+different seeds; the Lagrangian's Hessian (bandwidth 2) is read back by substitution."""
+
+
+@functools.cache
+def _band_layout(n):
+    """Static (n, n) index of each entry of a symmetric bandwidth-2 matrix into the vector
+    (its diagonal (n,), first (n-1,) and second (n-2,) super-diagonals, then a zero)."""
+    d1, d2 = n, 2 * n - 1
+    idx = np.full((n, n), 3 * n - 3)
+    for i in range(n):
+        idx[i, i] = i
+        if i + 1 < n:
+            idx[i, i + 1] = idx[i + 1, i] = d1 + i
+        if i + 2 < n:
+            idx[i, i + 2] = idx[i + 2, i] = d2 + i
+    return idx
+
+
+def _band_hessian(Hs):
+    """The symmetric bandwidth-2 H from its products Hs (3, n) with the seeds of
+    :data:`_COLORS` (substitution, as Coleman & More's for banded Hessians): row i of seed k
+    sums H[i, j] over the band's j = k mod 3, that is H[i, i] alone, or H[i, i+1] + H[i, i-2],
+    or H[i, i+2] + H[i, i-1], whose second terms the rows above have already given. Written
+    out on static indices (a product with a (n*n, 3n) recovery matrix, summed in the fixed
+    order of :func:`psum`, ran 10x slower on the CPU)."""
+    n = Hs.shape[1]
+    zero = jnp.zeros((), Hs.dtype)
+    u, v = [], []  # H[i, i+1], H[i, i+2]
+    for i in range(n):
+        if i + 1 < n:
+            u.append(Hs[(i + 1) % 3, i] - (v[i - 2] if i >= 2 else zero))
+        if i + 2 < n:
+            v.append(Hs[(i + 2) % 3, i] - (u[i - 1] if i >= 1 else zero))
+    diag = Hs[np.arange(n) % 3, np.arange(n)]
+    vals = jnp.concatenate([diag, jnp.stack(u), jnp.stack(v) if v else jnp.zeros(0, Hs.dtype), zero[None]])
+    return vals[_band_layout(n)]
 
 
 def lagrangian_derivs(fc, x, lam, pattern=None):
     """f, c, grad f, the Jacobian J (m, n) of c and the symmetric Hessian of the Lagrangian
     f - lam . c at x (forward over reverse), and fc's hint.
 
-    ``pattern``: optional static (m, n) bool sparsity of J (:func:`band_pattern`) for a
-    Lagrangian whose Hessian has bandwidth 2: then 5 seed directions serve any n (Curtis,
-    Powell & Reid compression, each column read back from its own seed) instead of n.
+    ``pattern``: optional static (m, n) bool sparsity of J (:func:`band_pattern`), each row
+    within three consecutive columns, for a Lagrangian whose Hessian has bandwidth 2: then 3
+    seed directions serve any n instead of n (Curtis, Powell & Reid compression for J, each
+    column read back from its own seed; substitution for H, :func:`_band_hessian`).
     """
     n = x.shape[0]
 
@@ -68,12 +106,11 @@ def lagrangian_derivs(fc, x, lam, pattern=None):
     seeds = jnp.asarray(np.arange(_COLORS)[:, None] == color[None, :], x.dtype)
     prim, tang = jax.vmap(lambda v: jax.jvp(outs, (x,), (v,)))(seeds)
     (g, f, c, hint), (Hs, _, Js, _) = jax.tree_util.tree_map(lambda p: p[0], prim), tang
-    # Column j of H (within the band) and of J (within the pattern) from seed j mod 5.
-    band = np.abs(np.arange(n)[:, None] - np.arange(n)[None, :]) <= 2
-    H = jnp.where(band, Hs[color].T, 0.0)
+    H = _band_hessian(Hs)
+    # Column j of J (within the pattern) from seed j mod 3.
     J = jnp.where(pattern, Js[color].T, 0.0)
     # grad f from the reverse pass: grad L + J^T lam.
-    return f, c, g + vecmat(lam, J), J, 0.5 * (H + H.T), hint
+    return f, c, g + vecmat(lam, J), J, H, hint
 
 
 def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, pattern=None, keep=None):

@@ -1,8 +1,10 @@
 """Primal-dual interior-point Newton refinement of the firing times (the paper's case 3).
 
 The time optimisation has N - 2 unknowns and about 5N constraints, so it is solved with
-Newton steps on the perturbed KKT conditions, with the exact Hessian of the Lagrangian
-from JAX (forward over reverse; N - 2 passes), instead of thousands of first-order steps.
+Newton steps on the perturbed KKT conditions, with the Hessian of the Lagrangian from JAX
+(forward over reverse; at most three passes, by the band structure), instead of thousands
+of first-order steps. The field-of-view humps' second derivatives hold each hump's time
+fixed (:mod:`._time_constraints`); every other term is exact.
 Every iterate is strictly inside every constraint (the line search rejects any step that
 leaves them), so the best iterate is an exactly feasible plan, and the multipliers at the
 optimum say what each constraint costs in fuel.
@@ -293,7 +295,7 @@ def newton_times(
     time_weight: float = 0.0,
     throw: bool = True,
 ) -> NewtonResult:
-    """Optimise the interior firing times by interior-point Newton steps (exact Hessian).
+    """Optimise the interior firing times by interior-point Newton steps (JAX's Hessian).
 
     Minimises the fuel over the N - 2 interior times at fixed T under the field-of-view,
     minimum-gap and impulse constraints (module docstring), from ``times0`` and any

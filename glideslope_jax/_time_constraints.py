@@ -4,7 +4,11 @@ times / T, as the interior-point Newton stage (:mod:`._newton`) sees them:
 
 * field of view: limit - angle [deg] at each arc's two refined local maxima
   (:func:`glideslope_jax.arc_fov_humps`, differentiable by the envelope theorem) and at each
-  interior firing point, so the maximum moving between a hump and an arc's end is no kink;
+  interior firing point, so the maximum moving between a hump and an arc's end is no kink.
+  A hump's value and first derivatives are exact; its second derivatives hold the hump's
+  time on the arc fixed, without its motion (-f'_x f'_x^T / f'', f the cosine of the angle):
+  adding that term cost 30 % per Newton iteration and saved about one (README, "Batch
+  planning");
 * minimum gap: (t_{m+1} - t_m - max(min_gap, GAP_FLOOR)) / T;
 * largest impulse: max_dv - |dv_m| [m/s] (a constant where max_dv is infinite).
 

@@ -208,12 +208,13 @@ def test_bad_duration_bounds_name_the_field(bounds, field):
 
 
 # --------------------------------------------------------------------------------------------
-# The compressed Hessian: five seed directions for N - 2 > 5 interior times, read back through
-# the constraints' band structure, against the dense forward-over-reverse Hessian.
+# The compressed Hessian: three seed directions for N - 2 > 3 interior times, read back through
+# the constraints' band structure (substitution), against the dense forward-over-reverse one.
 
 
 # One case, to keep the suite's compile time down: 10 slots (8 interior times, more than the
-# 5 seeds) with 3 ghosts, so the ghost rows of the pattern are covered too.
+# 3 seeds, so each substitution chain is two steps long) with 3 ghosts, so the ghost rows of
+# the pattern are covered too.
 @pytest.mark.parametrize("slots, count", [(10, 7)])
 def test_compressed_derivatives_equal_dense(slots, count):
     from glideslope_jax._interior import lagrangian_derivs
@@ -236,10 +237,26 @@ def test_compressed_derivatives_equal_dense(slots, count):
     lam = jnp.asarray(np.random.default_rng(slots).uniform(0.0, 1.0, 5 * slots - 5))
     dense = jax.jit(lambda x, lam: lagrangian_derivs(fc, x, lam))(x, lam)
     comp = jax.jit(lambda x, lam: lagrangian_derivs(fc, x, lam, band_pattern(slots)))(x, lam)
-    for name, a, b in zip(("f", "c", "J", "H"), (dense[i] for i in (0, 1, 3, 4)), (comp[i] for i in (0, 1, 3, 4))):
+    # f, c and J are read directly (each J entry from its own seed); H's off-diagonal entries
+    # by substitution, the difference of two seed products that each carry their seed's other
+    # columns' rounding: 7e-12 to 1.5e-11 of its largest entry on these cases, where the dense
+    # Hessians of forward-over-reverse, reverse-over-reverse and forward-over-forward agree
+    # to 3e-15. A Newton matrix needs nothing like either.
+    for name, a, b, tol in zip(
+        ("f", "c", "J", "H"), (dense[i] for i in (0, 1, 3, 4)), (comp[i] for i in (0, 1, 3, 4)), (1e-12,) * 3 + (1e-10,)
+    ):
         a, b = np.asarray(a), np.asarray(b)
         scale = max(np.abs(a).max(), 1e-300)
-        assert np.abs(a - b).max() <= 1e-12 * scale, (name, np.abs(a - b).max(), scale)
+        assert np.abs(a - b).max() <= tol * scale, (name, np.abs(a - b).max(), scale)
+    # The substitution itself is exact: on a random symmetric band matrix it returns it to
+    # the rounding of its few subtractions.
+    from glideslope_jax._interior import _COLORS, _band_hessian
+
+    n = slots - 2
+    R = np.random.default_rng(0).normal(size=(n, n))
+    B = (R + R.T) * (np.abs(np.arange(n)[:, None] - np.arange(n)[None, :]) <= 2)
+    seeds = (np.arange(_COLORS)[:, None] == (np.arange(n) % _COLORS)[None, :]).astype(float)
+    np.testing.assert_allclose(np.asarray(_band_hessian(jnp.asarray(seeds @ B))), B, rtol=0, atol=1e-14)
     # The compressed grad f is the reverse pass's grad L + J^T lam, the dense one forward
     # mode: the two modes round the CW targeting's solves differently (jax.grad of the fuel
     # alone is 6e-10 off forward mode here), so they agree to 1e-9 of the gradient; both
