@@ -2,9 +2,9 @@
 
 The time optimisation has N - 2 unknowns and about 5N constraints, so it is solved with
 Newton steps on the perturbed KKT conditions, with the Hessian of the Lagrangian from JAX
-(forward over reverse; at most three passes, by the band structure), instead of thousands
-of first-order steps. The field-of-view humps' second derivatives hold each hump's time
-fixed (:mod:`._time_constraints`); every other term is exact.
+(forward over reverse; N - 2 passes, three from N = 8 on by the band structure), instead
+of thousands of first-order steps. The field-of-view humps' second derivatives hold each
+hump's time fixed (:mod:`._time_constraints`); every other term is exact.
 Every iterate is strictly inside every constraint (the line search rejects any step that
 leaves them), so the best iterate is an exactly feasible plan, and the multipliers at the
 optimum say what each constraint costs in fuel.
