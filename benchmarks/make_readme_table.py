@@ -160,8 +160,9 @@ def first_calls_table(d):
     rows = [[f"`{r['command']}`", f"{r['cold_s']:.1f}", f"{r['cached_s']:.1f}"] for r in d["rows"]]
     cmd = "python benchmarks/bench_first_calls.py" + (" --suite" if d.get("suite_cold_s") else "")
     head = (f"**First calls** (`{cmd}`: each command in a fresh process "
-            f"on {d['cores']} cores, in this order, with one XLA compile cache that starts empty (a command reuses "
-            "what the ones above it compiled, as on a fresh machine), then each again with the cache filled; "
+            f"on {d['cores']} cores, in this order, with one XLA compile cache (and beside it the CLI's executable "
+            "cache) that starts empty (a command reuses what the ones above it compiled, as on a fresh machine), "
+            "then each again with the caches filled; "
             f"wall time, start-up included; commit {d.get('commit', '?')})")  # fmt: skip
     parts = [head, "", _table(["command", "first run [s]", "cached [s]"], rows)]
     if d.get("suite_cold_s"):
@@ -238,6 +239,9 @@ def main(argv=None):
                 f"skipped {path.name}: not a bench_grid/case3/compile/batch/stream/mixed_n/first_calls/eccentric result",
                 file=sys.stderr,
             )
+            continue
+        if kind in found:  # e.g. bench_mixed_n_rerun_*.json beside bench_mixed_n.json: the first name wins
+            print(f"skipped {path.name}: another {kind} result came first", file=sys.stderr)
             continue
         found[kind] = d
     if not found:
