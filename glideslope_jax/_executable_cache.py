@@ -12,9 +12,10 @@ change gives another key, never a stale program; a program whose static settings
 stable text (an object printed with its address) is not cached.
 
 Off unless switched on: :func:`enable_executable_cache` (or ``GLIDESLOPE_EXECUTABLE_CACHE``
-set to a folder; ``off`` keeps it off, in the command-line tool too). The command-line tool switches it on beside its XLA cache. A program that
-opts in (``jit(..., cache_key=...)``) then loads from the folder when it can; nothing else
-changes, and a file that cannot be read is compiled again and replaced.
+set to a folder; ``off`` keeps it off, in the command-line tool too). The command-line tool
+switches it on beside its XLA cache. A program that opts in (``jit(..., cache_key=...)``)
+then loads from the folder when it can; nothing else changes, and a file that cannot be
+read is compiled again and replaced.
 """
 
 from __future__ import annotations
@@ -109,9 +110,10 @@ def _leaf_signature(x):
     return (str(aval), getattr(aval, "weak_type", None), type(x).__name__, repr(sharding), committed)
 
 
-def cache_key(program: str, statics, args, kwargs) -> tuple | None:
-    """(in-memory key, file name) of a program call, or None when it cannot be keyed stably
-    (or runs in a multi-process job).
+def cache_key(program: str, statics, args, kwargs) -> str | None:
+    """The text that names a program call in this process, or None when it cannot be keyed
+    stably (or runs in a multi-process job); its file's name adds the environment
+    (:func:`load_or_compile`, only when the program is not in memory yet).
 
     ``program``: the program's name and build settings (text). ``statics``: the call's
     static arguments. ``args, kwargs``: its traced arguments."""
@@ -121,8 +123,7 @@ def cache_key(program: str, statics, args, kwargs) -> tuple | None:
     text = repr((program, statics, str(tree), [_leaf_signature(x) for x in leaves]))
     if " at 0x" in text:  # an address: the next process would never find it
         return None
-    digest = hashlib.sha256((_environment() + text).encode()).hexdigest()
-    return text, digest
+    return text
 
 
 def _device_ids(compiled):
@@ -140,13 +141,13 @@ def load_or_compile(jitted, key, args, kwargs, dyn_args, dyn_kwargs):
     """Call the compiled program for ``key`` (:func:`cache_key`): from memory, else from the
     folder, else lowered and compiled here (and written there). ``jitted``: the jax.jit
     function; args/kwargs: the full call; dyn_args/dyn_kwargs: without the static ones."""
-    text, digest = key
+    text = key
     compiled = _LOADED.get(text)
     if compiled is None:
         from jax.experimental import serialize_executable as se
 
         folder = Path(_STATE["dir"])
-        path = folder / f"{digest}.exe"
+        path = folder / f"{hashlib.sha256((_environment() + text).encode()).hexdigest()}.exe"
         try:
             payload, in_tree, out_tree, ids = pickle.loads(path.read_bytes())
             by_id = {d.id: d for d in jax.devices()}

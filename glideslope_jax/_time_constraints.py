@@ -6,9 +6,9 @@ times / T, as the interior-point Newton stage (:mod:`._newton`) sees them:
   (:func:`glideslope_jax.arc_fov_humps`, differentiable by the envelope theorem) and at each
   interior firing point, so the maximum moving between a hump and an arc's end is no kink.
   A hump's value and first derivatives are exact; its second derivatives hold the hump's
-  time on the arc fixed, without its motion (-f'_x f'_x^T / f'', f the cosine of the angle):
-  adding that term cost 30 % per Newton iteration and saved about one (README, "Batch
-  planning");
+  time on the arc fixed, without its motion (-f'_x f'_x^T / f'', f the cosine of the angle;
+  ``benchmarks/hump_hessian_check.py``): adding that term cost 30 % per Newton iteration
+  and saved about one (commit 34290b8's message);
 * minimum gap: (t_{m+1} - t_m - max(min_gap, GAP_FLOOR)) / T;
 * largest impulse: max_dv - |dv_m| [m/s] (a constant where max_dv is infinite).
 
