@@ -104,6 +104,8 @@ class NewtonResult(NamedTuple):
             free-duration solve (:func:`newton_times` with ``duration_bounds``): raising
             T_min by 1 s costs ``[0]``, lowering T_max by 1 s costs ``[1]`` (objective units:
             fuel + time_weight * T); None for a fixed duration.
+        start_iterations: (K,) int32 Newton iterations each start ran before it stopped
+            (converged, stalled or at the cap; ``benchmarks/newton_lanes.py`` reads them).
     """
 
     plan: Plan
@@ -119,6 +121,7 @@ class NewtonResult(NamedTuple):
     active_dv: jnp.ndarray
     result: jnp.ndarray
     duration_multipliers: jnp.ndarray | None = None
+    start_iterations: jnp.ndarray | None = None
 
     def __repr__(self):
         if isinstance(self.iterations, jax.core.Tracer) or np.ndim(self.iterations) != 0:
@@ -273,6 +276,7 @@ def _newton_core(
     return NewtonResult(
         plan, start_plan, plan.times[1:-1], improved, runs.converged[k] & improved, runs.it[k],
         runs.best_kkt[k], mult, af, ag, ad, code.astype(jnp.int32), None if free is None else lam_T / T_ref * nan,
+        runs.it,
     )  # fmt: skip
 
 
