@@ -32,6 +32,8 @@ import numpy as np  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
+from bench_batch import _cpu  # noqa: E402  (this folder is on sys.path when run as a script)
+
 import glideslope_jax as gs  # noqa: E402
 from glideslope_jax import NewtonConfig, SolverConfig  # noqa: E402
 from glideslope_jax.programs import plan_core  # noqa: E402
@@ -101,16 +103,6 @@ def main(argv=None):
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "newton_lanes.json").write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {RESULTS / 'newton_lanes.json'}")
-
-
-def _cpu():
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown"
 
 
 if __name__ == "__main__":
