@@ -73,8 +73,12 @@ def main(argv=None):
     print(f"Newton stage: {100 * share:.0f} % of a batch's time; one iteration of a row's 8 starts "
           f"{(ms[d] - ms['cap 1']) / (cap - 1):.3f} ms")  # fmt: skip
 
-    # Each lane's iterations, from the same program plan() and batches trace.
-    core = jax.jit(jax.vmap(lambda s, k: plan_core(s, k, 6, default, True), in_axes=(0, None)))
+    # Each lane's iterations, from the traced pipeline the batch planner vmaps, compiled with
+    # the batch programs' XLA options.
+    core = jax.jit(
+        jax.vmap(lambda s, k: plan_core(s, k, 6, default, True), in_axes=(0, None)),
+        compiler_options=gs.COMPILER_OPTIONS,
+    )
     res = core(scns, jax.random.PRNGKey(0))
     it = np.asarray(res.optimized.start_iterations)  # (rows, starts)
     ok = np.asarray(res.result) == 0

@@ -208,8 +208,9 @@ def test_bad_duration_bounds_name_the_field(bounds, field):
 
 
 # --------------------------------------------------------------------------------------------
-# The compressed Hessian: three seed directions for N - 2 > 3 interior times, read back through
-# the constraints' band structure (substitution), against the dense forward-over-reverse one.
+# The compressed Hessian: three seed directions (the planner uses them from N - 2 > 5 interior
+# times on), read back through the constraints' band structure (substitution), against the
+# dense forward-over-reverse one.
 
 
 # One case, to keep the suite's compile time down: 10 slots (8 interior times, more than the
