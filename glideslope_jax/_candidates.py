@@ -5,11 +5,17 @@ field-of-view search runs once on every candidate's arcs as flat arrays."""
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 
-from ._fov import arc_fov_max
+from ._fov import arc_fov_max, arc_fov_verdicts
 from ._plan import _assemble, _evaluate_parts
 from ._profile_table import ProfileTable
 from ._scenario import Scenario, dynamics
+from ._sharding import ROW_GROUP
+
+VERDICT_BATCH = 64
+"""Arcs refined per round by :func:`candidate_verdicts` (a multiple of ROW_GROUP): the paper
+grid's 13,500 arcs have about one per cent near the cone's edge."""
 
 
 def candidate_parts(scn: Scenario, times, table: ProfileTable, fov_samples, *, compact=False, count=None):
@@ -54,3 +60,40 @@ def evaluate_candidates(scn: Scenario, times, table: ProfileTable, fov_samples, 
     """
     parts, fov_arc, theta = candidate_parts(scn, times, table, fov_samples, compact=compact, count=count)
     return assemble_candidates(scn, table, parts, fov_arc, theta, count)
+
+
+def candidate_verdicts(scn: Scenario, times, table: ProfileTable, fov_samples, *, count=None):
+    """The verdicts of many candidates (a grid's): Plans (C,) whose fuel, impulses, gaps and
+    verdicts are exact, and the rows :func:`exact_candidate_plans` makes any of them exact from.
+
+    The field-of-view maximum of each arc is refined only where it decides the verdict
+    (:func:`glideslope_jax._fov.arc_fov_verdicts`), and the Plans' angles stand in for the
+    verdict (0 within the cone, pi outside): only the verdicts, the fuel and the impulses of
+    these Plans are to be read.
+    """
+    C, N = times.shape
+    parts, arcs = jax.vmap(lambda t: _evaluate_parts(scn, t, table, count, compact=False))(times)
+    flat = jax.tree_util.tree_map(lambda x: x.reshape(-1), arcs)
+    ok = arc_fov_verdicts(dynamics(scn), flat, scn.axis, limit=0.5 * scn.fov, samples=fov_samples, batch=VERDICT_BATCH)
+    # The verdict's stand-in angles: 0 within the cone, pi outside (finite: not an input error).
+    ang = jnp.where(ok, 0.0, jnp.pi).reshape(C, N - 1)
+    none = jnp.zeros((N - 1, 1), ang.dtype)
+    plans = jax.vmap(lambda p, f: _assemble(scn, table, p, f, none, count)[0])(parts, ang)
+    return plans, (parts, arcs)
+
+
+def exact_candidate_plans(scn: Scenario, table: ProfileTable, rows, fov_samples, count=None):
+    """Exact Plans of candidates from their rows of :func:`candidate_verdicts` (C,), or of
+    one candidate from its row: the arcs' maxima refined as the verdicts' are (the same
+    function, the arcs padded to a multiple of ROW_GROUP, so the numbers are the same)."""
+    parts, arcs = rows
+    if parts.total.ndim:
+        return jax.vmap(lambda p, a: exact_candidate_plans(scn, table, (p, a), fov_samples, count))(parts, arcs)
+    M = arcs.dts.shape[0]
+    size = -(-M // ROW_GROUP) * ROW_GROUP
+    padded = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], size - M)]), arcs)
+    fov_arc, theta = arc_fov_max(
+        dynamics(scn), padded.t_start, padded.dts, padded.start, padded.v_plus, padded.end, scn.axis, fov_samples,
+        compact=True,
+    )  # fmt: skip
+    return _assemble(scn, table, parts, fov_arc[:M], theta[:M], count)[0]

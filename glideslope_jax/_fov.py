@@ -132,10 +132,14 @@ def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, *, samples, newton_
     r2 = px * px + py * py + pz * pz
     pos = r2 > 0
     safe = jnp.where(pos, r2, 1.0)
-    cos = jnp.where(pos, re / jnp.sqrt(safe), 1.0)
+    # 1 (on the axis) at the target itself, written into the numerator (re is 0 there): a
+    # select around the quotient made XLA's CPU code recompute the samples for each of
+    # their slices below, about four times the search's cost.
+    at_target = jnp.where(pos, 0.0, 1.0)
+    cos = (re + at_target) / jnp.sqrt(safe)
     # The search only picks times; it is not differentiated. cos|cos| orders the samples as
     # cos does, without a square root.
-    q = lax.stop_gradient(jnp.where(pos, re * jnp.abs(re) / safe, 1.0))
+    q = lax.stop_gradient((re * jnp.abs(re) + at_target) / safe)
     ks = _two_humps_loop(q) if compact else _two_humps(q)
     h = lax.stop_gradient(dts) / (samples - 1)
     # Both humps at once, as a trailing axis of 2: one copy of the polish in the program.
@@ -301,3 +305,60 @@ def arc_fov_max(dyn, t_start, dts, r_start, v_plus, r_end, axis, samples, newton
     sin_star = jnp.maximum(cross / nr, 1e-12)
     approx = spread(ang) - (cos - spread(along / nr)) / spread(sin_star)
     return ang, approx
+
+
+def arc_fov_verdicts(dyn, arcs, axis, *, limit, samples, batch):
+    """Whether each arc's largest line-of-sight angle is within ``limit``, decided exactly
+    with the fewest refinements: a grid's many arcs, most of them far from the cone's edge.
+
+    The arcs are sampled as in :func:`arc_fov_max`. An arc whose sampled maximum is above the
+    limit breaks it whatever lies between the samples; one whose sampled maximum is below the
+    limit by more than the samples' curvature allows between them (the largest second
+    difference of cos|cos| over the arc: eight times the most a smooth maximum can rise
+    above its nearest sample) meets it. Only the arcs in between get the refinement of
+    :func:`arc_fov_max` (compact), gathered ``batch`` at a time (static, a multiple of
+    ROW_GROUP), as many rounds as there are such arcs. With ``limit`` infinite every arc
+    meets it. Not differentiated.
+
+    Args:
+        dyn: dynamics. arcs: the arcs' ``t_start``, ``dts`` (M,) [s] and ``start``,
+            ``v_plus``, ``end`` ((x, y, z) components, each (M,)), as for :func:`arc_fov_max`.
+        axis: (3,) unit vector. limit: () half-angle [rad] (inf: none). samples, batch:
+            static.
+
+    Returns:
+        (M,) bool, the arc meets the limit (False where its maximum is not finite).
+    """
+    t_start, dts, r_start, v_plus, r_end = arcs.t_start, arcs.dts, arcs.start, arcs.v_plus, arcs.end
+    args = lax.stop_gradient((dyn, t_start, dts, tuple(r_start), tuple(v_plus), tuple(r_end), axis))
+    dyn, t_start, dts, r_start, v_plus, r_end, axis = args
+    px, py, pz = dyn.sample_positions(t_start, dts, r_start, v_plus, samples)
+    re = px * axis[0] + py * axis[1] + pz * axis[2]
+    r2 = px * px + py * py + pz * pz
+    pos = r2 > 0
+    # 1 at the target itself, in the numerator (see _refined_humps).
+    q = (re * jnp.abs(re) + jnp.where(pos, 0.0, 1.0)) / jnp.where(pos, r2, 1.0)
+    q_min = jnp.min(q, axis=1)
+    curve = jnp.max(jnp.abs(q[:, :-2] - 2.0 * q[:, 1:-1] + q[:, 2:]), axis=1)
+    has = jnp.isfinite(limit)
+    c_lim = jnp.cos(jnp.where(has, limit, 0.0))
+    q_lim = c_lim * jnp.abs(c_lim)
+    # An absolute margin too (about 1e-7 deg at 20 deg), so an arc at the limit to rounding
+    # (a straight one has no curvature) is refined rather than judged by its samples.
+    sure = q_min - curve - 1e-9 >= q_lim
+    need = has & (q_min >= q_lim) & ~sure
+    M = q_min.shape[0]
+    order = jnp.nonzero(need, size=M, fill_value=M)[0]
+    rounds = (jnp.sum(need) + batch - 1) // batch
+    pad = -(-M // batch) * batch - M
+    order = jnp.concatenate([order, jnp.full(pad, M, order.dtype)])
+    fields = (t_start, dts, *r_start, *v_plus, *r_end)
+    finite = jnp.isfinite(q_min) & jnp.isfinite(curve)
+
+    def one_round(j, ok):
+        idx = lax.dynamic_slice_in_dim(order, j * batch, batch)
+        g = [jnp.take(f, idx, mode="clip") for f in fields]  # fillers repeat the last arc; dropped
+        ang = arc_fov_max(dyn, g[0], g[1], g[2:5], g[5:8], g[8:11], axis, samples, compact=True)[0]
+        return ok.at[idx].set(ang <= limit, mode="drop")
+
+    return lax.fori_loop(0, rounds, one_round, ~has | (finite & sure))

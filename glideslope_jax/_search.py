@@ -11,7 +11,7 @@ import numpy as np
 from jax import lax
 from jax.sharding import PartitionSpec
 
-from ._candidates import assemble_candidates, candidate_parts
+from ._candidates import candidate_verdicts, exact_candidate_plans
 from ._jit import jit
 from ._plan import (
     FOV_SAMPLES,
@@ -63,8 +63,8 @@ class GridResult(NamedTuple):
 
 class _Candidates(NamedTuple):
     # Every candidate's verdict (C,), and the rows its Plans are built from: (Plans,) of a
-    # compact evaluation, or candidate_parts' (parts, fov_arc, theta) of a flat one, whose
-    # Plan is assembled for the best candidate alone (none of the others' is kept).
+    # compact evaluation, or candidate_verdicts' (parts, arcs) of a flat one, whose exact
+    # Plan is made for the best candidate alone (none of the others' is kept).
     result: jnp.ndarray
     total_dv: jnp.ndarray
     feasible: jnp.ndarray
@@ -92,8 +92,7 @@ def _candidates(scn, table, times, chunk, fov_samples, *, compact=False, count=N
             one = lambda x: evaluate_on_table(scn, x, table, False, fov_samples, compact=True, count=count)[0]  # noqa: E731
             plans = jax.vmap(one)(t)
             return _Candidates(plans.result, plans.total_dv, plans.feasible, (plans,))
-        rows = candidate_parts(scn, t, table, fov_samples, count=count)
-        plans = assemble_candidates(scn, table, *rows, count)[0]
+        plans, rows = candidate_verdicts(scn, t, table, fov_samples, count=count)
         return _Candidates(plans.result, plans.total_dv, plans.feasible, rows)
 
     # Chunks evaluated in sequence (lax.map), so the evaluation's working memory is bounded by
@@ -110,11 +109,11 @@ def _candidates(scn, table, times, chunk, fov_samples, *, compact=False, count=N
     return jax.tree_util.tree_map(lambda x: x.reshape((chunks * batch,) + x.shape[2:]), out).first(size)
 
 
-def _candidate_plans(scn, table, cands: _Candidates, count=None) -> Plan:
-    """The Plans of candidates (a slice of ``cands``), or of one (``cands`` indexed by k)."""
+def _candidate_plans(scn, table, cands: _Candidates, fov_samples, count=None) -> Plan:
+    """The exact Plans of candidates (a slice of ``cands``), or of one (``cands`` indexed by k)."""
     if len(cands.rows) == 1:
         return cands.rows[0]
-    return assemble_candidates(scn, table, *cands.rows, count)[0]
+    return exact_candidate_plans(scn, table, cands.rows, fov_samples, count)
 
 
 def _grid_times(T, N, a_grid, n_grid, count=None):
@@ -123,7 +122,9 @@ def _grid_times(T, N, a_grid, n_grid, count=None):
     return jax.vmap(lambda a, n: logmap_times(T, N, a, n, count))(aa.ravel(), nn.ravel())
 
 
-def _grid_select(scn, table, a_grid, n_grid, cands: _Candidates, N, *, enforce_bounds, converged, count=None):
+def _grid_select(
+    scn, table, a_grid, n_grid, cands: _Candidates, N, *, enforce_bounds, converged, fov_samples, count=None
+):
     """The best candidate of a grid, from its candidates (C,); ``converged`` is the beta
     root's check for the scenario's duration."""
     _, _, rd0, rdT = line(scn)
@@ -138,7 +139,7 @@ def _grid_select(scn, table, a_grid, n_grid, cands: _Candidates, N, *, enforce_b
     score = jnp.where(feas, fuel, jnp.inf)
     k = jnp.argmin(score)
     best = jax.tree_util.tree_map(lambda x: x[k], cands)
-    plan = root_checked(_candidate_plans(scn, table, best, count), scn, table, converged)
+    plan = root_checked(_candidate_plans(scn, table, best, fov_samples, count), scn, table, converged)
     shape = aa.shape
     return GridResult(
         a_grid, n_grid, fuel.reshape(shape), feas.reshape(shape), bound_ok.reshape(shape),
@@ -166,11 +167,12 @@ def _grid_core(
     converged = root_converged(scn, table, scn.duration)
     rows = lambda lo, hi: jax.tree_util.tree_map(lambda x: x[lo:hi], cands)  # noqa: E731
     grid = _grid_select(
-        scn, table, a_grid, n_grid, rows(E, None), N, enforce_bounds=enforce_bounds, converged=converged, count=count
-    )
+        scn, table, a_grid, n_grid, rows(E, None), N, enforce_bounds=enforce_bounds, converged=converged,
+        fov_samples=fov_samples, count=count,
+    )  # fmt: skip
     if extra_times is None:
         return grid
-    extra = _candidate_plans(scn, table, rows(0, E), count)
+    extra = _candidate_plans(scn, table, rows(0, E), fov_samples, count)
     return grid, jax.vmap(lambda p: root_checked(p, scn, table, converged))(extra)
 
 
@@ -202,7 +204,10 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
             out_specs=spec,
         )(scn, table, times).first(C)
         converged = root_converged(scn, table, scn.duration)
-        grid = _grid_select(scn, table, a_grid, n_grid, cands, N, enforce_bounds=enforce_bounds, converged=converged)
+        grid = _grid_select(
+            scn, table, a_grid, n_grid, cands, N, enforce_bounds=enforce_bounds, converged=converged,
+            fov_samples=fov_samples,
+        )  # fmt: skip
         # The input checks ride in the same program: grid_search reads them with the verdicts
         # in one transfer instead of a dispatch (or a copy of the grids) and a wait of their own.
         bad = lambda v: ~jnp.all(jnp.isfinite(v) & (v > 0))  # noqa: E731

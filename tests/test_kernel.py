@@ -22,7 +22,9 @@ from scipy.linalg import expm
 
 import glideslope_jax as g
 from glideslope_jax._batch_cli import sample_scenarios
+from glideslope_jax._fov import arc_fov_verdicts
 from glideslope_jax._io import scenario_from_dict
+from glideslope_jax._plan import _Arcs
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 
@@ -226,6 +228,72 @@ def test_fov_max_matches_dense_sampling(random_arcs):
     # above it by the sampling error only.
     assert np.all(err >= -1e-6), (err.min(), int(np.argmin(err)))
     assert np.all(err <= 1e-6), (err.max(), int(np.argmax(err)))
+
+
+@pytest.mark.parametrize("batch", [4, 64])
+def test_fov_verdicts_equal_the_refined_maxima(random_arcs, batch):
+    """arc_fov_verdicts (a grid's verdicts, refined only near the limit) against the refined
+    maximum of every arc, for limits at quantiles of the arcs' own maxima (many arcs near
+    the edge, so several rounds of refinement) and at arcs' exact maxima (ties)."""
+    n = jnp.asarray(random_arcs[0][0][0])
+    cols = list(zip(*[a[0] for a in random_arcs]))
+    dts, r0, v0, r1, axes = (jnp.asarray(np.array(c)) for c in cols[1:])
+    comp = lambda v: tuple(v[:, i] for i in range(3))  # noqa: E731
+    arcs = _Arcs(t_start=jnp.zeros_like(dts), dts=dts, start=comp(r0), v_plus=comp(v0), end=comp(r1))
+    # One axis for all (the sampled scenarios' axes differ): the first arc's.
+    axis = axes[0]
+    exact = jax.jit(lambda a: g.arc_fov_max(g.CW(n), a.t_start, a.dts, a.start, a.v_plus, a.end, axis, g.FOV_SAMPLES,
+                                            compact=True)[0])(arcs)  # fmt: skip
+    exact = np.asarray(exact)
+
+    @jax.jit
+    def verdicts(a, limit):
+        return arc_fov_verdicts(g.CW(n), a, axis, limit=limit, samples=g.FOV_SAMPLES, batch=batch)
+
+    sampled = jax.jit(lambda a: g.arc_fov_max(g.CW(n), a.t_start, a.dts, a.start, a.v_plus, a.end, axis,
+                                              g.FOV_SAMPLES, newton_steps=0)[0])(arcs)  # fmt: skip
+    fin = exact[np.isfinite(exact)]
+    # Limits between an arc's sampled and its refined maximum: its samples alone would pass it.
+    gain = np.flatnonzero(exact - np.asarray(sampled) > 1e-6)
+    assert gain.size >= 5
+    between = [0.5 * (exact[i] + float(sampled[i])) for i in gain[:5]]
+    limits = list(np.quantile(fin, [0.1, 0.5, 0.9])) + [float(fin[7]), float(fin[400]), np.inf] + between
+    for lim in limits:
+        got = np.asarray(verdicts(arcs, lim))
+        want = (exact <= lim) | (lim == np.inf)
+        assert np.array_equal(got, want), (lim, np.flatnonzero(got != want)[:5])
+
+
+def test_grid_verdicts_equal_exact_evaluation():
+    """grid_search's feasibility mask, fuel and best plan against evaluate_candidates (every
+    arc refined) on the paper case and sampled scenarios, whose cones cut through their grids."""
+    checked_band = 0
+    scenarios = [g.paper_approach()] + [scenario_from_dict(r)[0] for r in sample_scenarios(12, seed=5)]
+    a, n = jnp.asarray(np.linspace(1.1, 10, 30)), jnp.asarray(np.linspace(0.1, 3.0, 12))
+    for scn in scenarios:
+        res = g.grid_search(scn, 6, a, n, enforce_bounds=False, throw=False)
+        beta = g.scenario_beta(scn)
+        if not np.isfinite(float(beta)):
+            continue
+        table = g.plan_table(scn, beta, scn.duration)
+        aa, nn = np.meshgrid(np.asarray(a), np.asarray(n), indexing="ij")
+        T = scn.duration
+        times = jax.vmap(lambda x, y, T=T: g.logmap_times(T, 6, x, y))(aa.ravel(), nn.ravel())
+        plans = g.evaluate_candidates(scn, times, table, g.FOV_SAMPLES)[0]
+        feas = np.asarray(plans.feasible).reshape(aa.shape)
+        assert np.array_equal(np.asarray(res.feasible), feas)
+        fuel = np.asarray(plans.total_dv).reshape(aa.shape)
+        ok = np.isfinite(np.asarray(res.fuel))
+        # The same functions in another program: equal to rounding.
+        np.testing.assert_allclose(np.asarray(res.fuel)[ok], fuel[ok], rtol=1e-14)
+        fov = np.asarray(plans.max_fov_deg)
+        checked_band += int(np.sum(np.abs(fov - np.degrees(0.5 * float(scn.fov))) < 0.5))
+        if bool(res.found):
+            k = int(np.argmin(np.where(feas.ravel(), fuel.ravel(), np.inf)))
+            assert float(res.plan.total_dv) == pytest.approx(float(fuel.ravel()[k]), rel=1e-14)
+            assert float(res.plan.max_fov_deg) == pytest.approx(float(fov[k]), abs=1e-9)
+            assert bool(res.plan.feasible)
+    assert checked_band >= 10  # candidates within 0.5 deg of their cone: the refined band
 
 
 def test_sincos_is_exact_to_an_ulp():
