@@ -283,6 +283,10 @@ class CW(NamedTuple):
 
     mean_motion: jnp.ndarray
 
+    time_invariant = True
+    """The transition over an arc does not depend on its start time (the kernel may compute
+    it once for many states, :func:`glideslope_jax._fov._linear_point`)."""
+
     def state(self, t0, tau, r0, v0):
         """(r, v) after ``tau`` [s] from (r0, v0): (..., 3) [m], (..., 3) [m/s]."""
         del t0

@@ -191,10 +191,35 @@ def _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, *, h, samples, newton
     # broadcast's transpose is a reduction whose rounding follows the batch shape).
     spread = lambda v: fbroadcast(v, 2, 1)  # noqa: E731
     r_s, v_s = tuple(map(spread, r_comp)), tuple(map(spread, v_comp))
-    ref1 = dyn.phase(spread(t_start), x1, r_s, v_s)
-    pts = dyn.state_near(spread(t_start), t, x1, ref1, r_s, v_s)[0]
+    if getattr(dyn, "time_invariant", False):
+        pts = _linear_point(dyn_c, t0c2, t, x1, ref, (*r_s, *v_s))
+    else:
+        ref1 = dyn.phase(spread(t_start), x1, r_s, v_s)
+        pts = dyn.state_near(spread(t_start), t, x1, ref1, r_s, v_s)[0]
     humps = [tuple(c[:, j] for c in pts) for j in range(2)]
     return humps, t
+
+
+def _linear_point(dyn, t0, tau, tau_ref, ref, state):
+    """The position at ``tau`` [s] of arcs with start ``state`` (six components), for
+    dynamics whose transition does not depend on the arc's start time (``time_invariant``):
+    the transition's 3 x 6 block is computed once, without derivatives, and the position is
+    its product with the state, summed in a fixed order. Computed inside the derivative
+    passes instead, XLA's CPU code recomputed that block for each seed direction of the
+    Newton stage's Hessian and for each component, a fifth of an iteration's time."""
+    one, zero = jnp.ones_like(tau), jnp.zeros_like(tau)
+    cols = []
+    for i in range(6):
+        e = tuple(one if k == i else zero for k in range(6))
+        cols.append(dyn.state_near(t0, tau, tau_ref, ref, e[:3], e[3:])[0])
+    cols = lax.optimization_barrier(lax.stop_gradient(cols))
+    out = []
+    for k in range(3):
+        acc = cols[0][k] * state[0]
+        for i in range(1, 6):
+            acc = acc + cols[i][k] * state[i]
+        out.append(acc)
+    return tuple(out)
 
 
 def _angle_parts(r, e):
