@@ -50,7 +50,8 @@ def grid_table(d):
     rounds = "rounds interleaving every method" if "jax_candidates_cands_per_s" in r0 else "runs"
     head = (f"**Grid evaluation throughput** ({d['dtype']}, best of {d['repeats']} {rounds}, {r0['devices']} XLA host "
             f"devices; JAX: one profile table of {r0['profile_nodes']} RK4 steps per scenario, "
-            f"{r0['fov_samples']} FOV samples and Newton refinement per arc; NumPy: "
+            f"{r0['fov_samples']} FOV samples per arc, Newton refinement where an arc decides a verdict "
+            "(grid_search) or of every arc (the other JAX columns); NumPy: "
             f"{r0['numpy_steps_per_arc']} RK4 steps and {r0['numpy_fov_samples']} FOV samples per arc, best "
             "sample kept; in brackets its relative fuel error against the exact kernel)")  # fmt: skip
     notes = [

@@ -294,6 +294,12 @@ def test_grid_verdicts_equal_exact_evaluation():
             assert float(res.plan.max_fov_deg) == pytest.approx(float(fov[k]), abs=1e-9)
             assert bool(res.plan.feasible)
     assert checked_band >= 10  # candidates within 0.5 deg of their cone: the refined band
+    # Without a feasible candidate the grid returns its first one's Plan, exact too.
+    tight = g.paper_approach()._replace(fov=jnp.radians(2.0))
+    res = g.grid_search(tight, 6, throw=False)
+    assert not bool(res.found)
+    first = g.evaluate(tight, g.logmap_times(tight.duration, 6, float(res.a[0]), float(res.n[0])), throw=False)
+    assert float(res.plan.max_fov_deg) == pytest.approx(float(first.max_fov_deg), abs=1e-9)
 
 
 def test_sincos_is_exact_to_an_ulp():
