@@ -121,25 +121,35 @@ def _two_humps_loop(q):
     return k1, jnp.where(jnp.isfinite(r2), k2, k1)
 
 
+def _sampled(dyn, t_start, dts, r_start, v_plus, axis, samples):
+    """Each arc's samples (M, S) as (r . e, |r|^2 or 1 at the target, 1 at the target else 0).
+
+    The target itself counts as on the axis (cos 1), written into the numerators (r . e is 0
+    there): a select around the quotients made XLA's CPU code recompute the samples for
+    each slice of them (the search's columns, the second differences), about four times the
+    search's cost."""
+    px, py, pz = dyn.sample_positions(t_start, dts, r_start, v_plus, samples)
+    re = px * axis[0] + py * axis[1] + pz * axis[2]
+    r2 = px * px + py * py + pz * pz
+    pos = r2 > 0
+    return re, jnp.where(pos, r2, 1.0), jnp.where(pos, 0.0, 1.0)
+
+
+def _cos_abs_cos(re, safe, at_target):
+    # cos|cos| of the samples: it orders them as cos does, without a square root.
+    return (re * jnp.abs(re) + at_target) / safe
+
+
 def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, *, samples, newton_steps, compact=False):
     """The sampled cosines (M, S) of each arc and its two best local maxima of the angle,
     polished by Newton steps: [(x, y, z) components of hump 1, of hump 2] (see
     :func:`arc_fov_max`), their sample indices (k1, k2), and the refined times (M, 2) [s
     from the arc's start]. ``compact`` runs the search and the Newton steps as loops (same
     numbers, a much smaller program)."""
-    px, py, pz = dyn.sample_positions(t_start, dts, r_start, v_plus, samples)
-    re = px * axis[0] + py * axis[1] + pz * axis[2]
-    r2 = px * px + py * py + pz * pz
-    pos = r2 > 0
-    safe = jnp.where(pos, r2, 1.0)
-    # 1 (on the axis) at the target itself, written into the numerator (re is 0 there): a
-    # select around the quotient made XLA's CPU code recompute the samples for each of
-    # their slices below, about four times the search's cost.
-    at_target = jnp.where(pos, 0.0, 1.0)
+    re, safe, at_target = _sampled(dyn, t_start, dts, r_start, v_plus, axis, samples)
     cos = (re + at_target) / jnp.sqrt(safe)
-    # The search only picks times; it is not differentiated. cos|cos| orders the samples as
-    # cos does, without a square root.
-    q = lax.stop_gradient((re * jnp.abs(re) + at_target) / safe)
+    # The search only picks times; it is not differentiated.
+    q = lax.stop_gradient(_cos_abs_cos(re, safe, at_target))
     ks = _two_humps_loop(q) if compact else _two_humps(q)
     h = lax.stop_gradient(dts) / (samples - 1)
     # Both humps at once, as a trailing axis of 2: one copy of the polish in the program.
@@ -357,12 +367,7 @@ def arc_fov_verdicts(dyn, arcs, axis, *, limit, samples, batch):
     t_start, dts, r_start, v_plus, r_end = arcs.t_start, arcs.dts, arcs.start, arcs.v_plus, arcs.end
     args = lax.stop_gradient((dyn, t_start, dts, tuple(r_start), tuple(v_plus), tuple(r_end), axis))
     dyn, t_start, dts, r_start, v_plus, r_end, axis = args
-    px, py, pz = dyn.sample_positions(t_start, dts, r_start, v_plus, samples)
-    re = px * axis[0] + py * axis[1] + pz * axis[2]
-    r2 = px * px + py * py + pz * pz
-    pos = r2 > 0
-    # 1 at the target itself, in the numerator (see _refined_humps).
-    q = (re * jnp.abs(re) + jnp.where(pos, 0.0, 1.0)) / jnp.where(pos, r2, 1.0)
+    q = _cos_abs_cos(*_sampled(dyn, t_start, dts, r_start, v_plus, axis, samples))
     q_min = jnp.min(q, axis=1)
     curve = jnp.max(jnp.abs(q[:, :-2] - 2.0 * q[:, 1:-1] + q[:, 2:]), axis=1)
     has = jnp.isfinite(limit)
