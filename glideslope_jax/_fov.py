@@ -121,7 +121,7 @@ def _two_humps_loop(q):
     return k1, jnp.where(jnp.isfinite(r2), k2, k1)
 
 
-def _sampled(dyn, t_start, dts, r_start, v_plus, axis, samples):
+def _sampled(dyn, t_start, dts, r_start, v_plus, *, axis, samples):
     """Each arc's samples (M, S) as (r . e, |r|^2 or 1 at the target, 1 at the target else 0).
 
     The target itself counts as on the axis (cos 1), written into the numerators (r . e is 0
@@ -146,7 +146,7 @@ def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, *, samples, newton_
     :func:`arc_fov_max`), their sample indices (k1, k2), and the refined times (M, 2) [s
     from the arc's start]. ``compact`` runs the search and the Newton steps as loops (same
     numbers, a much smaller program)."""
-    re, safe, at_target = _sampled(dyn, t_start, dts, r_start, v_plus, axis, samples)
+    re, safe, at_target = _sampled(dyn, t_start, dts, r_start, v_plus, axis=axis, samples=samples)
     cos = (re + at_target) / jnp.sqrt(safe)
     # The search only picks times; it is not differentiated.
     q = lax.stop_gradient(_cos_abs_cos(re, safe, at_target))
@@ -367,7 +367,7 @@ def arc_fov_verdicts(dyn, arcs, axis, *, limit, samples, batch):
     t_start, dts, r_start, v_plus, r_end = arcs.t_start, arcs.dts, arcs.start, arcs.v_plus, arcs.end
     args = lax.stop_gradient((dyn, t_start, dts, tuple(r_start), tuple(v_plus), tuple(r_end), axis))
     dyn, t_start, dts, r_start, v_plus, r_end, axis = args
-    q = _cos_abs_cos(*_sampled(dyn, t_start, dts, r_start, v_plus, axis, samples))
+    q = _cos_abs_cos(*_sampled(dyn, t_start, dts, r_start, v_plus, axis=axis, samples=samples))
     q_min = jnp.min(q, axis=1)
     curve = jnp.max(jnp.abs(q[:, :-2] - 2.0 * q[:, 1:-1] + q[:, 2:]), axis=1)
     has = jnp.isfinite(limit)
