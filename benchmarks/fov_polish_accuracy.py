@@ -4,7 +4,7 @@
 dense sampling on 1,000 arcs of random plans (largest angle below 90 deg). A grid's log-map
 candidates have other arcs: long ones (up to about one orbit), some that dive to the target
 at their end or swing behind it. This takes every arc of every candidate of the paper's
-90 x 30 grid for the rows of ``sample_scenarios(count, seed)``, computes their maxima as
+90 x 30 grid (CW targets) for the rows of ``sample_scenarios(count, seed)``, computes their maxima as
 ``evaluate`` does (32 samples, three Newton steps, compact), and compares with 100,001-point
 dense sampling on a selection per row: the ``--largest`` arcs with the largest maxima below
 90 deg, the ``--largest`` largest above it, and ``--random`` random ones. A positive error
@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -29,20 +30,32 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import glideslope_jax as gs  # noqa: E402
-from glideslope_jax._plan import _evaluate_parts  # noqa: E402
-from glideslope_jax._scenario import dynamics  # noqa: E402
-from glideslope_jax._search import _grid_times  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 DENSE = 100_001
 
 
+class _Arcs(NamedTuple):
+    t_start: jnp.ndarray
+    dts: jnp.ndarray
+    start: tuple
+    v_plus: tuple
+    end: tuple
+
+
 def _arcs(scn, N):
-    """Every arc of every paper-grid candidate: (t_start, dts, start, v_plus, end), flat."""
+    """Every arc of every paper-grid candidate, flat, from the candidates' evaluated Plans."""
     table = gs.plan_table(scn, gs.scenario_beta(scn), scn.duration)
-    times = _grid_times(scn.duration, N, jnp.asarray(gs.PAPER_A), jnp.asarray(gs.PAPER_N))
-    _, arcs = jax.jit(jax.vmap(lambda t: _evaluate_parts(scn, t, table, None, compact=False)))(times)
-    return jax.tree_util.tree_map(lambda x: x.reshape(-1), arcs)
+    aa, nn = np.meshgrid(gs.PAPER_A, gs.PAPER_N, indexing="ij")
+    times = jax.vmap(lambda a, n: gs.logmap_times(scn.duration, N, a, n))(
+        jnp.asarray(aa.ravel()), jnp.asarray(nn.ravel())
+    )
+    plans, _ = jax.jit(lambda t: gs.evaluate_candidates(scn, t, table, gs.FOV_SAMPLES))(times)
+    comp = lambda a: tuple(a[:, :, i].reshape(-1) for i in range(3))  # noqa: E731
+    return _Arcs(
+        plans.times[:, :-1].reshape(-1), jnp.diff(plans.times, axis=1).reshape(-1), comp(plans.positions[:, :-1]),
+        comp(plans.v_plus[:, :-1]), comp(plans.positions[:, 1:]),
+    )  # fmt: skip
 
 
 @jax.jit
@@ -70,7 +83,9 @@ def main(argv=None):
     rows, report = gs.sample_scenarios(args.count, seed=args.seed), []
     for i, row in enumerate(rows):
         scn, N, _ = gs.scenario_from_dict(row)
-        dyn, axis = dynamics(scn), scn.axis
+        if "target" in row:
+            continue  # an eccentric target (none at the defaults): CW arcs only
+        dyn, axis = gs.CW(scn.mean_motion), scn.axis
         fl = _arcs(scn, N)
         got = _refined(dyn, fl, axis)
         got = np.degrees(np.asarray(got))
