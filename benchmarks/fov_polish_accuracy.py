@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -35,16 +34,9 @@ RESULTS = Path(__file__).resolve().parent / "results"
 DENSE = 100_001
 
 
-class _Arcs(NamedTuple):
-    t_start: jnp.ndarray
-    dts: jnp.ndarray
-    start: tuple
-    v_plus: tuple
-    end: tuple
-
-
 def _arcs(scn, N):
-    """Every arc of every paper-grid candidate, flat, from the candidates' evaluated Plans."""
+    """Every arc of every paper-grid candidate, flat, from the candidates' evaluated Plans: a dict
+    of what arc_fov_max takes (t_start, dts, start, v_plus, end)."""
     table = gs.plan_table(scn, gs.scenario_beta(scn), scn.duration)
     aa, nn = np.meshgrid(gs.PAPER_A, gs.PAPER_N, indexing="ij")
     times = jax.vmap(lambda a, n: gs.logmap_times(scn.duration, N, a, n))(
@@ -52,16 +44,18 @@ def _arcs(scn, N):
     )
     plans, _ = jax.jit(lambda t: gs.evaluate_candidates(scn, t, table, gs.FOV_SAMPLES))(times)
     comp = lambda a: tuple(a[:, :, i].reshape(-1) for i in range(3))  # noqa: E731
-    return _Arcs(
-        plans.times[:, :-1].reshape(-1), jnp.diff(plans.times, axis=1).reshape(-1), comp(plans.positions[:, :-1]),
-        comp(plans.v_plus[:, :-1]), comp(plans.positions[:, 1:]),
-    )  # fmt: skip
+    return {
+        "t_start": plans.times[:, :-1].reshape(-1), "dts": jnp.diff(plans.times, axis=1).reshape(-1),
+        "start": comp(plans.positions[:, :-1]), "v_plus": comp(plans.v_plus[:, :-1]), "end": comp(plans.positions[:, 1:]),
+    }  # fmt: skip
 
 
 @jax.jit
 def _refined(dyn, a, axis):
     """The arcs' maxima as evaluate computes them (compact search) [rad]."""
-    return gs.arc_fov_max(dyn, a.t_start, a.dts, a.start, a.v_plus, a.end, axis, gs.FOV_SAMPLES, compact=True)[0]
+    return gs.arc_fov_max(
+        dyn, a["t_start"], a["dts"], a["start"], a["v_plus"], a["end"], axis, gs.FOV_SAMPLES, compact=True
+    )[0]
 
 
 @jax.jit
@@ -98,7 +92,7 @@ def main(argv=None):
         ]))  # fmt: skip
 
         ref = np.degrees(np.array([
-            float(_dense(dyn, fl.t_start[k], fl.dts[k], tuple(c[k] for c in fl.start), tuple(c[k] for c in fl.v_plus),
+            float(_dense(dyn, fl["t_start"][k], fl["dts"][k], tuple(c[k] for c in fl["start"]), tuple(c[k] for c in fl["v_plus"]),
                          axis))
             for k in pick
         ]))  # fmt: skip
@@ -109,7 +103,7 @@ def main(argv=None):
             "row": i, "N": int(N), "half_angle_deg": float(np.degrees(scn.fov) / 2), "arcs": int(ok.sum()),
             "checked": len(pick), "worst_below_90_deg": float(err[low].max()) if low.any() else None,
             "worst_deg": float(err[worst]), "worst_at_deg": float(got[pick][worst]),
-            "worst_arc_orbits": float(fl.dts[pick[worst]] * dyn.mean_motion / (2 * np.pi)),
+            "worst_arc_orbits": float(fl["dts"][pick[worst]] * dyn.mean_motion / (2 * np.pi)),
             "over_1e-6_below_90": int(np.sum(err[low] > 1e-6)), "over_1e-6": int(np.sum(err > 1e-6)),
             # The verdicts at stake: an arc reported within the cone whose true maximum is not.
             "lowest_reported_over_1e-6_deg": float(got[pick][err > 1e-6].min()) if np.any(err > 1e-6) else None,
