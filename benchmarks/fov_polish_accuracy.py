@@ -9,7 +9,9 @@ at their end or swing behind it. This takes every arc of every candidate of the 
 dense sampling on a selection per row: the ``--largest`` arcs with the largest maxima below
 90 deg, the ``--largest`` largest above it, and ``--random`` random ones. A positive error
 is a maximum the kernel reports too low; dense sampling is itself a lower bound (its
-resolution is about 1e-8 deg on these arcs). ``verdicts_wrong`` counts checked arcs reported
+resolution is about 1e-8 deg on these arcs). The dense positions come from the same CW
+closed form as the kernel's samples (``CW.sample_positions``): what is measured is the search
+and its Newton polish, not the transition. ``verdicts_wrong`` counts checked arcs reported
 within their scenario's half-angle whose dense maximum is above it.
 
 Run: ``python benchmarks/fov_polish_accuracy.py [--count 40]`` (about 5 minutes on 2 cores).
@@ -81,8 +83,7 @@ def main(argv=None):
             continue  # an eccentric target (none at the defaults): CW arcs only
         dyn, axis = gs.CW(scn.mean_motion), scn.axis
         fl = _arcs(scn, N)
-        got = _refined(dyn, fl, axis)
-        got = np.degrees(np.asarray(got))
+        got = np.degrees(np.asarray(_refined(dyn, fl, axis)))
         ok = np.isfinite(got)
         below, above = np.where(ok & (got < 90))[0], np.where(ok & (got >= 90))[0]
         rng = np.random.default_rng(i)
@@ -110,9 +111,10 @@ def main(argv=None):
             "verdicts_wrong": int(np.sum((got[pick] <= np.degrees(scn.fov) / 2) & (ref > np.degrees(scn.fov) / 2))),
         }  # fmt: skip
         report.append(entry)
+        under = "-" if entry["worst_below_90_deg"] is None else f"{entry['worst_below_90_deg']:.1e}"
         print(
             f"row {i:2d} N={N:2d} half-angle {entry['half_angle_deg']:5.1f} deg: worst {entry['worst_deg']:.1e} deg "
-            f"at {entry['worst_at_deg']:6.2f} deg; below 90 deg {entry['worst_below_90_deg']:.1e} deg, "
+            f"at {entry['worst_at_deg']:6.2f} deg; below 90 deg {under} deg, "
             f"{entry['over_1e-6_below_90']} of {int(low.sum())} checked over 1e-6",
             flush=True,
         )
