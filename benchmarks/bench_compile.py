@@ -58,6 +58,7 @@ from glideslope_jax.programs import (  # noqa: E402
     optimize_jit,
     plan_core,
     refine_logmap_jit,
+    single_finisher,
     single_planner,
     solve_beta_jit,
 )
@@ -112,6 +113,12 @@ def entry_points():
                                              fov_samples=32)),
          (scn, beta, times0, key, dict(lr=f(0.01), spread=f(0.5), time_weight=f(0.0)))),
         ("plan", planner, (scn, key), (scn, key)),
+    ]  # fmt: skip
+    # plan() runs the finish of the Plans it reports as a second program after the stages'
+    # (its input from the stages' program, compiled and timed above by now).
+    staged = planner(scn, key)
+    yield from [
+        ("plan, finish", single_finisher(6, SolverConfig()), (scn, staged), (scn, staged)),
         ("plan, COMPILER_OPTIONS", plan_opt, (scn, key), (scn, key)),
         ("plan, XLA defaults", default_xla, (scn, key), (scn, key)),
     ]  # fmt: skip

@@ -1,26 +1,31 @@
 """How far the field-of-view maximum of grid candidates' arcs is from dense sampling.
 
-``tests/test_kernel.py`` checks :func:`glideslope_jax.arc_fov_max` to 1e-6 deg against 1e5-point
-dense sampling on 1,000 arcs of random plans (largest angle below 90 deg). A grid's log-map
-candidates have other arcs: long ones (up to about one orbit), some that dive to the target
-at their end or swing behind it. This takes every arc of every candidate of the paper's
-90 x 30 grid (CW targets) for the rows of ``sample_scenarios(count, seed)``, computes their maxima as
-``evaluate`` does (32 samples, three Newton steps, compact), and compares with 100,001-point
-dense sampling on a selection per row: the ``--largest`` arcs with the largest maxima below
-90 deg, the ``--largest`` largest above it, and ``--random`` random ones. A positive error
-is a maximum the kernel reports too low; dense sampling is itself a lower bound (its
-resolution is about 1e-8 deg on these arcs). The dense positions come from the same CW
-closed form as the kernel's samples (``CW.sample_positions``): what is measured is the search
-and its Newton polish, not the transition. ``verdicts_wrong`` counts checked arcs reported
-within their scenario's half-angle whose dense maximum is above it.
+``tests/test_kernel.py`` checks :func:`glideslope_jax.arc_fov_max` to 1e-6 deg against
+dense sampling on 1,000 arcs of random plans and on grid arcs of two of the rows used here.
+A grid's log-map candidates have arcs that random plans rarely give: long ones (up to about
+one orbit), some that dive to the target at their end or swing behind it. This takes every
+arc of every candidate of the paper's 90 x 30 grid (CW targets) for the rows of
+``sample_scenarios(count, seed)``, computes their maxima as ``evaluate`` does (32 samples,
+three Newton steps, compact, and the finish of the humps the Newton steps leave short;
+``--no-finish``: without the finish, as a search's candidates are searched), and compares
+with 100,001-point dense sampling on a selection per row: the ``--largest`` arcs with the
+largest maxima below 90 deg, the ``--largest`` largest above it, and ``--random`` random
+ones. A positive error is a maximum the kernel reports too low. Dense sampling is itself a
+lower bound: about 1e-8 deg below the maximum on most arcs, up to 1e-5 deg on the sharpest
+humps (negative errors that small are its own). The dense positions come from the same CW
+closed form as the kernel's samples (``CW.sample_positions``): what is measured is the
+search, its Newton polish and its finish, not the transition. ``verdicts_wrong`` counts
+checked arcs reported within their scenario's half-angle whose dense maximum is above it.
 
-Run: ``python benchmarks/fov_polish_accuracy.py [--count 40]`` (about 5 minutes on 2 cores).
-Writes benchmarks/results/fov_polish_accuracy.json.
+Run: ``python benchmarks/fov_polish_accuracy.py [--count 40] [--no-finish]`` (about 5 minutes
+on 2 cores). Writes benchmarks/results/fov_polish_accuracy.json
+(fov_polish_accuracy_unfinished.json with ``--no-finish``).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 from pathlib import Path
 
@@ -52,12 +57,13 @@ def _arcs(scn, N):
     }  # fmt: skip
 
 
-@jax.jit
-def _refined(dyn, a, axis):
+@functools.partial(jax.jit, static_argnames="finish")
+def _refined(dyn, a, axis, finish=True):
     """The arcs' maxima as evaluate computes them (compact search) [rad]."""
     return gs.arc_fov_max(
-        dyn, a["t_start"], a["dts"], a["start"], a["v_plus"], a["end"], axis, gs.FOV_SAMPLES, compact=True
-    )[0]
+        dyn, a["t_start"], a["dts"], a["start"], a["v_plus"], a["end"], axis, gs.FOV_SAMPLES, compact=True,
+        finish=finish,
+    )[0]  # fmt: skip
 
 
 @jax.jit
@@ -74,6 +80,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--largest", type=int, default=200)
     ap.add_argument("--random", type=int, default=100)
+    ap.add_argument("--no-finish", action="store_true", help="the Newton steps' maxima, unfinished")
     args = ap.parse_args(argv)
 
     rows, report = gs.sample_scenarios(args.count, seed=args.seed), []
@@ -83,7 +90,7 @@ def main(argv=None):
             continue  # an eccentric target (none at the defaults): CW arcs only
         dyn, axis = gs.CW(scn.mean_motion), scn.axis
         fl = _arcs(scn, N)
-        got = np.degrees(np.asarray(_refined(dyn, fl, axis)))
+        got = np.degrees(np.asarray(_refined(dyn, fl, axis, finish=not args.no_finish)))
         ok = np.isfinite(got)
         below, above = np.where(ok & (got < 90))[0], np.where(ok & (got >= 90))[0]
         rng = np.random.default_rng(i)
@@ -137,10 +144,12 @@ def main(argv=None):
         "benchmark": "fov_polish_accuracy",
         "count": args.count,
         "seed": args.seed,
+        "finish": not args.no_finish,
         "summary": summary,
         "rows": report,
     }
-    (RESULTS / "fov_polish_accuracy.json").write_text(json.dumps(out, indent=1) + "\n")
+    name = "fov_polish_accuracy_unfinished.json" if args.no_finish else "fov_polish_accuracy.json"
+    (RESULTS / name).write_text(json.dumps(out, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ._fov import arc_fov_max, arc_fov_verdicts
+from ._fov import arc_fov_max
+from ._fov_reported import arc_fov_verdicts
 from ._plan import _assemble, _evaluate_parts
 from ._profile_table import ProfileTable
 from ._scenario import Scenario, dynamics
@@ -67,7 +68,7 @@ def candidate_verdicts(scn: Scenario, times, table: ProfileTable, fov_samples, *
     verdicts are exact, and the rows :func:`exact_candidate_plans` makes any of them exact from.
 
     The field-of-view maximum of each arc is refined only where it decides the verdict
-    (:func:`glideslope_jax._fov.arc_fov_verdicts`), and the Plans' angles stand in for the
+    (:func:`glideslope_jax._fov_reported.arc_fov_verdicts`), and the Plans' angles stand in for the
     verdict (0 within the cone, pi outside): only the verdicts, the fuel and the impulses of
     these Plans are to be read.
     """

@@ -16,7 +16,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from ._pipeline import _plan_core
+from ._pipeline import _plan_stages, finish_result
 from ._plan import Plan
 from ._results import RESULTS
 from ._sharding import ROW_GROUP, rows_program
@@ -76,17 +76,27 @@ def summarize(status, total_dv) -> str:
 @functools.cache
 def chunk_planner(N, cfg, optimize, mesh, bucket=False):
     """The compiled planner of one chunk: vmap(_plan_core), each device planning its own rows
-    of it (:func:`glideslope_jax._sharding.rows_program`).
+    of it (:func:`glideslope_jax._sharding.rows_program`), as two programs run one after the
+    other: the stages, then the finish of the Plans they report (see
+    :func:`glideslope_jax._pipeline.finish_result`).
 
     With a multiple of ROW_GROUP rows per device, a row's result does not depend on the
     chunk it is planned in. ``bucket``: the program takes each row's impulse count (ghost
     slots up to N) as a third, (rows,) int32, argument.
     """
     if bucket:
-        fn = jax.vmap(lambda s, k, c: _plan_core(s, k, N, cfg, optimize, c), in_axes=(0, None, 0))
-        return rows_program(fn, mesh, (True, False, True), cache_key=("chunk_planner", N, cfg, optimize, bucket))
-    fn = jax.vmap(lambda s, k: _plan_core(s, k, N, cfg, optimize), in_axes=(0, None))
-    return rows_program(fn, mesh, (True, False), cache_key=("chunk_planner", N, cfg, optimize, bucket))
+        fn = jax.vmap(lambda s, k, c: _plan_stages(s, k, N, cfg, optimize, c), in_axes=(0, None, 0))
+        stages, shard = rows_program(
+            fn, mesh, (True, False, True), cache_key=("chunk_planner", N, cfg, optimize, bucket)
+        )
+        fin = jax.vmap(lambda s, r, c: finish_result(s, r, cfg, c))
+        finish, _ = rows_program(fin, mesh, (True, True, True), cache_key=("chunk_finisher", N, cfg, bucket))
+        return (lambda s, k, c: finish(s, stages(s, k, c), c)), shard
+    fn = jax.vmap(lambda s, k: _plan_stages(s, k, N, cfg, optimize), in_axes=(0, None))
+    stages, shard = rows_program(fn, mesh, (True, False), cache_key=("chunk_planner", N, cfg, optimize, bucket))
+    finish, _ = rows_program(jax.vmap(lambda s, r: finish_result(s, r, cfg)), mesh, (True, True),
+                             cache_key=("chunk_finisher", N, cfg, bucket))  # fmt: skip
+    return (lambda s, k: finish(s, stages(s, k))), shard
 
 
 def _batch_rows(r, optimize):

@@ -3,9 +3,12 @@ the approach axis and its continuous maximum along each coasting arc."""
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jax import lax
 
+from ._fov_finish import FINISH_TOL, _finish_humps
+from ._fov_humps import _two_humps, _two_humps_loop
 from ._numerics import dot3, fbroadcast
 
 
@@ -62,65 +65,6 @@ def _cos(r, e):
     return _dot(r, e) / jnp.sqrt(jnp.maximum(_dot(r, r), 1e-300))
 
 
-def _two_humps(q):
-    """Sample indices (float, (M,) each) of the two best local maxima of the sampled angle.
-
-    q (M, S) is cos|cos| of the samples, smallest at the largest angle. An end sample that
-    beats its inner neighbour makes the bracket next to it (samples 0-1-2, or the last three)
-    a maximum, ranked by that end, so the bracket holds it. Without a second maximum the
-    second is the first again. One elementwise pass over the columns, in a fixed order: no
-    reductions over the samples (XLA's CPU code runs them far slower than the arithmetic).
-    """
-    samples = q.shape[1]
-    inf = jnp.full_like(q[:, 0], jnp.inf)
-    r1 = r2 = inf
-    k1 = k2 = jnp.zeros_like(inf)
-    for k in range(1, samples - 1):
-        qa, qb, qc = q[:, k - 1], q[:, k], q[:, k + 1]
-        is_max = (qb <= qa) & (qb <= qc)
-        rank = qb
-        if k == 1:
-            is_max |= qa < qb
-            rank = jnp.minimum(rank, qa)
-        if k == samples - 2:
-            is_max |= qc < qb
-            rank = jnp.minimum(rank, qc)
-        first = is_max & (rank < r1)
-        other = is_max & ~first & (rank < r2)
-        r2, k2 = jnp.where(first, r1, jnp.where(other, rank, r2)), jnp.where(first, k1, jnp.where(other, k, k2))
-        r1, k1 = jnp.where(first, rank, r1), jnp.where(first, k, k1)
-    return k1, jnp.where(jnp.isfinite(r2), k2, k1)
-
-
-def _two_humps_loop(q):
-    """:func:`_two_humps` as a lax.fori_loop over the columns: the same comparisons in the
-    same order (so the same indices, bit for bit), a program a thirtieth the size. For
-    callers that compile more than they run (the Newton stage), not the grid's hot path."""
-    samples = q.shape[1]
-    inf = jnp.full_like(q[:, 0], jnp.inf)
-    zero = jnp.zeros_like(inf)
-
-    def body(k, carry):
-        r1, k1, r2, k2 = carry
-        qa, qb, qc = (lax.dynamic_index_in_dim(q, k + d, axis=1, keepdims=False) for d in (-1, 0, 1))
-        is_max = (qb <= qa) & (qb <= qc)
-        rank = qb
-        at_first, at_last = k == 1, k == samples - 2
-        is_max |= at_first & (qa < qb)
-        rank = jnp.where(at_first, jnp.minimum(rank, qa), rank)
-        is_max |= at_last & (qc < qb)
-        rank = jnp.where(at_last, jnp.minimum(rank, qc), rank)
-        kf = k.astype(q.dtype)
-        first = is_max & (rank < r1)
-        other = is_max & ~first & (rank < r2)
-        r2, k2 = jnp.where(first, r1, jnp.where(other, rank, r2)), jnp.where(first, k1, jnp.where(other, kf, k2))
-        r1, k1 = jnp.where(first, rank, r1), jnp.where(first, kf, k1)
-        return r1, k1, r2, k2
-
-    r1, k1, r2, k2 = lax.fori_loop(1, samples - 1, body, (inf, zero, inf, zero))
-    return k1, jnp.where(jnp.isfinite(r2), k2, k1)
-
-
 def _sampled(dyn, t_start, dts, r_start, v_plus, *, axis, samples):
     """Each arc's samples (M, S) as (r . e, |r|^2 or 1 at the target, 1 at the target else 0).
 
@@ -140,12 +84,20 @@ def _cos_abs_cos(re, safe, at_target):
     return (re * jnp.abs(re) + at_target) / safe
 
 
-def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, *, samples, newton_steps, compact=False):
+def _refined_humps(
+    dyn, t_start, dts, r_start, v_plus, axis, *, samples, newton_steps, compact=False, finish=True, floor=None,
+    differentiable=True,
+):  # fmt: skip
     """The sampled cosines (M, S) of each arc and its two best local maxima of the angle,
     polished by Newton steps: [(x, y, z) components of hump 1, of hump 2] (see
     :func:`arc_fov_max`), their sample indices (k1, k2), and the refined times (M, 2) [s
     from the arc's start]. ``compact`` runs the search and the Newton steps as loops (same
-    numbers, a much smaller program)."""
+    numbers, a much smaller program). ``finish``: humps that may be the arc's maximum are
+    finished where the Newton steps left them short (:func:`_finish_humps`), against
+    ``floor`` (M,), cos(angle) at the arcs' ends (default: their samples; a caller that has
+    the end points passes it: XLA's CPU code recomputed all the samples for those slices,
+    doubling the search's cost). ``differentiable`` off: the humps are the polish's own
+    undifferentiated points (see :func:`_polish_humps`)."""
     re, safe, at_target = _sampled(dyn, t_start, dts, r_start, v_plus, axis=axis, samples=samples)
     cos = (re + at_target) / jnp.sqrt(safe)
     # The search only picks times; it is not differentiated.
@@ -154,16 +106,33 @@ def _refined_humps(dyn, t_start, dts, r_start, v_plus, axis, *, samples, newton_
     h = lax.stop_gradient(dts) / (samples - 1)
     # Both humps at once, as a trailing axis of 2: one copy of the polish in the program.
     x1 = jnp.stack(ks, axis=-1) * h[:, None]
+    # The ends' samples are the arc's exact end points: the floor a hump must beat.
+    if finish and floor is None:
+        floor = jnp.minimum(cos[:, 0], cos[:, -1])
     humps, t = _polish_humps(
-        dyn, t_start, r_start, v_plus, axis, x1, h=h, samples=samples, newton_steps=newton_steps, compact=compact
-    )
+        dyn, t_start, r_start, v_plus, axis, x1, h=h, samples=samples, newton_steps=newton_steps, compact=compact,
+        floor=lax.stop_gradient(floor) if finish else None, differentiable=differentiable,
+    )  # fmt: skip
     return cos, ks, humps, t
 
 
-def _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, *, h, samples, newton_steps, compact):
+def _polish_humps(
+    dyn, t_start, r_start, v_plus, axis, x1, *, h, samples, newton_steps, compact, floor=None, differentiable=True
+):
     """Newton steps on d cos(angle)/dt = 0 from the times x1 (M, 2) [s from each arc's start],
     each clipped to x1 +- h (and to the arc); the points reached, as two (x, y, z) component
-    tuples (differentiable in the arc's start state, the times held fixed), and the times."""
+    tuples (differentiable in the arc's start state, the times held fixed), and the times.
+
+    ``floor``: optional (M,) cos(angle) at each arc's ends (the smaller); then each hump that
+    may be the arc's maximum (its cos not above the floor by more than
+    :data:`glideslope_jax._fov_finish.FINISH_MARGIN`) is checked, and finished by
+    :func:`_finish_humps` where the Newton steps left it short.
+    None for a line search's trial points, which the accepted point's full evaluation judges
+    again, and for the Newton stage's own iterates (the Plans a planner reports are finished
+    afterwards, :func:`glideslope_jax._fov_reported.finished_plan`).
+
+    ``differentiable`` off: the points are the polish's own, with no derivative in the arc's
+    start state (a fifth of the polish's program: for maxima that are only reported)."""
     e = (axis[0], axis[1], axis[2])
     dyn_c = lax.stop_gradient(dyn)
     t0c = lax.stop_gradient(t_start)
@@ -178,25 +147,64 @@ def _polish_humps(dyn, t_start, r_start, v_plus, axis, x1, *, h, samples, newton
     lo, hi = jnp.maximum(x1 - h2, 0.0), jnp.minimum(x1 + h2, h2 * (samples - 1))
     ref = dyn_c.phase(t0c2, x1, rs2, vs2)
 
-    def newton(_, t):
+    def slopes(t):
         rt, vt = dyn_c.state_near(t0c2, t, x1, ref, rs2, vs2)
-        _, f1, f2 = _cos_and_slopes(rt, vt, dyn_c.acceleration(t0c2 + t, rt, vt), e)
+        return _cos_and_slopes(rt, vt, dyn_c.acceleration(t0c2 + t, rt, vt), e)
+
+    check = floor is not None and newton_steps >= 2
+
+    def newton(_, c):
+        t = c[0]
+        _, f1, f2 = slopes(t)
         # Newton on f' = 0 where f is convex (near a maximum of the angle); else stay put.
         step = jnp.where(f2 > 0, f1 / jnp.where(f2 > 0, f2, 1.0), 0.0)
-        return jnp.clip(t - step, lo, hi)
+        t_new = jnp.clip(t - step, lo, hi)
+        # For the finish, the last two steps, f'' and whether the step was clipped: whether
+        # it converged (carried only then: the other polishes keep their small loop).
+        return (t_new, c[2], step, f2, t_new != t - step) if check else (t_new,)
 
+    zero = jnp.zeros_like(x1)
+    c = (x1, zero, zero, zero, zero != 0) if check else (x1,)
     if compact:
-        t = lax.fori_loop(0, newton_steps, newton, x1)
+        c = lax.fori_loop(0, newton_steps, newton, c)
     else:
-        t = x1
         for i in range(newton_steps):
-            t = newton(i, t)
+            c = newton(i, c)
+    t = c[0]
+    if check:
+        _, s_prev, s_last, f2_last, clipped = c
+        # Converged: convex, not clipped, and the error left after the last step (quadratic
+        # convergence: about |s_last|^3 / s_prev^2) promises less than FINISH_TOL of cos.
+        # Clipped at the arc's end, the hump is that end's (its own candidate).
+        e3 = jnp.where(s_last == 0, 0.0, jnp.abs(s_last) ** 3 / jnp.where(s_prev != 0, s_prev * s_prev, 0.0))
+        conv = (f2_last > 0) & ~clipped & (0.5 * f2_last * e3 * e3 <= FINISH_TOL)
+        end = h2 * (samples - 1)
+        at_end = clipped & ((t >= end - 1e-9 * h2) | (t <= 1e-9 * h2))
+        need = ~conv & ~at_end & jnp.isfinite(t)
+
+        def slopes_at(j, t):
+            # The humps of flat indices j (K,) into the (M, 2) layout, at times t (K,).
+            arc = j // 2
+            # Per-hump values, and per-arc ones of any layout that broadcasts to (M, 2) (the
+            # dynamics' phase: CW's is per hump, YA's per arc).
+            pick = lambda a: jnp.broadcast_to(a, x1.shape).reshape(-1)[j]  # noqa: E731
+            rt, vt = dyn_c.state_near(
+                t0c[arc], t, pick(x1), jax.tree_util.tree_map(pick, ref), tuple(c[arc] for c in rs),
+                tuple(c[arc] for c in vs),
+            )  # fmt: skip
+            return _cos_and_slopes(rt, vt, dyn_c.acceleration(t0c[arc] + t, rt, vt), e)
+
+        t = _finish_humps(slopes, slopes_at, t, lo, hi, h2, end=end, need=need, floor=floor[:, None])
     # The refined point, differentiable in the arc's start state (t held fixed). The
     # bracket's sample stands in where the polish went astray (a worse cosine). The choice
     # is made on the search's (undifferentiated) states, so the point itself is computed once.
     r_t = dyn_c.state_near(t0c2, t, x1, ref, rs2, vs2)[0]
     r_1 = dyn_c.state_near(t0c2, x1, x1, ref, rs2, vs2)[0]
-    t = jnp.where(_cos(r_t, e) > _cos(r_1, e), x1, t)
+    back = _cos(r_t, e) > _cos(r_1, e)
+    t = jnp.where(back, x1, t)
+    if not differentiable:
+        pts = tuple(jnp.where(back, a, b) for a, b in zip(r_1, r_t))
+        return [tuple(c[:, j] for c in pts) for j in range(2)], t
     # fbroadcast: reverse mode sums the two humps' cotangents in a fixed order (a plain
     # broadcast's transpose is a reduction whose rounding follows the batch shape).
     spread = lambda v: fbroadcast(v, 2, 1)  # noqa: E731
@@ -264,20 +272,38 @@ def arc_fov_humps(dyn, t_start, dts, r_start, v_plus, axis, samples, newton_step
     )[0]
 
 
-def arc_fov_humps_hinted(dyn, t_start, dts, r_start, v_plus, axis, *, samples, newton_steps=3, compact=True, hint=None):
+def arc_fov_humps_hinted(
+    dyn,
+    t_start,
+    dts,
+    r_start,
+    v_plus,
+    axis,
+    *,
+    samples,
+    newton_steps=3,
+    compact=True,
+    hint=None,
+    finish=True,
+):
     """:func:`arc_fov_humps`, and where its humps are: (angles (M, 2) [rad], fractions (M, 2)
     of each arc's duration at the refined humps, in the angles' order; not differentiated).
 
     ``hint``: fractions from a nearby point (an optimiser's current iterate) instead of the
     sampled search: each hump is polished from there, within a sample spacing, with no
     samples (a line search's trial points; a hump that appears far from both is missed, so
-    the caller must judge the point it accepts with the full search)."""
+    the caller must judge the point it accepts with the full search).
+
+    ``finish`` (static; the search, not ``hint``): humps that may be the arc's maximum are
+    finished where the Newton steps left them short (:func:`_finish_humps`); the Newton
+    stage's iterates skip it (the Plans it reports are finished afterwards)."""
     e = (axis[0], axis[1], axis[2])
     h = lax.stop_gradient(dts) / (samples - 1)
     if hint is None:
         _, (k1, k2), humps, t = _refined_humps(
-            dyn, t_start, dts, r_start, v_plus, axis, samples=samples, newton_steps=newton_steps, compact=compact
-        )
+            dyn, t_start, dts, r_start, v_plus, axis, samples=samples, newton_steps=newton_steps, compact=compact,
+            finish=finish,
+        )  # fmt: skip
         early = k1 <= k2
         order = lambda a: jnp.stack([jnp.where(early, a[0], a[1]), jnp.where(early, a[1], a[0])], axis=-1)  # noqa: E731
     else:
@@ -292,7 +318,9 @@ def arc_fov_humps_hinted(dyn, t_start, dts, r_start, v_plus, axis, *, samples, n
     return order(ang), order([frac[:, 0], frac[:, 1]])
 
 
-def arc_fov_max(dyn, t_start, dts, r_start, v_plus, r_end, axis, samples, newton_steps=3, compact=False):
+def arc_fov_max(
+    dyn, t_start, dts, r_start, v_plus, r_end, axis, samples, newton_steps=3, compact=False, *, finish=True
+):
     """Largest line-of-sight angle on each coasting arc, continuous in time [rad].
 
     Samples each arc at ``samples`` equal steps (both ends included) in one elementwise pass
@@ -312,25 +340,25 @@ def arc_fov_max(dyn, t_start, dts, r_start, v_plus, r_end, axis, samples, newton
         samples: static samples per arc (>= 3). newton_steps: static Newton steps.
         compact: run the search and the polish as loops: the same numbers, a much smaller
             program, somewhat slower (for evaluations that compile more than they run).
+        finish: (static) finish the humps that the Newton steps left short of their maximum
+            (:func:`_finish_humps`): within 1e-6 deg of the continuous maximum on every arc.
+            Off, a sharp hump can be reported low (benchmarks/fov_polish_accuracy.py: up to
+            10 deg below 90 deg); only for a search's many candidates whose reported Plan is
+            finished afterwards (:func:`glideslope_jax._fov_reported.finished_plan`).
 
     Returns:
         (M,) max angle [rad], and (M, samples) the sampled angles [rad] to first order about
         each arc's maximum (exact there, below it elsewhere), for smooth maxima.
     """
-    cos, _, cands, _ = _refined_humps(
-        dyn, t_start, dts, r_start, v_plus, axis, samples=samples, newton_steps=newton_steps, compact=compact
-    )
     e = (axis[0], axis[1], axis[2])
-    # Of the refined humps and the two ends, the smallest cosine is the largest angle.
-    # Components throughout: arrays with a trailing axis of 3 vectorise poorly.
-    cands += [tuple(r_start), tuple(r_end)]
-    r_max, c_max = cands[0], _cos(lax.stop_gradient(cands[0]), e)
-    for c in cands[1:]:
-        cc = _cos(lax.stop_gradient(c), e)
-        take = cc < c_max
-        r_max = tuple(jnp.where(take, a, b) for a, b in zip(c, r_max))
-        c_max = jnp.where(take, cc, c_max)
-    cross, along = _angle_parts(r_max, e)
+    floor = None
+    if finish:
+        floor = jnp.minimum(_cos(lax.stop_gradient(tuple(r_start)), e), _cos(lax.stop_gradient(tuple(r_end)), e))
+    cos, _, cands, _ = _refined_humps(
+        dyn, t_start, dts, r_start, v_plus, axis, samples=samples, newton_steps=newton_steps, compact=compact,
+        finish=finish, floor=floor,
+    )  # fmt: skip
+    cross, along = _angle_parts(_largest(cands + [tuple(r_start), tuple(r_end)], e), e)
     ang = jnp.arctan2(cross, along)
     # Sampled angles for smooth maxima, to first order in cos about the maximum:
     # theta ~ theta* - (cos - cos*) / sin theta*. arccos is concave there, so this never
@@ -342,53 +370,14 @@ def arc_fov_max(dyn, t_start, dts, r_start, v_plus, r_end, axis, samples, newton
     return ang, approx
 
 
-def arc_fov_verdicts(dyn, arcs, axis, *, limit, samples, batch):
-    """Whether each arc's largest line-of-sight angle is within ``limit``, decided exactly
-    with the fewest refinements: a grid's many arcs, most of them far from the cone's edge.
-
-    The arcs are sampled as in :func:`arc_fov_max`. An arc whose sampled maximum is above the
-    limit breaks it whatever lies between the samples; one whose sampled maximum is below the
-    limit by more than the samples' curvature allows between them (the largest second
-    difference of cos|cos| over the arc: eight times the most a smooth maximum can rise
-    above its nearest sample) meets it. Only the arcs in between get the refinement of
-    :func:`arc_fov_max` (compact), gathered ``batch`` at a time (static, a multiple of
-    ROW_GROUP), as many rounds as there are such arcs. With ``limit`` infinite every arc
-    meets it. Not differentiated.
-
-    Args:
-        dyn: dynamics. arcs: the arcs' ``t_start``, ``dts`` (M,) [s] and ``start``,
-            ``v_plus``, ``end`` ((x, y, z) components, each (M,)), as for :func:`arc_fov_max`.
-        axis: (3,) unit vector. limit: () half-angle [rad] (inf: none). samples, batch:
-            static.
-
-    Returns:
-        (M,) bool, the arc meets the limit (False where its maximum is not finite).
-    """
-    t_start, dts, r_start, v_plus, r_end = arcs.t_start, arcs.dts, arcs.start, arcs.v_plus, arcs.end
-    args = lax.stop_gradient((dyn, t_start, dts, tuple(r_start), tuple(v_plus), tuple(r_end), axis))
-    dyn, t_start, dts, r_start, v_plus, r_end, axis = args
-    q = _cos_abs_cos(*_sampled(dyn, t_start, dts, r_start, v_plus, axis=axis, samples=samples))
-    q_min = jnp.min(q, axis=1)
-    curve = jnp.max(jnp.abs(q[:, :-2] - 2.0 * q[:, 1:-1] + q[:, 2:]), axis=1)
-    has = jnp.isfinite(limit)
-    c_lim = jnp.cos(jnp.where(has, limit, 0.0))
-    q_lim = c_lim * jnp.abs(c_lim)
-    # An absolute margin too (about 1e-7 deg at 20 deg), so an arc at the limit to rounding
-    # (a straight one has no curvature) is refined rather than judged by its samples.
-    sure = q_min - curve - 1e-9 >= q_lim
-    need = has & (q_min >= q_lim) & ~sure
-    M = q_min.shape[0]
-    order = jnp.nonzero(need, size=M, fill_value=M)[0]
-    rounds = (jnp.sum(need) + batch - 1) // batch
-    pad = -(-M // batch) * batch - M
-    order = jnp.concatenate([order, jnp.full(pad, M, order.dtype)])
-    fields = (t_start, dts, *r_start, *v_plus, *r_end)
-    finite = jnp.isfinite(q_min) & jnp.isfinite(curve)
-
-    def one_round(j, ok):
-        idx = lax.dynamic_slice_in_dim(order, j * batch, batch)
-        g = [jnp.take(f, idx, mode="clip") for f in fields]  # fillers repeat the last arc; dropped
-        ang = arc_fov_max(dyn, g[0], g[1], g[2:5], g[5:8], g[8:11], axis, samples, compact=True)[0]
-        return ok.at[idx].set(ang <= limit, mode="drop")
-
-    return lax.fori_loop(0, rounds, one_round, ~has | (finite & sure))
+def _largest(cands, e):
+    """The point of the largest angle among candidate points (components, each (M,)): the
+    smallest cosine, chosen on undifferentiated values. Components throughout: arrays with a
+    trailing axis of 3 vectorise poorly."""
+    r_max, c_max = cands[0], _cos(lax.stop_gradient(cands[0]), e)
+    for c in cands[1:]:
+        cc = _cos(lax.stop_gradient(c), e)
+        take = cc < c_max
+        r_max = tuple(jnp.where(take, a, b) for a, b in zip(c, r_max))
+        c_max = jnp.where(take, cc, c_max)
+    return r_max

@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._fov_reported import finished_plan
 from ._interior import _interior_point
 from ._jit import jit
 from ._numerics import tree_where
@@ -158,7 +159,7 @@ class NewtonResult(NamedTuple):
 
 def _newton_core(
     scn, table, starts_times, N, cfg_static, cfg_traced, *, fov_samples, c_shift=None, start_plan=None, count=None,
-    free=None,
+    free=None, finish=True,
 ):  # fmt: skip
     """Traceable: the interior-point solver from each row of ``starts_times`` (K, N) [s]
     (vmapped), the best exactly feasible result. Row 0 is the start the result is judged
@@ -170,7 +171,12 @@ def _newton_core(
     ``free``: optional (T_min, T_max, time_weight), traced: T is a variable too (each start's
     own last time is its start), the objective fuel + time_weight * T, T_min <= T <= T_max
     two more constraints; each trial builds its own profile table (beta by the root's
-    implicit derivative), so this is for single scenarios, not batches."""
+    implicit derivative), so this is for single scenarios, not batches.
+
+    ``finish`` (static): the kept winner's field-of-view maxima finished
+    (:func:`glideslope_jax._fov_reported.finished_plan`); off for a caller that finishes the Plans it
+    reports itself (the pipeline, once for all its stages' Plans), and then the returned
+    ``plan`` and ``start_plan`` may be unfinished where ``start_plan`` is given."""
     max_iter, line_search, _ = cfg_static
     mu0, tol, _ = cfg_traced
     T_ref = scn.duration
@@ -238,6 +244,8 @@ def _newton_core(
         # The winner's Plan from its own full evaluation; its root check for T_ref, where
         # every plan of a fixed duration ends.
         best = jax.tree_util.tree_map(lambda x: x[k], runs.best_keep)
+        if finish:
+            best = finished_plan(scn, best, FOV_SAMPLES, count)
         plan = tree_where(found, root_checked(best, scn, table, root_converged(scn, table, T_ref)), start_plan)
     elif start_plan is None:
         both = exact(jnp.stack([starts_times[0], win]))

@@ -62,16 +62,17 @@ def _optimize_core(scn, table0, times0, key, N, starts, *, steps, lr, spread, t_
             return jnp.concatenate([project_simplex(p[:-1]), p[-1:]])
         return project_simplex(p)
 
-    def evaluate_p(p, sharp=FOV_SHARPNESS[1]):
+    def evaluate_p(p, sharp=FOV_SHARPNESS[1], finish=True):
         times, table, T = unpack(p)
-        plan, theta = evaluate_on_table(scn, times, table, free_T, fov_samples, compact=True)
+        plan, theta = evaluate_on_table(scn, times, table, free_T, fov_samples, compact=True, finish=finish)
         pen = constraint_penalty(scn, plan, theta, sharp)
         feasible = plan.feasible & (plan.result == RESULTS.ok)
         return plan, pen, feasible, T
 
     def loss(p, ms):
         mu, sharp = ms[0], ms[1]
-        plan, pen, feasible, T = evaluate_p(p, sharp)
+        # The steps' maxima unfinished (the returned plan is evaluated exactly below).
+        plan, pen, feasible, T = evaluate_p(p, sharp, finish=False)
         obj = plan.total_dv + time_weight * T
         return obj + mu * pen, (obj, pen, feasible)
 

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._fov_reported import finished_plan
 from ._jit import jit
 from ._newton import NewtonConfig, NewtonResult, _newton_core
 from ._numerics import fcumsum, tree_where
@@ -104,12 +105,21 @@ STAGES = ("equal", "grid", "refined", "optimized")
 
 
 def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, count=None) -> PlanResult:
-    """Traceable pipeline for one scenario; never raises (batches vmap it).
+    """Traceable pipeline for one scenario; never raises (batches vmap it): its stages
+    (:func:`_plan_stages`) and the finish of the Plans it reports (:func:`finish_result`).
+    The planners compile the two as separate programs (:func:`_single_planner`,
+    :func:`glideslope_jax._executor.chunk_planner`): the same numbers.
 
     ``count``: optional () traced number of impulses <= N: the plan has ``count`` impulses
     in N slots, the rest ghosts at T (:func:`glideslope_jax.evaluate_on_table`), so one
     compiled program plans every N up to the slots' number (:func:`bucket_supported`
     configurations only)."""
+    return finish_result(scn, _plan_stages(scn, key, N, cfg, optimize, count), cfg, count)
+
+
+def _plan_stages(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, count=None) -> PlanResult:
+    """:func:`_plan_core`'s stages: the PlanResult with the field-of-view maxima of the grid's
+    and the Newton stage's Plans unfinished (a search's many candidates and iterates)."""
     invalid, unreachable = input_flags(scn)
     # A broken row still flows through the same arithmetic with a stand-in duration, so it
     # cannot poison its neighbours in a vmapped chunk; its status says what was wrong.
@@ -158,6 +168,7 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, co
         optimized = _newton_core(
             scn, table, _newton_starts(scn, grid, start, key, N, cfg, count=count), N, cfg.newton.static(),
             cfg.newton.traced(scn.r0.dtype), fov_samples=fs, start_plan=start if fs == FOV_SAMPLES else None, count=count,
+            finish=False,
         )  # fmt: skip
     elif optimize and N >= 3 and cfg.optimize_steps:
         optimized = _optimize_core(
@@ -175,6 +186,13 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, co
             times
         )
         cands = [jax.tree_util.tree_map(lambda x, i=i: x[i], again) for i in range(len(cands))]
+    return _chosen((equal, grid, refined, optimized), cands, invalid=invalid, unreachable=unreachable)
+
+
+def _chosen(stages, cands, *, invalid, unreachable) -> PlanResult:
+    """The PlanResult of the stages' results (equal, grid, refined, optimized): the best
+    exactly feasible of ``cands`` (the stages' Plans, in STAGES order)."""
+    equal, grid, refined, optimized = stages
     fuels = jnp.stack([jnp.where(p.result == RESULTS.ok, p.total_dv, jnp.inf) for p in cands])
     k = jnp.argmin(fuels)
     best = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs)[k], *cands)
@@ -182,6 +200,29 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, co
     code = jnp.where((code == RESULTS.ok) | (code == RESULTS.infeasible_constraints), code, equal.result)
     code = jnp.where(invalid, RESULTS.invalid_input, jnp.where(unreachable, RESULTS.unreachable_duration, code))
     return PlanResult(equal, grid, refined, optimized, best, k.astype(jnp.int32), code.astype(jnp.int32))
+
+
+def finish_result(scn: Scenario, res: PlanResult, cfg: SolverConfig, count=None) -> PlanResult:
+    """:func:`_plan_stages`'s result with every Plan it reports finished
+    (:func:`glideslope_jax._fov_reported.finished_plan`: the stages' Plans and their starts, one
+    vmapped call) and the best chosen again from them: the field-of-view maxima
+    :func:`glideslope_jax.evaluate` gives the same times. A lighter configuration
+    (``fov_samples`` below the default) has already evaluated its stages' Plans exactly.
+
+    A program of its own in the planners: inside the stages' program it changed XLA's
+    fusion of the Newton stage, whose rows then came out an ulp apart with the chunk's
+    shape (tests/test_batch.py's chunk-size test)."""
+    if cfg.fov_samples != FOV_SAMPLES:
+        return res
+    plans = [res.equal, res.grid.plan, res.refined.plan, res.refined.start_plan, res.optimized.plan,
+             res.optimized.start_plan]  # fmt: skip
+    done = finished_plan(scn, jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *plans), FOV_SAMPLES, count)
+    e, gp, rp, rs, op, os_ = (jax.tree_util.tree_map(lambda x, i=i: x[i], done) for i in range(len(plans)))
+    grid = res.grid._replace(plan=gp)
+    refined = res.refined._replace(plan=rp, start_plan=rs)
+    optimized = res.optimized._replace(plan=op, start_plan=os_)
+    invalid, unreachable = input_flags(scn)
+    return _chosen((e, grid, refined, optimized), [e, gp, rp, op], invalid=invalid, unreachable=unreachable)
 
 
 def _skipped_refinement(grid: GridResult) -> RefineResult:
@@ -256,7 +297,14 @@ def _single_planner(N, cfg, optimize):
     # One scenario is one row of the same traceable core the batch planner vmaps; Newton's
     # method converges to the same KKT point whatever the vector layout, so plan() and a
     # batch row agree to the solver's tolerance without planning padding copies.
-    return jit(lambda s, k: _plan_core(s, k, N, cfg, optimize), fast_compile=True, cache_key=(N, cfg, optimize))
+    return jit(lambda s, k: _plan_stages(s, k, N, cfg, optimize), fast_compile=True, cache_key=(N, cfg, optimize))
+
+
+@functools.cache
+def _single_finisher(N, cfg):
+    # finish_result after _single_planner's program, as a program of its own (see there).
+    del N  # part of the cache key only: the shapes follow N
+    return jit(lambda s, r: finish_result(s, r, cfg), fast_compile=True, cache_key=("finish", cfg))
 
 
 def plan(
@@ -302,7 +350,7 @@ def plan(
               "on 2 cores; JAX's persistent compilation cache makes later processes faster)",
               file=sys.stderr, flush=True)  # fmt: skip
         t0 = time.perf_counter()
-    res = jax.block_until_ready(fn(scn, jax.random.PRNGKey(seed)))
+    res = jax.block_until_ready(_single_finisher(int(N), config)(scn, fn(scn, jax.random.PRNGKey(seed))))
     _COMPILED.add(key)
     if say:
         print(f"glideslope_jax: planner for N={N} ready ({time.perf_counter() - t0:.1f} s, planning included)",

@@ -216,7 +216,9 @@ def _assemble(scn: Scenario, table: ProfileTable, parts: _Parts, fov_arc, theta,
     return plan, theta
 
 
-def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov_samples, *, compact=False, count=None):
+def evaluate_on_table(
+    scn: Scenario, times, table: ProfileTable, check_root, fov_samples, *, compact=False, count=None, finish=True
+):
     """Traceable core of :func:`evaluate`: the Plan and the sampled angles (N-1, fov_samples)
     [rad] that the smoothed constraints of the optimisers need. Never raises.
 
@@ -230,11 +232,16 @@ def evaluate_on_table(scn: Scenario, times, table: ProfileTable, check_root, fov
     (no impulse, no arc; their times must equal the last firing time, as
     :func:`glideslope_jax.equal_times` and :func:`glideslope_jax.logmap_times` give them):
     one compiled program then evaluates plans of any N up to the slots' number exactly.
+    ``finish`` (static; default on): the arcs' maxima finished where the field-of-view
+    search's Newton steps leave a sharp hump short (:func:`glideslope_jax.arc_fov_max`). Off
+    only for a search's many candidates, whose reported Plan
+    :func:`glideslope_jax._fov_reported.finished_plan` finishes.
     """
     parts, arcs = _evaluate_parts(scn, times, table, count, compact=compact)
     fov_arc, theta = arc_fov_max(
-        dynamics(scn), arcs.t_start, arcs.dts, arcs.start, arcs.v_plus, arcs.end, scn.axis, fov_samples, compact=compact
-    )
+        dynamics(scn), arcs.t_start, arcs.dts, arcs.start, arcs.v_plus, arcs.end, scn.axis, fov_samples,
+        compact=compact, finish=finish,
+    )  # fmt: skip
     plan, theta = _assemble(scn, table, parts, fov_arc, theta, count)
     if check_root:
         plan = root_checked(plan, scn, table)

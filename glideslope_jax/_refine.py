@@ -185,9 +185,11 @@ def _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, *, steps, lr, fov
     _, _, rd0, rdT = line(scn)
     approach = is_approach(rd0, rdT)
 
-    def evaluate_an(p, sharp=FOV_SHARPNESS[1]):
+    def evaluate_an(p, sharp=FOV_SHARPNESS[1], finish=True):
         a, n = _logmap_from_params(p)
-        plan, theta = evaluate_on_table(scn, logmap_times(T, N, a, n), table, False, fov_samples, compact=True)
+        plan, theta = evaluate_on_table(
+            scn, logmap_times(T, N, a, n), table, False, fov_samples, compact=True, finish=finish
+        )
         pen = constraint_penalty(scn, plan, theta, sharp)
         feasible = plan.feasible & ((plan.result == RESULTS.ok) | (plan.result == RESULTS.infeasible_constraints))
         if enforce_bounds and N >= 3:
@@ -199,7 +201,8 @@ def _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, *, steps, lr, fov
 
     def loss(p, ms):
         mu, sharp = ms[0], ms[1]
-        plan, pen, feasible = evaluate_an(p, sharp)
+        # The steps' maxima unfinished (the returned plan is evaluated exactly below).
+        plan, pen, feasible = evaluate_an(p, sharp, finish=False)
         return plan.total_dv + mu * pen, (plan.total_dv, pen, feasible)
 
     p0 = jnp.log(jnp.stack([a0, n0]))

@@ -89,7 +89,10 @@ def _candidates(scn, table, times, chunk, fov_samples, *, compact=False, count=N
     def some(t):
         if compact:
             # A planner's small grid: one vmapped evaluation, as its other stages run it.
-            one = lambda x: evaluate_on_table(scn, x, table, False, fov_samples, compact=True, count=count)[0]  # noqa: E731
+            # Unfinished maxima: the pipeline finishes the Plans it reports (finished_plan).
+            def one(x):
+                return evaluate_on_table(scn, x, table, False, fov_samples, compact=True, count=count, finish=False)[0]
+
             plans = jax.vmap(one)(t)
             return _Candidates(plans.result, plans.total_dv, plans.feasible, (plans,))
         plans, rows = candidate_verdicts(scn, t, table, fov_samples, count=count)
@@ -154,8 +157,10 @@ def _grid_core(
 
     ``extra_times`` (E, N) [s], optional: more firing times of the same duration, evaluated in
     the same vmapped call (one compiled copy of the evaluation); their Plans (E,) are
-    returned beside the GridResult. ``compact``: the field-of-view search as loops (the same
-    numbers, a much smaller program; for small grids that compile more than they run).
+    returned beside the GridResult. ``compact``: the field-of-view search as loops (a much
+    smaller program; for small grids that compile more than they run), its maxima unfinished
+    (``finish`` off in :func:`glideslope_jax.evaluate_on_table`): the planner's grid, whose
+    reported Plans :func:`glideslope_jax._fov_reported.finished_plan` finishes.
     ``count``: optional () traced number of impulses <= N (ghost slots, see
     :func:`glideslope_jax.evaluate_on_table`).
     """

@@ -59,14 +59,20 @@ def _time_constraints(scn, times, table, fov_samples, count=None, hint=None, *, 
     :func:`glideslope_jax.evaluate_on_table` (``check_root`` off) would give it: each arc's
     maximum is the largest of its humps' and its ends' angles. The Newton stage keeps its
     best iterate's instead of evaluating the winner again (one copy fewer of the evaluation).
+
+    The humps are the Newton steps' alone (``finish`` off): finishing the few that need it
+    would run a loop over every lane of a batch at each iteration (measured: 197 -> 122
+    rows/s). The one Plan that is reported is finished afterwards
+    (:func:`glideslope_jax._fov_reported.finished_plan`).
     """
     N = times.shape[0]
     T = times[-1]
     parts, arc_ = _evaluate_parts(scn, times, table, count)
     pos, dv_norm = parts.pos, parts.dv_norm
     humps, frac = arc_fov_humps_hinted(
-        dynamics(scn), arc_.t_start, arc_.dts, arc_.start, arc_.v_plus, scn.axis, samples=fov_samples, hint=hint
-    )
+        dynamics(scn), arc_.t_start, arc_.dts, arc_.start, arc_.v_plus, scn.axis, samples=fov_samples, hint=hint,
+        finish=False,
+    )  # fmt: skip
     knots = point_angle(tuple(x[1:-1] for x in pos), scn.axis)
     # An absent limit (inf) is a constant constraint, as an absent impulse limit below.
     lim = jnp.degrees(0.5 * scn.fov)

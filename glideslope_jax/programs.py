@@ -5,8 +5,10 @@ For benchmarks that time their tracing and compilation apart (``jit(...).lower(.
 .compile()``, ``benchmarks/bench_compile.py``): ``evaluate_jit`` is what
 :func:`glideslope_jax.evaluate` runs, ``solve_beta_jit`` :func:`glideslope_jax.solve_beta`,
 ``refine_logmap_jit`` and ``optimize_jit`` the (a, n) refinement and the Adam times,
-``single_planner(N, config, optimize)`` the one-row program :func:`glideslope_jax.plan`
-runs and ``plan_core`` the traced pipeline inside it. Their arguments (some static, some
+``single_planner(N, config, optimize)`` the one-row program of the stages
+:func:`glideslope_jax.plan` runs, ``single_finisher(N, config)`` the program it runs after it
+(the field-of-view finish of the Plans it reports), and ``plan_core`` the traced pipeline of
+both. Their arguments (some static, some
 keyword-only) may change; call the functions themselves for anything else.
 """
 
@@ -14,9 +16,18 @@ from __future__ import annotations
 
 from ._optimize import _optimize_jit as optimize_jit
 from ._pipeline import _plan_core as plan_core
+from ._pipeline import _single_finisher as single_finisher
 from ._pipeline import _single_planner as single_planner
 from ._plan import _evaluate_jit as evaluate_jit
 from ._profile import _solve_beta_jit as solve_beta_jit
 from ._refine import _refine_logmap_jit as refine_logmap_jit
 
-__all__ = ["evaluate_jit", "optimize_jit", "plan_core", "refine_logmap_jit", "single_planner", "solve_beta_jit"]
+__all__ = [
+    "evaluate_jit",
+    "optimize_jit",
+    "plan_core",
+    "refine_logmap_jit",
+    "single_finisher",
+    "single_planner",
+    "solve_beta_jit",
+]

@@ -184,16 +184,22 @@ def test_four_devices_equal_one_device(planned):
     np.testing.assert_array_equal(np.asarray(four["grid"]), np.asarray(grid.fuel).ravel())
 
 
-def test_rows_do_not_depend_on_chunk_size():
+@pytest.fixture(scope="module")
+def sampled32():
+    """32 sampled N = 6 scenarios planned in the default configuration in chunks of 32."""
+    rows = [r for r in sample_scenarios(300, seed=2) if r["impulses"] == 6][:32]
+    scns = [scenario_from_dict(r, validate=False)[0] for r in rows]
+    batch = gs.stack_scenarios(scns)
+    return scns, batch, gs.plan_batch(batch, 6, config=CFG, chunk=32, progress=False)
+
+
+def test_rows_do_not_depend_on_chunk_size(sampled32):
     """Sampled scenarios (every geometry and constraint level) planned in chunks of 32 and of 4
     rows come out the same plans bit for bit, and alone with plan() to 1e-10. A row's
     arithmetic does not depend on its neighbours: every sum runs in a fixed order whatever the
     chunk's shape, and the Newton stage's iterations (line-search choices included) follow
     the same path, so ulps are not amplified into other local optima."""
-    rows = [r for r in sample_scenarios(300, seed=2) if r["impulses"] == 6][:32]
-    scns = [scenario_from_dict(r, validate=False)[0] for r in rows]
-    batch = gs.stack_scenarios(scns)
-    b32 = gs.plan_batch(batch, 6, config=CFG, chunk=32, progress=False)
+    scns, batch, b32 = sampled32
     b4 = gs.plan_batch(batch, 6, config=CFG, chunk=4, progress=False)
     assert np.sum(b32.status == gs.RESULTS.ok) >= 16
     # Bit for bit: XLA's YNNPACK fusions, which rounded large chunks' reductions and dots
@@ -205,6 +211,33 @@ def test_rows_do_not_depend_on_chunk_size():
         r = gs.plan(scns[i], 6, config=CFG, throw=False)
         np.testing.assert_allclose(b32.best.total_dv[i], float(r.best.total_dv), rtol=1e-10)
         np.testing.assert_allclose(b32.best.times[i], np.asarray(r.best.times), rtol=1e-10, atol=1e-9)
+
+
+def test_planned_rows_report_what_evaluate_gives(sampled32):
+    """Every row's reported field-of-view maxima and verdicts equal evaluate's of its own
+    times. The planner searches with unfinished maxima (its grid, the Newton stage's
+    iterates) and finishes the Plans it reports; rows where that matters (a sharp hump the
+    Newton steps of the search leave more than 1e-6 deg low) are among these."""
+    scns, _, b = sampled32
+    mattered = 0
+
+    @jax.jit
+    def unfinished(scn, p):
+        comp = lambda a: tuple(a[:, k] for k in range(3))  # noqa: E731
+        t, pos, vp = p.times, p.positions, p.v_plus
+        return gs.arc_fov_max(gs.CW(scn.mean_motion), t[:-1], jnp.diff(t), comp(pos[:-1]), comp(vp[:-1]),
+                              comp(pos[1:]), scn.axis, gs.FOV_SAMPLES, compact=True, finish=False)[0]  # fmt: skip
+
+    for i, scn in enumerate(scns):
+        if int(b.status[i]) != gs.RESULTS.ok:
+            continue
+        p = gs.evaluate(scn, b.best.times[i])
+        np.testing.assert_allclose(b.best.fov_arc_deg[i], np.asarray(p.fov_arc_deg), rtol=0, atol=1e-9)
+        assert bool(b.best.fov_ok[i]) == bool(p.fov_ok) and bool(b.best.feasible[i])
+        raw = np.degrees(np.asarray(unfinished(scn, p)))
+        mattered += int(np.any(np.asarray(p.fov_arc_deg) - raw > 1e-6))
+    assert np.sum(b.status == gs.RESULTS.ok) >= 16
+    assert mattered >= 1, mattered
 
 
 def test_host_rows_stack_like_device_rows():

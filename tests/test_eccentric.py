@@ -396,7 +396,10 @@ def test_cli_plan_on_an_eccentric_target(tmp_path, capsys):
     assert out["dynamics"]["eccentricity"] == 0.3
     assert out["dynamics"]["true_anomaly_deg"] == pytest.approx(30.0)
     scn = gs.Scenario.create(**APPROACH, duration=gs.PAPER_T, target=target)
-    assert out["total_dv"] == float(_eval(scn, gs.equal_times(gs.PAPER_T, 6)).total_dv)
+    # evaluate itself, not the module's jax.jit(evaluate): the user's own jit compiles with
+    # XLA's default options, whose fusions may round the fuel an ulp apart (20.184658187105182
+    # beside 20.184658187105185 since the field-of-view finish joined the program).
+    assert out["total_dv"] == float(gs.evaluate(scn, gs.equal_times(gs.PAPER_T, 6)).total_dv)
 
 
 def test_trade_study_on_an_eccentric_target():

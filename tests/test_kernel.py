@@ -22,7 +22,7 @@ from scipy.linalg import expm
 
 import glideslope_jax as g
 from glideslope_jax._batch_cli import sample_scenarios
-from glideslope_jax._fov import arc_fov_verdicts
+from glideslope_jax._fov_reported import arc_fov_verdicts
 from glideslope_jax._io import scenario_from_dict
 from glideslope_jax._plan import _Arcs
 
@@ -167,9 +167,8 @@ def test_every_solver_configuration_reports_exact_fuel(sampled_batch):
 # --------------------------------------------------------------------------------------------
 
 
-def _dense_max_deg(n, dt, r0, v0, axis, points=100_000):
-    """Largest angle [deg] over ``points`` equally spaced times, NumPy closed form."""
-    t = np.linspace(0.0, dt, points)
+def _cw_angles_deg(n, t, r0, v0, axis):
+    """Angles [deg] to ``axis`` at times t of the CW arc from (r0, v0), NumPy closed form."""
     x = n * t
     s, c = np.sin(x), np.cos(x)
     (x0, y0, z0), (u0, w0, q0) = r0, v0 / n
@@ -177,10 +176,30 @@ def _dense_max_deg(n, dt, r0, v0, axis, points=100_000):
     py = c * y0 + s * w0
     pz = (4 - 3 * c) * z0 - 2 * (1 - c) * u0 + s * q0
     r = np.stack([px, py, pz], axis=1)
-    ang = np.degrees(np.arctan2(np.linalg.norm(np.cross(r, axis), axis=1), r @ axis))
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(r, axis), axis=1), r @ axis))
+
+
+def _dense_max_deg(n, dt, r0, v0, axis, points=100_000):
+    """Largest angle [deg] over ``points`` equally spaced times, NumPy closed form."""
+    ang = _cw_angles_deg(n, np.linspace(0.0, dt, points), r0, v0, axis)
     inner = ang[1:-1]
     humps = int(np.sum((inner > ang[:-2]) & (inner >= ang[2:])))
     return ang.max(), humps, int(np.argmax(ang)) in (0, points - 1)
+
+
+def _dense_max_refined_deg(n, dt, r0, v0, axis, points=100_000, local=4001):
+    """:func:`_dense_max_deg`'s maximum, each sampled local maximum within 1e-4 deg of it
+    sampled again at ``local`` points between its neighbours (a sharp hump's maximum can sit
+    1e-5 deg above its nearest of 1e5 samples)."""
+    t = np.linspace(0.0, dt, points)
+    ang = _cw_angles_deg(n, t, r0, v0, axis)
+    pad = np.concatenate([[-np.inf], ang, [-np.inf]])
+    peaks = np.flatnonzero((pad[1:-1] >= pad[:-2]) & (pad[1:-1] >= pad[2:]) & (ang >= ang.max() - 1e-4))
+    best = ang.max()
+    for k in peaks:
+        fine = np.linspace(t[max(k - 1, 0)], t[min(k + 1, points - 1)], local)
+        best = max(best, _cw_angles_deg(n, fine, r0, v0, axis).max())
+    return best
 
 
 @pytest.fixture(scope="module")
@@ -228,6 +247,53 @@ def test_fov_max_matches_dense_sampling(random_arcs):
     # above it by the sampling error only.
     assert np.all(err >= -1e-6), (err.min(), int(np.argmin(err)))
     assert np.all(err <= 1e-6), (err.max(), int(np.argmax(err)))
+
+
+def test_fov_max_matches_dense_sampling_on_grid_arcs():
+    """The paper grid's log-map candidates have arcs that random plans rarely give: up to an
+    orbit long, diving to the target at their end or swinging behind it, with sharp humps
+    where three fixed Newton steps leave the maximum short (benchmarks/fov_polish_accuracy.py:
+    up to 10.6 deg low below 90 deg on row 0, 24.6 deg behind the target on row 17, before
+    the humps were finished). Every arc of both rows' 2,700 candidates is searched; the arcs
+    where finishing gained most, the largest maxima below 90 deg and random ones are checked
+    against dense sampling (NumPy closed form; 1e5 points, then 4,001 about each sampled
+    maximum: these humps are sharp enough that 1e5 points alone are 1e-5 deg low) at any
+    angle."""
+    rows = sample_scenarios(40, seed=1)
+    aa, nn = np.meshgrid(g.PAPER_A, g.PAPER_N, indexing="ij")
+
+    @jax.jit
+    def maxima(scn, times):
+        table = g.plan_table(scn, g.scenario_beta(scn), scn.duration)
+        plans = g.evaluate_candidates(scn, times, table, g.FOV_SAMPLES, compact=True)[0]
+        comp = lambda a: tuple(a[:, :, i].reshape(-1) for i in range(3))  # noqa: E731
+        t0, dts = plans.times[:, :-1].reshape(-1), jnp.diff(plans.times, axis=1).reshape(-1)
+        r0, v0, r1 = comp(plans.positions[:, :-1]), comp(plans.v_plus[:, :-1]), comp(plans.positions[:, 1:])
+        f = lambda fin: g.arc_fov_max(g.CW(scn.mean_motion), t0, dts, r0, v0, r1, scn.axis, g.FOV_SAMPLES,  # noqa: E731
+                                      compact=True, finish=fin)[0]  # fmt: skip
+        return jnp.degrees(f(True)), jnp.degrees(f(False)), plans.positions[:, :-1], plans.v_plus[:, :-1], dts
+
+    hard = hard_below_90 = 0
+    rng = np.random.default_rng(0)
+    for i in (0, 17):
+        scn = scenario_from_dict(rows[i])[0]
+        N = rows[i]["impulses"]
+        times = jax.vmap(lambda a, n, T=scn.duration, N=N: g.logmap_times(T, N, a, n))(aa.ravel(), nn.ravel())
+        fin, raw, r0, v0, dts = (np.asarray(x) for x in maxima(scn, times))
+        r0, v0 = r0.reshape(-1, 3), v0.reshape(-1, 3)
+        below = np.flatnonzero(fin < 90.0)
+        pick = np.unique(np.concatenate([
+            np.argsort(raw - fin)[:30], below[np.argsort(fin[below])[-30:]], rng.choice(fin.size, 30, replace=False),
+        ]))  # fmt: skip
+        n, axis = float(scn.mean_motion), np.asarray(scn.axis)
+        ref = np.array([_dense_max_refined_deg(n, dts[k], r0[k], v0[k], axis) for k in pick])
+        err = fin[pick] - ref
+        assert np.all(np.abs(err) <= 1e-6), (i, float(np.abs(err).max()), int(pick[np.argmax(np.abs(err))]))
+        # The material holds the hard arcs: unfinished, their maxima are far too low.
+        short = ref - raw[pick] > 1e-3
+        hard += int(np.sum(short))
+        hard_below_90 += int(np.sum(short & (ref < 90.0)))
+    assert hard >= 20 and hard_below_90 >= 5, (hard, hard_below_90)
 
 
 @pytest.mark.parametrize("batch", [4, 64])

@@ -1,0 +1,114 @@
+"""Field-of-view maxima that are only read, not differentiated: a grid's verdicts, refined
+only where they are decided, and the finished maxima of the Plans a search reports."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from ._fov import _angle_parts, _cos, _cos_abs_cos, _largest, _refined_humps, _sampled, arc_fov_max
+from ._plan import Plan, _Arcs, arc_slots
+from ._results import RESULTS
+from ._scenario import Scenario, dynamics
+from ._timing import slot_index
+
+
+def reported_arc_maxima(dyn, arcs, axis, samples):
+    """(M,) each arc's largest line-of-sight angle [rad], finished, as
+    :func:`arc_fov_max` (compact) finds it, with no derivatives: for the few Plans of a
+    search that are reported (:func:`finished_plan`), a smaller program
+    than the differentiable search. ``arcs``: ``t_start``, ``dts`` (M,) [s] and ``start``,
+    ``v_plus``, ``end`` ((x, y, z) components, each (M,)), as for :func:`arc_fov_verdicts`."""
+    args = (dyn, arcs.t_start, arcs.dts, tuple(arcs.start), tuple(arcs.v_plus), tuple(arcs.end), axis)
+    dyn, t_start, dts, r_start, v_plus, r_end, axis = lax.stop_gradient(args)
+    e = (axis[0], axis[1], axis[2])
+    floor = jnp.minimum(_cos(r_start, e), _cos(r_end, e))
+    _, _, cands, _ = _refined_humps(
+        dyn, t_start, dts, r_start, v_plus, axis, samples=samples, newton_steps=3, compact=True, floor=floor,
+        differentiable=False,
+    )  # fmt: skip
+    return jnp.arctan2(*_angle_parts(_largest(cands + [r_start, r_end], e), e))
+
+
+def arc_fov_verdicts(dyn, arcs, axis, *, limit, samples, batch):
+    """Whether each arc's largest line-of-sight angle is within ``limit``, decided exactly
+    with the fewest refinements: a grid's many arcs, most of them far from the cone's edge.
+
+    The arcs are sampled as in :func:`arc_fov_max`. An arc whose sampled maximum is above the
+    limit breaks it whatever lies between the samples; one whose sampled maximum is below the
+    limit by more than the samples' curvature allows between them (the largest second
+    difference of cos|cos| over the arc: eight times the most a smooth maximum can rise
+    above its nearest sample) meets it. Only the arcs in between get the refinement of
+    :func:`arc_fov_max` (compact), gathered ``batch`` at a time (static, a multiple of
+    ROW_GROUP), as many rounds as there are such arcs. With ``limit`` infinite every arc
+    meets it. Not differentiated.
+
+    Args:
+        dyn: dynamics. arcs: the arcs' ``t_start``, ``dts`` (M,) [s] and ``start``,
+            ``v_plus``, ``end`` ((x, y, z) components, each (M,)), as for :func:`arc_fov_max`.
+        axis: (3,) unit vector. limit: () half-angle [rad] (inf: none). samples, batch:
+            static.
+
+    Returns:
+        (M,) bool, the arc meets the limit (False where its maximum is not finite).
+    """
+    t_start, dts, r_start, v_plus, r_end = arcs.t_start, arcs.dts, arcs.start, arcs.v_plus, arcs.end
+    args = lax.stop_gradient((dyn, t_start, dts, tuple(r_start), tuple(v_plus), tuple(r_end), axis))
+    dyn, t_start, dts, r_start, v_plus, r_end, axis = args
+    q = _cos_abs_cos(*_sampled(dyn, t_start, dts, r_start, v_plus, axis=axis, samples=samples))
+    q_min = jnp.min(q, axis=1)
+    curve = jnp.max(jnp.abs(q[:, :-2] - 2.0 * q[:, 1:-1] + q[:, 2:]), axis=1)
+    has = jnp.isfinite(limit)
+    c_lim = jnp.cos(jnp.where(has, limit, 0.0))
+    q_lim = c_lim * jnp.abs(c_lim)
+    # An absolute margin too (about 1e-7 deg at 20 deg), so an arc at the limit to rounding
+    # (a straight one has no curvature) is refined rather than judged by its samples.
+    sure = q_min - curve - 1e-9 >= q_lim
+    need = has & (q_min >= q_lim) & ~sure
+    M = q_min.shape[0]
+    order = jnp.nonzero(need, size=M, fill_value=M)[0]
+    rounds = (jnp.sum(need) + batch - 1) // batch
+    pad = -(-M // batch) * batch - M
+    order = jnp.concatenate([order, jnp.full(pad, M, order.dtype)])
+    fields = (t_start, dts, *r_start, *v_plus, *r_end)
+    finite = jnp.isfinite(q_min) & jnp.isfinite(curve)
+
+    def one_round(j, ok):
+        idx = lax.dynamic_slice_in_dim(order, j * batch, batch)
+        g = [jnp.take(f, idx, mode="clip") for f in fields]  # fillers repeat the last arc; dropped
+        ang = arc_fov_max(dyn, g[0], g[1], g[2:5], g[5:8], g[8:11], axis, samples, compact=True)[0]
+        return ok.at[idx].set(ang <= limit, mode="drop")
+
+    return lax.fori_loop(0, rounds, one_round, ~has | (finite & sure))
+
+
+def finished_plan(scn: Scenario, plan: Plan, fov_samples, count=None) -> Plan:
+    """A Plan whose arcs' field-of-view maxima were computed unfinished (``finish`` off: a
+    search's candidates, the Newton stage's iterates), with them finished and its verdicts
+    redone: the numbers :func:`evaluate_on_table` gives the same times (to rounding), for
+    the few Plans of a search that are reported. Its arcs are searched again as
+    :func:`evaluate_on_table` searches them, now finished
+    (:func:`glideslope_jax._fov.reported_arc_maxima`); the rest of the Plan is kept. Finishing only raises an
+    arc's maximum (a hump never ends lower than the Newton steps left it), so a verdict can
+    only turn from inside the cone to outside it. Plans (C,) are done one by one (vmapped).
+    """
+    if plan.total_dv.ndim:
+        return jax.vmap(lambda p: finished_plan(scn, p, fov_samples, count))(plan)
+    N = plan.times.shape[0]
+    arc = arc_slots(N, count)
+    comp = lambda a: tuple(arc(a[:, i]) for i in range(3))  # noqa: E731
+    start, v, end = comp(plan.positions[:-1]), comp(plan.v_plus[:-1]), comp(plan.positions[1:])
+    t_start, dts = arc(plan.times[:-1]), arc(jnp.diff(plan.times))
+    ang = reported_arc_maxima(dynamics(scn), _Arcs(t_start, dts, start, v, end), scn.axis, fov_samples)
+    if count is not None:
+        # Ghost arcs report 0, as in _assemble.
+        ang = jnp.where(slot_index(N - 1, count) < count - 1, ang, 0.0)
+    arc_deg = jnp.maximum(plan.fov_arc_deg, jnp.degrees(ang))
+    # Judged in radians, as _assemble judges it.
+    fov_ok = plan.fov_ok & (jnp.max(ang) <= 0.5 * scn.fov)
+    code = jnp.where((plan.result == RESULTS.ok) & ~fov_ok, RESULTS.infeasible_constraints, plan.result)
+    return plan._replace(
+        fov_arc_deg=arc_deg, max_fov_deg=jnp.max(arc_deg), fov_ok=fov_ok, feasible=code == RESULTS.ok,
+        result=code.astype(plan.result.dtype),
+    )  # fmt: skip
