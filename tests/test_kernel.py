@@ -334,6 +334,9 @@ def test_grid_verdicts_equal_exact_evaluation():
     """grid_search's feasibility mask, fuel and best plan against evaluate_candidates (every
     arc refined) on the paper case and sampled scenarios, whose cones cut through their grids."""
     checked_band = 0
+    # Jitted once for every scenario (the same shapes): eagerly, each call ran the search's
+    # loops op by op.
+    candidates = jax.jit(lambda s, t, tab: g.evaluate_candidates(s, t, tab, g.FOV_SAMPLES)[0])
     scenarios = [g.paper_approach()] + [scenario_from_dict(r)[0] for r in sample_scenarios(12, seed=5)]
     a, n = jnp.asarray(np.linspace(1.1, 10, 30)), jnp.asarray(np.linspace(0.1, 3.0, 12))
     for scn in scenarios:
@@ -345,7 +348,7 @@ def test_grid_verdicts_equal_exact_evaluation():
         aa, nn = np.meshgrid(np.asarray(a), np.asarray(n), indexing="ij")
         T = scn.duration
         times = jax.vmap(lambda x, y, T=T: g.logmap_times(T, 6, x, y))(aa.ravel(), nn.ravel())
-        plans = g.evaluate_candidates(scn, times, table, g.FOV_SAMPLES)[0]
+        plans = candidates(scn, times, table)
         feas = np.asarray(plans.feasible).reshape(aa.shape)
         assert np.array_equal(np.asarray(res.feasible), feas)
         fuel = np.asarray(plans.total_dv).reshape(aa.shape)
