@@ -12,10 +12,10 @@ this decrease (f'^2 / 2 f'' [-]): about 1e-13 / sin(angle) rad of angle, below 1
 0.01 deg on."""
 
 FINISH_MARGIN = 1e-3
-"""A hump is checked (and finished) where its cos(angle) is within this of the smallest of
-the arc's candidates: only the arc's maximum needs to be exact, and a hump below another
-candidate stays a lower bound of its own local maximum (a constraint the maximum
-dominates)."""
+"""A hump is finished only where its cos(angle) is not above the smaller of its arc's ends'
+by more than this: an end that beats it by more is the arc's maximum (exact: it is a
+point of the arc), and a hump left as it is stays a lower bound of its own local
+maximum."""
 
 FINISH_BATCH = 16
 """Humps finished per round of :func:`_finish_humps` where an evaluation has more than
@@ -41,8 +41,9 @@ def _finish_humps(slopes, slopes_at, t, lo, hi, h, *, end, need, floor):
     10 deg low below 90 deg, 25 deg behind the target). The humps ``need`` marks (the Newton
     steps' own account: not convex, clipped, or not converging quadratically) take
     safeguarded Newton steps (:func:`_finish_loop`). With more than
-    :data:`FINISH_GATHER_ABOVE` humps they are gathered :data:`FINISH_BATCH` at a time, so the cost follows the few humps that
-    need it, not the batch; every other hump keeps its time bit for bit.
+    :data:`FINISH_GATHER_ABOVE` humps they are gathered :data:`FINISH_BATCH` at a time, so
+    the cost follows the few humps that need it, not the batch; every other hump keeps its
+    time bit for bit.
 
     Args:
         slopes: times (M, 2) -> (f, f', f'') of every hump. slopes_at: (flat indices (K,)

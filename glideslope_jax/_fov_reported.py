@@ -17,8 +17,8 @@ from ._timing import slot_index
 def reported_arc_maxima(dyn, arcs, axis, samples):
     """(M,) each arc's largest line-of-sight angle [rad], finished, as
     :func:`arc_fov_max` (compact) finds it, with no derivatives: for the few Plans of a
-    search that are reported (:func:`finished_plan`), a smaller program
-    than the differentiable search. ``arcs``: ``t_start``, ``dts`` (M,) [s] and ``start``,
+    search that are reported (:func:`finished_plan`), a smaller program than the
+    differentiable search. ``arcs``: ``t_start``, ``dts`` (M,) [s] and ``start``,
     ``v_plus``, ``end`` ((x, y, z) components, each (M,)), as for :func:`arc_fov_verdicts`."""
     args = (dyn, arcs.t_start, arcs.dts, tuple(arcs.start), tuple(arcs.v_plus), tuple(arcs.end), axis)
     dyn, t_start, dts, r_start, v_plus, r_end, axis = lax.stop_gradient(args)
@@ -86,10 +86,10 @@ def arc_fov_verdicts(dyn, arcs, axis, *, limit, samples, batch):
 def finished_plan(scn: Scenario, plan: Plan, fov_samples, count=None) -> Plan:
     """A Plan whose arcs' field-of-view maxima were computed unfinished (``finish`` off: a
     search's candidates, the Newton stage's iterates), with them finished and its verdicts
-    redone: the numbers :func:`evaluate_on_table` gives the same times (to rounding), for
-    the few Plans of a search that are reported. Its arcs are searched again as
-    :func:`evaluate_on_table` searches them, now finished
-    (:func:`glideslope_jax._fov.reported_arc_maxima`); the rest of the Plan is kept. Finishing only raises an
+    redone: the numbers :func:`glideslope_jax.evaluate_on_table` gives the same times (to
+    rounding), for the few Plans of a search that are reported. Its arcs are searched again as
+    :func:`glideslope_jax.evaluate_on_table` searches them, now finished
+    (:func:`reported_arc_maxima`); the rest of the Plan is kept. Finishing only raises an
     arc's maximum (a hump never ends lower than the Newton steps left it), so a verdict can
     only turn from inside the cone to outside it. Plans (C,) are done one by one (vmapped).
     """
