@@ -209,16 +209,18 @@ def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, 
         G = gram(J1, J1)
         if fixed is not None:
             M, G = M + jnp.diag(fixed.astype(dtype)), G + jnp.diag(fixed.astype(dtype))
-        # Both systems through one eigen-decomposition call (pure jnp: see sym_eig).
-        (w, w1), (V, V1) = jax.vmap(sym_eig)(jnp.stack([M, G]))
-        w = jnp.maximum(jnp.abs(w), 1e-10 * jnp.maximum(jnp.max(jnp.abs(w)), 1.0))
+        # One eigen-decomposition (pure jnp: see sym_eig) of the one system this point
+        # solves: M inside the constraints, G in phase 1 (a matrix's rotations do not depend
+        # on its neighbours', so either step is the one its own decomposition gives).
+        w_, V = sym_eig(jnp.where(feasible, M, G))
+        w = jnp.maximum(jnp.abs(w_), 1e-10 * jnp.maximum(jnp.max(jnp.abs(w_)), 1.0))
         grad_phi = df - mu * vecmat(1.0 / c, J)
         dx = -matvec(V, vecmat(grad_phi, V) / w)
         # G is positive semidefinite: a ridge of 1e-10 of its largest diagonal entry (of the
         # free variables: the fixed ones' identity block is not part of the problem's scale).
         g_diag = jnp.diag(G) if fixed is None else jnp.where(fixed, 0.0, jnp.diag(G))
-        w1 = w1 + 1e-10 * jnp.maximum(jnp.max(g_diag), 1e-300)
-        dx1 = -matvec(V1, vecmat(vecmat(r1, J1), V1) / w1)
+        w1 = w_ + 1e-10 * jnp.maximum(jnp.max(g_diag), 1e-300)
+        dx1 = -matvec(V, vecmat(vecmat(r1, J1), V) / w1)
         dx = jnp.where(feasible, dx, jnp.where(jnp.all(jnp.isfinite(dx1)), dx1, 0.0))
         if fixed is not None:
             dx = jnp.where(fixed, 0.0, dx)
