@@ -68,7 +68,7 @@ def stream(sizes, method, chunk):
                 for i in range(k):
                     f.write(json.dumps({**base[i % len(base)], "id": i}) + "\n")
             cmd = [sys.executable, "-m", "glideslope_jax", "batch", str(src), "--out", str(out),
-                   "--method", method, "--chunk", str(chunk)]  # fmt: skip
+                   "--method", method, *(["--chunk", str(chunk)] if chunk else [])]  # fmt: skip
             t0 = time.perf_counter()
             proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
             dt = time.perf_counter() - t0
@@ -80,8 +80,8 @@ def stream(sizes, method, chunk):
             out.unlink()
             return dt, rss, lines
 
-        dt, _, _ = run(chunk)
-        print(f"warm-up ({chunk} rows, compiling): {dt:.1f} s", flush=True)
+        dt, _, _ = run(chunk or 256)
+        print(f"warm-up ({chunk or 256} rows, compiling): {dt:.1f} s", flush=True)
         print(f"{'rows':>8} {'time [s]':>10} {'rows/s':>8} {'ms/row':>8} {'peak RSS [MB]':>14}", flush=True)
         for k in sizes:
             dt, rss, lines = run(k)
@@ -101,7 +101,9 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="100,1000,10000")
     ap.add_argument("--method", default="optimize", choices=("search", "optimize"))
-    ap.add_argument("--chunk", type=int, default=64)
+    ap.add_argument(
+        "--chunk", type=int, default=None, help="rows per chunk (default: plan_batch's, POOL_ROWS x devices)"
+    )
     ap.add_argument("--compare-adam", type=int, default=0, metavar="K")
     ap.add_argument("--stream", metavar="SIZES", help="time glideslope batch on files of these many rows instead")
     args = ap.parse_args()
@@ -112,8 +114,9 @@ def main():
     rows = (rows * (max(sizes) // len(rows) + 1))[: max(sizes)]
     scns = gs.stack_scenarios([scenario_from_dict(r, validate=False)[0] for r in rows])
     take = lambda k: jax.tree_util.tree_map(lambda x: x[:k], scns)  # noqa: E731
+    warm = args.chunk or gs.POOL_ROWS * jax.device_count()
     t0 = time.perf_counter()
-    gs.plan_batch(take(args.chunk), 6, method=args.method, chunk=args.chunk, progress=False)
+    gs.plan_batch(take(warm), 6, method=args.method, chunk=args.chunk, progress=False)
     compile_s = time.perf_counter() - t0
     results = []
     print(f"devices: {jax.devices()}")

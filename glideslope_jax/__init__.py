@@ -8,6 +8,7 @@ the library never switches it on for you.
 from importlib import metadata as _metadata
 
 from ._batch import BUCKETS as BUCKETS
+from ._batch import POOL_ROWS as POOL_ROWS
 from ._batch import BatchResult as BatchResult
 from ._batch import evaluate_batch as evaluate_batch
 from ._batch import plan_batch as plan_batch

@@ -25,6 +25,7 @@ from ._executor import _run_chunks as _run_chunks
 from ._executor import chunk_planner as chunk_planner
 from ._executor import plan_group as plan_group
 from ._executor import summarize as summarize
+from ._lane_pool import POOL_ROWS as POOL_ROWS
 from ._pipeline import STAGES, SolverConfig, bucket_supported
 from ._plan import FOV_SAMPLES, Plan, _evaluate, scenario_beta
 from ._scenario import Scenario
@@ -131,7 +132,7 @@ def plan_batch(
     method: str = "optimize",
     config: SolverConfig | None = None,
     seed: int = 0,
-    chunk: int = 64,
+    chunk: int | None = None,
     devices=None,
     progress=None,
     buckets=None,
@@ -163,7 +164,9 @@ def plan_batch(
             with a per-row N, a configuration with the optax (a, n) refinement or Adam times
             (:data:`PAPER_CONFIG`, :data:`ADAM_CONFIG`) compiles one planner per distinct N.
         seed: optimiser seed.
-        chunk: rows per compiled chunk (rounded down to a multiple of 4 x the device count, at least that).
+        chunk: rows per compiled chunk (rounded down to a multiple of 4 x the device count, at
+            least that; with the Newton stage at most :data:`POOL_ROWS` per device). Default
+            ``POOL_ROWS`` (128) x the device count: the Newton stage's pool program's rows.
         progress: show a tqdm bar (default: when stderr is a terminal), or a tqdm bar of
             yours to move (left open).
         buckets: slot counts of the mixed-N programs (default :data:`BUCKETS`; the largest
@@ -184,6 +187,8 @@ def plan_batch(
         raise ValueError(f"method: must be 'search' or 'optimize', got {method!r}")
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
         raise ValueError(f"seed: must be an integer, got {seed!r}")
+    if chunk is not None and (not isinstance(chunk, (int, np.integer)) or isinstance(chunk, bool) or chunk < 1):
+        raise ValueError(f"chunk: must be a positive integer (rows per compiled chunk), got {chunk!r}")
     if np.ndim(scenarios.r0) != 2:
         raise ValueError("scenarios: need a batch axis (build it with stack_scenarios)")
     B = int(np.shape(scenarios.r0)[0])
@@ -192,6 +197,7 @@ def plan_batch(
     N = _check_impulses(N, B)
     config = SolverConfig() if config is None else config
     mesh = local_mesh(devices)
+    chunk = POOL_ROWS * mesh.devices.size if chunk is None else chunk
     key = jax.random.PRNGKey(seed)
     optimize = method == "optimize"
     if np.ndim(N) == 0:

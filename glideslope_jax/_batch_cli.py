@@ -92,9 +92,10 @@ def add_parser(sub):
     b.add_argument("--method", choices=("search", "optimize"), default="optimize",
                    help="stages for rows without a firing key: search = (a, n) grid and its refinement, "
                         "optimize = those and the Newton optimisation of the times (default: %(default)s)")  # fmt: skip
-    b.add_argument("--chunk", type=int, default=64,
-                   help="rows planned per compiled chunk, rounded down to a multiple of 4 x the XLA device count; "
-                        "bounds memory, and each size compiles once (default: %(default)s)")  # fmt: skip
+    b.add_argument("--chunk", type=int, default=None,
+                   help="rows planned per compiled chunk, rounded down to a multiple of 4 x the XLA device count "
+                        "(method optimize: at most 128 per device); bounds memory, and each size compiles once "
+                        "(default: 128 x the XLA device count)")  # fmt: skip
     b.add_argument("--seed", type=int, default=0,
                    help="seed of the random starts of the firing-time optimisation (method optimize), any integer "
                         "(default: %(default)s)")  # fmt: skip

@@ -16,7 +16,8 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from ._pipeline import _plan_stages, finish_result
+from ._lane_pool import POOL_ROWS
+from ._pipeline import _plan_prefix, _plan_stages, _plan_suffix, finish_result, newton_pool, pooled_newton
 from ._plan import Plan
 from ._results import RESULTS
 from ._sharding import ROW_GROUP, rows_program
@@ -76,27 +77,49 @@ def summarize(status, total_dv) -> str:
 @functools.cache
 def chunk_planner(N, cfg, optimize, mesh, bucket=False):
     """The compiled planner of one chunk: vmap(_plan_core), each device planning its own rows
-    of it (:func:`glideslope_jax._sharding.rows_program`), as two programs run one after the
-    other: the stages, then the finish of the Plans they report (see
+    of it (:func:`glideslope_jax._sharding.rows_program`), as programs run one after the
+    other: the stages (with the Newton stage's starts run by a pool of lanes in a program of
+    their own between the stages before and after it, :func:`glideslope_jax._pipeline.newton_pool`),
+    then the finish of the Plans they report (see
     :func:`glideslope_jax._pipeline.finish_result`).
 
     With a multiple of ROW_GROUP rows per device, a row's result does not depend on the
-    chunk it is planned in. ``bucket``: the program takes each row's impulse count (ghost
-    slots up to N) as a third, (rows,) int32, argument.
+    chunk it is planned in. The planner takes (scenarios, key, real): ``real`` (rows,) bool,
+    False on the chunk's padding rows, whose Newton starts the pool skips (their results are
+    discarded). ``bucket``: it takes each row's impulse count (ghost slots up to N) as a
+    fourth, (rows,) int32, argument.
     """
-    if bucket:
-        fn = jax.vmap(lambda s, k, c: _plan_stages(s, k, N, cfg, optimize, c), in_axes=(0, None, 0))
-        stages, shard = rows_program(
-            fn, mesh, (True, False, True), cache_key=("chunk_planner", N, cfg, optimize, bucket)
-        )
-        fin = jax.vmap(lambda s, r, c: finish_result(s, r, cfg, c))
-        finish, _ = rows_program(fin, mesh, (True, True, True), cache_key=("chunk_finisher", N, cfg, bucket))
-        return (lambda s, k, c: finish(s, stages(s, k, c), c)), shard
-    fn = jax.vmap(lambda s, k: _plan_stages(s, k, N, cfg, optimize), in_axes=(0, None))
-    stages, shard = rows_program(fn, mesh, (True, False), cache_key=("chunk_planner", N, cfg, optimize, bucket))
-    finish, _ = rows_program(jax.vmap(lambda s, r: finish_result(s, r, cfg)), mesh, (True, True),
-                             cache_key=("chunk_finisher", N, cfg, bucket))  # fmt: skip
-    return (lambda s, k: finish(s, stages(s, k))), shard
+    key = (N, cfg, optimize, bucket)
+    c_ax = (0,) if bucket else ()
+    c_sp = (True,) if bucket else ()
+    fin = rows_program(jax.vmap(lambda s, r, *c: finish_result(s, r, cfg, *c)), mesh, (True, True, *c_sp),
+                       cache_key=("chunk_finisher", N, cfg, bucket))[0]  # fmt: skip
+    if not pooled_newton(N, cfg, optimize):
+        fn = jax.vmap(lambda s, k, *c: _plan_stages(s, k, N, cfg, optimize, *c), in_axes=(0, None, *c_ax))
+        stages, shard = rows_program(fn, mesh, (True, False, *c_sp), cache_key=("chunk_planner", *key))
+        return (lambda s, k, real, *c: fin(s, stages(s, k, *c), *c)), shard
+    pre_fn = jax.vmap(lambda s, k, *c: _plan_prefix(s, k, N, cfg, optimize, *c), in_axes=(0, None, *c_ax))
+    prefix, shard = rows_program(pre_fn, mesh, (True, False, *c_sp), cache_key=("chunk_prefix", *key))
+    pool = rows_program(lambda s, p, r, *c: newton_pool(s, p, r, N, cfg, *c), mesh, (True, True, True, *c_sp),
+                        cache_key=("chunk_pool", *key))[0]  # fmt: skip
+    suf_fn = jax.vmap(
+        lambda s, k, p, r, *c: _plan_suffix(s, k, p, N, cfg, optimize, count=c[0] if c else None, runs=r),
+        in_axes=(0, None, 0, 0, *c_ax),
+    )
+    suffix = rows_program(suf_fn, mesh, (True, False, True, True, *c_sp), cache_key=("chunk_suffix", *key))[0]
+
+    def planner(s, k, real, *c):
+        pre = prefix(s, k, *c)
+        return fin(s, suffix(s, k, pre, pool(s, pre, real, *c), *c), *c)
+
+    return planner, shard
+
+
+def chunk_rows(N, cfg, optimize, chunk, ndev):
+    """The chunk size a planner uses for ``chunk`` requested rows: a pooled Newton stage plans
+    at most :data:`glideslope_jax._lane_pool.POOL_ROWS` rows per device at once (its pool's
+    program has that many rows' slots)."""
+    return min(chunk, POOL_ROWS * ndev) if pooled_newton(N, cfg, optimize) else chunk
 
 
 def _batch_rows(r, optimize):
@@ -165,14 +188,17 @@ def plan_group(scenarios, counts, N, config, optimize, mesh, *, chunk, key, bar)
     ``mesh``; ``counts`` (rows,) int32 impulse counts for a bucket's planner (ghost slots up
     to N), or None. (A Dask worker runs this for its chunk: :mod:`glideslope_jax._dask`.)"""
     B = int(np.shape(scenarios.r0)[0])
-    chunk, spans = _chunks(B, chunk, mesh.devices.size)
+    ndev = mesh.devices.size
+    chunk, spans = _chunks(B, chunk_rows(int(N), config, optimize, chunk, ndev), ndev)
     fn, shard = chunk_planner(int(N), config, optimize, mesh, counts is not None)
 
     def run(lo, hi):
+        # The chunk's padding rows (after its hi - lo real ones) skip the Newton stage's pool.
+        real = jax.device_put(np.arange(chunk) < hi - lo, shard)
         if counts is None:
-            return fn(jax.device_put(_pad(scenarios, lo, hi, chunk), shard), key)
+            return fn(jax.device_put(_pad(scenarios, lo, hi, chunk), shard), key, real)
         part, c = jax.device_put(_pad((scenarios, counts), lo, hi, chunk), shard)
-        return fn(part, key, c)
+        return fn(part, key, real, c)
 
     outs = []
     for (lo, hi), res in zip(spans, _run_chunks(run, spans, bar)):

@@ -35,8 +35,16 @@ class _State(NamedTuple):
     best_lam: jnp.ndarray
     best_kkt: jnp.ndarray
     step: jnp.ndarray
+    viol: jnp.ndarray
     best_keep: object = None
 
+
+PHASE1_WINDOW = 4
+"""Iterations over which phase 1 must make progress (:data:`PHASE1_PROGRESS`)."""
+
+PHASE1_PROGRESS = 0.01
+"""Least relative decrease of phase 1's violation over :data:`PHASE1_WINDOW` iterations;
+below it a start that has never got inside the constraints stops (see :func:`_solver`)."""
 
 _COLORS = 3
 """Seed directions of the compressed derivatives: variable j gets seed j mod 3. A row of the
@@ -132,7 +140,8 @@ def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, 
     to f at the first strictly feasible iterate. A start outside the constraints is first
     brought inside by Gauss-Newton steps on the violations (phase 1: least squares of
     min(0, c - margin) over the same derivatives and trial steps); one that cannot be stops
-    with best_f = inf. Traceable and vmappable (over scenarios; the starts are its own
+    with best_f = inf, as soon as its violation falls by less than :data:`PHASE1_PROGRESS`
+    over :data:`PHASE1_WINDOW` iterations. Traceable and vmappable (over scenarios; the starts are its own
     batch). Only two copies of fc are traced (the Newton derivatives and the trial steps),
     which keeps the compile small.
 
@@ -146,7 +155,25 @@ def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, 
     Returns the final _State of each start, (K, ...) (best_* is the best iterate; best_kkt its
     scaled KKT residual).
     """
-    dtype = x0s.dtype
+    start, body = _solver(
+        fc, m, x0s.dtype, max_iter=max_iter, line_search=line_search, mu0=mu0, tol=tol, fixed=fixed, pattern=pattern,
+        keep=keep,
+    )  # fmt: skip
+
+    def starts_body(s: _State):
+        # The starts' steps at once; a start that has stopped keeps its state. The loop runs
+        # over the batched state, not vmapped itself: vmap would trace the large body once
+        # and then batch its jaxpr again, which costs a second pass of tracing.
+        new = jax.vmap(body)(s)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(_rows(s.done, a), b, a), new, s)
+
+    return lax.while_loop(lambda s: ~jnp.all(s.done), starts_body, jax.vmap(start)(x0s))
+
+
+def _solver(fc, m, dtype, *, max_iter, line_search, mu0, tol, fixed=None, pattern=None, keep=None):
+    """(start, body) of :func:`_interior_point` for one problem: ``start(x0)`` the state of a
+    start at x0 (n,), ``body(state)`` one iteration of it (unbatched; the callers vmap them
+    over starts, :func:`glideslope_jax._lane_pool.pooled_starts` over a pool of lanes)."""
     # Trial steps 1, 1/2, ..., 1/16, then ever coarser (1/64, 1/256, 1/2048, ...), of the
     # step to the linearised boundary (below). Unscaled, the search needed ten trials, the
     # coarse tail reaching the small steps of an iterate near the boundary; scaled, four do
@@ -260,8 +287,18 @@ def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, 
         # No trial passed: the next iteration (the same point) tries shorter steps, down to
         # about 1e-6 of the Newton step before the start gives up.
         step = jnp.where(found | conv, 1.0, s.step * alphas[-1] * 0.5)
-        done = conv | (step < 1e-6) | (s.it + 1 >= max_iter)
-        return _State(x_new, lam_new, mu, scale, s.inside | feasible, s.it + 1, done, conv, *best, step, best_keep)
+        # Phase 1 gives up where it stalls: its violation down by less than 1 % over four
+        # iterations. The phase-1 starts of rows with no feasible plan then stop instead of
+        # running to the cap (over two iterations, one failed line search in between was
+        # enough to stop a start that got inside five iterations later, to the row's best
+        # plan; benchmarks/newton_lane_pool.py).
+        v = violation(c)
+        stall = ~(s.inside | feasible) & (s.it >= PHASE1_WINDOW) & (v > (1.0 - PHASE1_PROGRESS) * s.viol[0])
+        done = conv | stall | (step < 1e-6) | (s.it + 1 >= max_iter)
+        viol = jnp.concatenate([s.viol[1:], v[None]])
+        return _State(
+            x_new, lam_new, mu, scale, s.inside | feasible, s.it + 1, done, conv, *best, step, viol, best_keep
+        )
 
     def start(x0):
         zero = 0.0 * x0[0]
@@ -269,17 +306,11 @@ def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, 
         no = zero != 0
         inf0 = inf + zero
         return _State(
-            x0, lam0, zero, zero + 1, no, zero.astype(jnp.int32), no, no, x0, inf0, lam0, lam0, inf0, zero + 1, keep
-        )
+            x0, lam0, zero, zero + 1, no, zero.astype(jnp.int32), no, no, x0, inf0, lam0, lam0, inf0, zero + 1,
+            jnp.full(PHASE1_WINDOW, inf0), keep,
+        )  # fmt: skip
 
-    def starts_body(s: _State):
-        # The starts' steps at once; a start that has stopped keeps its state. The loop runs
-        # over the batched state, not vmapped itself: vmap would trace the large body once
-        # and then batch its jaxpr again, which costs a second pass of tracing.
-        new = jax.vmap(body)(s)
-        return jax.tree_util.tree_map(lambda a, b: jnp.where(_rows(s.done, a), b, a), new, s)
-
-    return lax.while_loop(lambda s: ~jnp.all(s.done), starts_body, jax.vmap(start)(x0s))
+    return start, body
 
 
 def _rows(mask, like):

@@ -22,8 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._fov_reported import finished_plan
-from ._interior import _interior_point
 from ._jit import jit
+from ._newton_problem import _problem, newton_problem
 from ._numerics import tree_where
 from ._plan import (
     FOV_SAMPLES,
@@ -37,8 +37,8 @@ from ._plan import (
 )
 from ._results import RESULTS
 from ._scenario import Scenario, check_reachable, line
-from ._time_constraints import _time_constraints, band_pattern, ghost_constraints
-from ._timing import check_times, slot_index
+from ._time_constraints import ghost_constraints
+from ._timing import check_times
 
 
 class NewtonConfig(NamedTuple):
@@ -159,7 +159,7 @@ class NewtonResult(NamedTuple):
 
 def _newton_core(
     scn, table, starts_times, N, cfg_static, cfg_traced, *, fov_samples, c_shift=None, start_plan=None, count=None,
-    free=None, finish=True,
+    free=None, finish=True, runs=None,
 ):  # fmt: skip
     """Traceable: the interior-point solver from each row of ``starts_times`` (K, N) [s]
     (vmapped), the best exactly feasible result. Row 0 is the start the result is judged
@@ -176,59 +176,21 @@ def _newton_core(
     ``finish`` (static): the kept winner's field-of-view maxima finished
     (:func:`glideslope_jax._fov_reported.finished_plan`); off for a caller that finishes the Plans it
     reports itself (the pipeline, once for all its stages' Plans), and then the returned
-    ``plan`` and ``start_plan`` may be unfinished where ``start_plan`` is given."""
-    max_iter, line_search, _ = cfg_static
-    mu0, tol, _ = cfg_traced
-    T_ref = scn.duration
+    ``plan`` and ``start_plan`` may be unfinished where ``start_plan`` is given.
+
+    ``runs``: the solver's final states of these starts if already run (a batch's starts run
+    by :func:`glideslope_jax._lane_pool.pooled_starts`, a program of their own, from
+    :func:`newton_problem`'s data); else they are run here."""
     m_fov = 3 * N - 4
-    m = m_fov + 2 * N - 1 + (2 if free is not None else 0)
-    ghost_t = None if count is None else slot_index(N, count) >= count - 1
-    if free is not None and count is not None:
-        raise ValueError("a free duration with ghost slots is not supported")
-
-    def duration(x):
-        return T_ref if free is None else x[-1] * T_ref
-
-    def times_of(x):
-        T = duration(x)
-        inner = x if free is None else x[:-1]
-        t = jnp.concatenate([jnp.zeros(1, x.dtype), inner * T, T[None]])
-        return t if count is None else jnp.where(ghost_t, T, t)
-
-    def table_of(T):
-        return table if free is None else plan_table(scn, scenario_beta(scn, T), T)
-
-    # With the start's exact Plan given and T fixed, each start keeps its best iterate's Plan
-    # from its own full evaluation (the same impulses and humps, at the default sampling):
-    # the winner needs no evaluation of its own, a seventh of the planner's program.
-    keep_plans = start_plan is not None and free is None and fov_samples == FOV_SAMPLES
-
-    def fc(x, hint):
-        T = duration(x)
-        f, c, frac = _time_constraints(
-            scn, times_of(x), table_of(T), fov_samples, count, hint, with_plan=keep_plans and hint is None
-        )
-        c = jnp.concatenate(c)
-        if free is not None:
-            lo, hi, w = free
-            f = f + w * T
-            c = jnp.concatenate([c, jnp.stack([T - lo, hi - T]) / T_ref])
-        if c_shift is not None:
-            c = c - c_shift
-        return f, c, frac
-
-    if free is None:
-        x0s = starts_times[:, 1:-1] / T_ref
-    else:
-        x0s = jnp.concatenate([starts_times[:, 1:-1] / starts_times[:, -1:], starts_times[:, -1:] / T_ref], axis=1)
-    fixed = None if count is None else ghost_t[1:-1]
-    # The time constraints' Hessian is banded: five seed directions instead of N - 2 (the
-    # duration couples every time, so a free duration keeps the dense form).
-    pattern = band_pattern(N) if free is None else None
-    runs = _interior_point(
-        fc, x0s, m, max_iter=max_iter, line_search=line_search, mu0=mu0, tol=tol, fixed=fixed, pattern=pattern,
-        keep=start_plan if keep_plans else None,
+    row, x0s, solver = newton_problem(
+        scn, table, starts_times, N, cfg_static, cfg_traced, fov_samples=fov_samples, c_shift=c_shift,
+        start_plan=start_plan, count=count, free=free,
     )  # fmt: skip
+    keep_plans = solver.keep_plans
+    T_ref = scn.duration
+    _, times_of, table_of, _ = _problem(row, N, fov_samples, keep_plans)
+    if runs is None:
+        runs = solver.run(row, x0s)
     k = jnp.argmin(runs.best_f)
     found = jnp.isfinite(runs.best_f[k])
     # Otherwise the winner (and the start, unless given) is evaluated exactly here: default

@@ -15,7 +15,8 @@ import numpy as np
 
 from ._fov_reported import finished_plan
 from ._jit import jit
-from ._newton import NewtonConfig, NewtonResult, _newton_core
+from ._lane_pool import pooled_starts
+from ._newton import NewtonConfig, NewtonResult, _newton_core, newton_problem
 from ._numerics import fcumsum, tree_where
 from ._optimize import _optimize_core
 from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, plan_table, raise_for, scenario_beta
@@ -119,8 +120,30 @@ def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, co
 
 def _plan_stages(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, count=None) -> PlanResult:
     """:func:`_plan_core`'s stages: the PlanResult with the field-of-view maxima of the grid's
-    and the Newton stage's Plans unfinished (a search's many candidates and iterates)."""
-    invalid, unreachable = input_flags(scn)
+    and the Newton stage's Plans unfinished (a search's many candidates and iterates).
+    :func:`_plan_prefix` then :func:`_plan_suffix` (a batch planner runs the Newton stage's
+    starts between the two, in a program of its own: :func:`newton_pool`)."""
+    return _plan_suffix(scn, key, _plan_prefix(scn, key, N, cfg, optimize, count), N, cfg, optimize, count=count)
+
+
+class _Prefix(NamedTuple):
+    # The stages before the time optimisation, and its inputs.
+    equal: Plan
+    grid: GridResult
+    refined: RefineResult
+    start: Plan
+    table: object
+    starts: object
+
+
+def pooled_newton(N: int, cfg: SolverConfig, optimize: bool) -> bool:
+    """Whether a batch planner runs this configuration's Newton starts in a pool of lanes."""
+    return optimize and N >= 3 and cfg.times_method == "newton"
+
+
+def _plan_prefix(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, count=None) -> _Prefix:
+    """The beta root, the profile table, the grid and the (a, n) refinement, and the Newton
+    stage's starts (None where it does not run)."""
     # A broken row still flows through the same arithmetic with a stand-in duration, so it
     # cannot poison its neighbours in a vmapped chunk; its status says what was wrong.
     beta = scenario_beta(scn)
@@ -164,11 +187,30 @@ def _plan_stages(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, 
     start = tree_where(refined.plan.feasible, refined.plan, tree_where(grid.plan.feasible, grid.plan, equal))
     if count is not None and not bucket_supported(cfg):
         raise ValueError("config: plans with ghost slots need refine_steps = 0 and times_method 'newton'")
-    if optimize and N >= 3 and cfg.times_method == "newton":
+    starts = _newton_starts(scn, grid, start, key, N, cfg, count=count) if pooled_newton(N, cfg, optimize) else None
+    return _Prefix(equal, grid, refined, start, table, starts)
+
+
+def newton_inputs(scn: Scenario, pre: _Prefix, N: int, cfg: SolverConfig, count=None):
+    """The Newton stage's problem of one row (:func:`glideslope_jax._newton.newton_problem`):
+    (data, start points, static solver)."""
+    fs = cfg.fov_samples
+    return newton_problem(
+        scn, pre.table, pre.starts, N, cfg.newton.static(), cfg.newton.traced(scn.r0.dtype), fov_samples=fs,
+        start_plan=pre.start if fs == FOV_SAMPLES else None, count=count,
+    )  # fmt: skip
+
+
+def _plan_suffix(scn: Scenario, key, pre: _Prefix, N: int, cfg: SolverConfig, optimize: bool, *, count=None, runs=None):
+    """The time optimisation (its starts' final states ``runs`` if already run) and the
+    choice of the best stage: the PlanResult of :func:`_plan_stages`."""
+    invalid, unreachable = input_flags(scn)
+    equal, grid, refined, start, table = pre.equal, pre.grid, pre.refined, pre.start, pre.table
+    fs = cfg.fov_samples
+    if pooled_newton(N, cfg, optimize):
         optimized = _newton_core(
-            scn, table, _newton_starts(scn, grid, start, key, N, cfg, count=count), N, cfg.newton.static(),
-            cfg.newton.traced(scn.r0.dtype), fov_samples=fs, start_plan=start if fs == FOV_SAMPLES else None, count=count,
-            finish=False,
+            scn, table, pre.starts, N, cfg.newton.static(), cfg.newton.traced(scn.r0.dtype), fov_samples=fs,
+            start_plan=start if fs == FOV_SAMPLES else None, count=count, finish=False, runs=runs,
         )  # fmt: skip
     elif optimize and N >= 3 and cfg.optimize_steps:
         optimized = _optimize_core(
@@ -187,6 +229,21 @@ def _plan_stages(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, 
         )
         cands = [jax.tree_util.tree_map(lambda x, i=i: x[i], again) for i in range(len(cands))]
     return _chosen((equal, grid, refined, optimized), cands, invalid=invalid, unreachable=unreachable)
+
+
+def newton_pool(scns: Scenario, pre: _Prefix, real, N: int, cfg: SolverConfig, counts=None):
+    """A block of rows' Newton starts (``pre``: :func:`_plan_prefix`'s; ``counts``: a bucket's
+    impulse counts) through one pool of lanes (:func:`glideslope_jax._lane_pool.pooled_starts`):
+    the final states (rows, K, ...), :func:`_plan_suffix`'s ``runs``. ``real``: (rows,) bool,
+    False on a chunk's padding rows (after its real rows), whose starts are not run."""
+    one = lambda s, p, c: newton_inputs(s, p, N, cfg, c)[:2]  # noqa: E731
+    if counts is None:
+        data, x0s = jax.vmap(lambda s, p: one(s, p, None))(scns, pre)
+    else:
+        data, x0s = jax.vmap(one)(scns, pre, counts)
+    first = jax.tree_util.tree_map(lambda x: x[0], (scns, pre, None if counts is None else counts))
+    solver = newton_inputs(first[0], first[1], N, cfg, first[2])[2]
+    return pooled_starts(solver, data, x0s, jnp.sum(real, dtype=jnp.int32))
 
 
 def _chosen(stages, cands, *, invalid, unreachable) -> PlanResult:
@@ -275,9 +332,12 @@ def _newton_starts(scn, grid: GridResult, start: Plan, key, N, cfg: SolverConfig
     k_pert, k_uni = jax.random.split(key)
     if n_pert > 0:
         spread = jnp.asarray(cfg.newton.spread, dtype)
-        rows += from_gaps(
-            jnp.diff(start.times)[None, :] * jnp.exp(spread * jax.random.normal(k_pert, (n_pert, N - 1), dtype))
-        )
+        g = jnp.diff(start.times)[None, :] * jnp.exp(spread * jax.random.normal(k_pert, (n_pert, N - 1), dtype))
+        # A select between the products and the sums of from_gaps: XLA's CPU code contracts
+        # a product feeding a sum into one fused multiply-add, or not, with the program's
+        # other sizes, and these starts came out an ulp apart with the chunk's size. (A gap
+        # is positive; a zero one is a ghost slot's.)
+        rows += from_gaps(jnp.where(g > 0, g, 0.0))
     if n_uniform > 0:
         w = jax.random.exponential(k_uni, (n_uniform, N - 1), dtype)
         w = w if count is None else jnp.where(real_gap, w, 0.0)

@@ -10,7 +10,7 @@ from ._cli_common import one_line
 from ._rows import BadLine
 
 
-def plan_rows(rows, method="optimize", *, chunk=64, seed=0, config=None, progress=None, log=None, offset=0,
+def plan_rows(rows, method="optimize", *, chunk=None, seed=0, config=None, progress=None, log=None, offset=0,
               announced=None, client=None, buckets=None):  # fmt: skip
     """Plan scenario dicts; returns one result dict per row, in order, each with id and status.
 

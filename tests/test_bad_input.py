@@ -633,6 +633,13 @@ def test_plan_batch_rejects_bad_arguments(kwargs, field):
         g.plan(g.paper_approach(), kwargs.get("N", 6), seed=kwargs.get("seed", 0))
 
 
+@pytest.mark.parametrize("chunk", [0, -64, 2.5, True, "64"])
+def test_plan_batch_rejects_bad_chunk(chunk):
+    batch = g.stack_scenarios([g.paper_approach(), g.paper_approach(5000.0)])
+    with pytest.raises(ValueError, match="^chunk:"):
+        g.plan_batch(batch, 6, progress=False, chunk=chunk)
+
+
 @pytest.mark.parametrize(
     "times", [np.zeros((2, 1)), np.zeros((3, 6)), np.zeros((2, 10**3)), np.zeros(6), [["a", "b"], ["c", "d"]]]
 )

@@ -14,6 +14,7 @@ import pytest
 import glideslope_jax as gs
 from glideslope_jax._batch_cli import plan_rows, sample_scenarios
 from glideslope_jax._cli import _plan_one
+from glideslope_jax._fov_finish import FINISH_TOL
 from glideslope_jax._io import parse_scenario, scenario_from_dict
 
 jax.config.update("jax_enable_x64", True)
@@ -232,7 +233,12 @@ def test_planned_rows_report_what_evaluate_gives(sampled32):
         if int(b.status[i]) != gs.RESULTS.ok:
             continue
         p = gs.evaluate(scn, b.best.times[i])
-        np.testing.assert_allclose(b.best.fov_arc_deg[i], np.asarray(p.fov_arc_deg), rtol=0, atol=1e-9)
+        # Within 1e-9 deg from 0.01 deg on. Below, a maximum is resolved to FINISH_TOL in
+        # its cosine, FINISH_TOL / sin(angle) rad (a cosine within some ulps of 1 cannot tell
+        # points of the arc apart more finely), and the two searches may stop at other points.
+        ang = np.radians(np.asarray(p.fov_arc_deg))
+        tol = np.where(ang >= np.radians(0.01), 1e-9, np.degrees(FINISH_TOL / np.maximum(np.sin(ang), 1e-300)))
+        assert np.all(np.abs(b.best.fov_arc_deg[i] - np.asarray(p.fov_arc_deg)) <= tol), (i, b.best.fov_arc_deg[i])
         assert bool(b.best.fov_ok[i]) == bool(p.fov_ok) and bool(b.best.feasible[i])
         raw = np.degrees(np.asarray(unfinished(scn, p)))
         mattered += int(np.any(np.asarray(p.fov_arc_deg) - raw > 1e-6))
