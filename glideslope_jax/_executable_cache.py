@@ -20,6 +20,7 @@ read is compiled again and replaced.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import pickle
@@ -137,53 +138,54 @@ def _device_ids(compiled):
     raise ValueError("a program without device placement")
 
 
-def load_or_compile(jitted, key, args, kwargs, dyn_args, dyn_kwargs):
-    """Call the compiled program for ``key`` (:func:`cache_key`): from memory, else from the
-    folder, else lowered and compiled here (and written there). ``jitted``: the jax.jit
-    function; args/kwargs: the full call; dyn_args/dyn_kwargs: without the static ones."""
-    text = key
+def _file(text) -> Path:
+    return Path(_STATE["dir"]) / f"{hashlib.sha256((_environment() + text).encode()).hexdigest()}.exe"
+
+
+def load(text):
+    """The compiled program for ``text`` (:func:`cache_key`) from memory or the folder, or None."""
     compiled = _LOADED.get(text)
     if compiled is None:
         from jax.experimental import serialize_executable as se
 
-        folder = Path(_STATE["dir"])
-        path = folder / f"{hashlib.sha256((_environment() + text).encode()).hexdigest()}.exe"
         try:
-            payload, in_tree, out_tree, ids = pickle.loads(path.read_bytes())
+            payload, in_tree, out_tree, ids = pickle.loads(_file(text).read_bytes())
             by_id = {d.id: d for d in jax.devices()}
             compiled = se.deserialize_and_load(payload, in_tree, out_tree, execution_devices=[by_id[i] for i in ids])
-        except Exception:  # missing, truncated, or from another build: compile it again
-            compiled = _fresh_compile(jitted, args, kwargs)
-            if compiled is None:  # this jax cannot be kept out of its own cache: plain jit
-                return jitted(*args, **kwargs)
-            try:
-                folder.mkdir(parents=True, exist_ok=True)
-                blob = pickle.dumps((*se.serialize(compiled), _device_ids(compiled)))
-                # Written aside and renamed, so a reader in another process never sees half.
-                fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-                try:
-                    with os.fdopen(fd, "wb") as f:
-                        f.write(blob)
-                    os.replace(tmp, path)
-                finally:
-                    if os.path.exists(tmp):
-                        os.unlink(tmp)
-            except Exception:  # a read-only or full disk: the program still runs
-                pass
-        else:
-            try:
-                out = compiled(*dyn_args, **dyn_kwargs)
-            except jax.errors.JaxRuntimeError:  # a file that loads but cannot run
-                path.unlink(missing_ok=True)
-                return load_or_compile(jitted, key, args, kwargs, dyn_args, dyn_kwargs)
-            _LOADED[text] = compiled
-            return out
+        except Exception:  # missing, truncated, or from another build
+            return None
         _LOADED[text] = compiled
-    return compiled(*dyn_args, **dyn_kwargs)
+    return compiled
 
 
-def _fresh_compile(jitted, args, kwargs):
-    """Lower and compile without JAX's persistent cache (None if that cannot be done).
+def store(text, compiled):
+    """Keep ``compiled`` for ``text`` in memory and in the folder (a file that cannot be
+    written is skipped: the program still runs). It must come from a compile that JAX's
+    persistent cache did not serve (:func:`no_persistent_cache`)."""
+    _LOADED[text] = compiled
+    from jax.experimental import serialize_executable as se
+
+    try:
+        path = _file(text)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        blob = pickle.dumps((*se.serialize(compiled), _device_ids(compiled)))
+        # Written aside and renamed, so a reader in another process never sees half.
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(blob)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    except Exception:  # a read-only or full disk
+        pass
+
+
+@contextlib.contextmanager
+def no_persistent_cache():
+    """JAX's persistent compilation cache off for the compiles inside (yields False where
+    this jax cannot be kept out of its own cache: then nothing compiled may be stored).
 
     A CPU executable that XLA's cache has loaded serialises without its kernels (its next
     load fails with "Function ... not found"), so a program written here is compiled anew.
@@ -193,9 +195,37 @@ def _fresh_compile(jitted, args, kwargs):
 
         saved = cc._cache_checked, cc._cache_used
     except (ImportError, AttributeError):
-        return None
+        yield False
+        return
     cc._cache_checked, cc._cache_used = True, False
     try:
-        return jitted.lower(*args, **kwargs).compile()
+        yield True
     finally:
         cc._cache_checked, cc._cache_used = saved
+
+
+def load_or_compile(jitted, key, args, kwargs, dyn_args, dyn_kwargs):
+    """Call the compiled program for ``key`` (:func:`cache_key`): from memory, else from the
+    folder, else lowered and compiled here (and written there). ``jitted``: the jax.jit
+    function; args/kwargs: the full call; dyn_args/dyn_kwargs: without the static ones."""
+    fresh = key not in _LOADED
+    compiled = load(key)
+    if compiled is None:
+        compiled = _fresh_compile(jitted, args, kwargs)
+        if compiled is None:  # this jax cannot be kept out of its own cache: plain jit
+            return jitted(*args, **kwargs)
+        store(key, compiled)
+    elif fresh:
+        try:
+            return compiled(*dyn_args, **dyn_kwargs)
+        except jax.errors.JaxRuntimeError:  # a file that loads but cannot run
+            _LOADED.pop(key, None)
+            _file(key).unlink(missing_ok=True)
+            return load_or_compile(jitted, key, args, kwargs, dyn_args, dyn_kwargs)
+    return compiled(*dyn_args, **dyn_kwargs)
+
+
+def _fresh_compile(jitted, args, kwargs):
+    """Lower and compile without JAX's persistent cache (None if that cannot be done)."""
+    with no_persistent_cache() as off:
+        return jitted.lower(*args, **kwargs).compile() if off else None

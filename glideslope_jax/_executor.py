@@ -16,6 +16,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
+from ._jit import chained
 from ._lane_pool import POOL_ROWS
 from ._pipeline import _plan_prefix, _plan_stages, _plan_suffix, finish_result, newton_pool, pooled_newton
 from ._plan import Plan
@@ -97,7 +98,8 @@ def chunk_planner(N, cfg, optimize, mesh, bucket=False):
     if not pooled_newton(N, cfg, optimize):
         fn = jax.vmap(lambda s, k, *c: _plan_stages(s, k, N, cfg, optimize, *c), in_axes=(0, None, *c_ax))
         stages, shard = rows_program(fn, mesh, (True, False, *c_sp), cache_key=("chunk_planner", *key))
-        return (lambda s, k, real, *c: fin(s, stages(s, k, *c), *c)), shard
+        # x: the planner's arguments (s, k, real, *c); o: the outputs of the programs before.
+        return chained([(stages, lambda x, o: (x[0], x[1], *x[3:])), (fin, lambda x, o: (x[0], o[0], *x[3:]))]), shard
     pre_fn = jax.vmap(lambda s, k, *c: _plan_prefix(s, k, N, cfg, optimize, *c), in_axes=(0, None, *c_ax))
     prefix, shard = rows_program(pre_fn, mesh, (True, False, *c_sp), cache_key=("chunk_prefix", *key))
     pool = rows_program(lambda s, p, r, *c: newton_pool(s, p, r, N, cfg, *c), mesh, (True, True, True, *c_sp),
@@ -108,11 +110,13 @@ def chunk_planner(N, cfg, optimize, mesh, bucket=False):
     )
     suffix = rows_program(suf_fn, mesh, (True, False, True, True, *c_sp), cache_key=("chunk_suffix", *key))[0]
 
-    def planner(s, k, real, *c):
-        pre = prefix(s, k, *c)
-        return fin(s, suffix(s, k, pre, pool(s, pre, real, *c), *c), *c)
-
-    return planner, shard
+    steps = [
+        (prefix, lambda x, o: (x[0], x[1], *x[3:])),
+        (pool, lambda x, o: (x[0], o[0], x[2], *x[3:])),
+        (suffix, lambda x, o: (x[0], x[1], o[0], o[1], *x[3:])),
+        (fin, lambda x, o: (x[0], o[2], *x[3:])),
+    ]
+    return chained(steps), shard
 
 
 def chunk_rows(N, cfg, optimize, chunk, ndev):

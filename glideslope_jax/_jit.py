@@ -1,9 +1,13 @@
-"""One set of XLA settings for every program the library compiles."""
+"""One set of XLA settings for every program the library compiles, and programs that feed one
+another compiled together (:func:`compile_chain`)."""
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import inspect
+import os
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import jax
 from jax._src import core as _core
@@ -83,6 +87,12 @@ class _Jitted:
     def lower(self, *args, **kwargs):
         return self._outer.lower(*args, **kwargs)
 
+    def _chain_key(self, args):
+        # The executable cache's name of this program's call (None: not cached).
+        if self._program is None or _executable_cache.executable_cache_dir() is None:
+            return None
+        return _executable_cache.cache_key(self._program, ([], []), args, {})
+
     def trace(self, *args, **kwargs):
         return self._outer.trace(*args, **kwargs)
 
@@ -98,3 +108,91 @@ def jit(fun=None, *, fast_compile=False, cache_key=None, **kwargs):
     if fun is None:
         return functools.partial(jit, fast_compile=fast_compile, cache_key=cache_key, **kwargs)
     return _Jitted(fun, kwargs, FAST_COMPILE_OPTIONS if fast_compile else COMPILER_OPTIONS, cache_key)
+
+
+def _spec(info):
+    # An output's shape as the next program's argument: no sharding or layout, so a step's
+    # cache key is the same whether the step before it was compiled or loaded.
+    return jax.ShapeDtypeStruct(info.shape, info.dtype, weak_type=getattr(info, "weak_type", False))
+
+
+def compile_chain(steps, workers=None):
+    """Compile programs that take one another's outputs, each XLA compile in a background
+    thread while this one traces the next: a list of compiled programs, in order.
+
+    A planner of several programs spends its first call tracing (Python, one core) and
+    compiling (XLA, about 1.5 cores); one after the other, each waits for the other. Here
+    the traces run back to back and the compiles beside them and beside each other
+    (``workers`` threads, default 2), which cuts the first call of a four-program batch
+    planner by about a quarter on 2 cores. The executable cache
+    (:func:`glideslope_jax.enable_executable_cache`) is used as by a call.
+
+    ``steps``: ``(program, make_args)`` pairs, ``program`` a :func:`jit` function without
+    static arguments, ``make_args(infos)`` its arguments (arrays, or ``jax.ShapeDtypeStruct``
+    built from ``infos``: the output shapes, as ``ShapeDtypeStruct`` pytrees, of the steps
+    before it). Each compiled program is called with arrays of its arguments' shapes.
+
+    >>> import jax, jax.numpy as jnp
+    >>> f, g = jit(lambda x: 2 * x), jit(lambda y: y + 1)
+    >>> cf, cg = compile_chain([(f, lambda _: (jnp.ones(3),)), (g, lambda infos: (infos[0],))])
+    >>> cg(cf(jnp.ones(3))).tolist()
+    [3.0, 3.0, 3.0]
+    """
+    keyed = _executable_cache.executable_cache_dir() is not None
+    stop = _executable_cache.no_persistent_cache() if keyed else contextlib.nullcontext(True)
+    with stop as storable, ThreadPoolExecutor(workers or min(2, os.cpu_count() or 1)) as pool:
+        infos, jobs = [], []
+        for program, make_args in steps:
+            args = make_args(infos)
+            key = program._chain_key(args) if storable else None
+            compiled = None if key is None else _executable_cache.load(key)
+            if compiled is not None:
+                infos.append(jax.tree_util.tree_map(_spec, compiled.out_info))
+                jobs.append(_done(compiled))
+                continue
+            traced = program._outer.trace(*args)
+            infos.append(jax.tree_util.tree_map(_spec, traced.out_info))
+            jobs.append(pool.submit(_compile, traced.lower(), key))
+        return [job.result() for job in jobs]
+
+
+def _compile(lowered, key):
+    compiled = lowered.compile()
+    if key is not None:
+        _executable_cache.store(key, compiled)
+    return compiled
+
+
+def _done(value):
+    f = Future()
+    f.set_result(value)
+    return f
+
+
+def chained(steps):
+    """The planner that runs ``steps`` ((program, args(x, outs)) pairs: each program's
+    arguments from the planner's arguments x and the outputs of the programs before it), one
+    after the other. Its first call for each argument signature compiles every program at
+    once (:func:`compile_chain`: traces back to back, XLA compiles beside
+    them), not each on its first call."""
+    compiled = {}
+
+    def planner(*x):
+        if jax.process_count() > 1:  # a multi-controller job: every process compiles in step
+            progs = [p for p, _ in steps]
+        else:
+            leaves, tree = jax.tree_util.tree_flatten(x)
+            sig = (tree, tuple((jax.typeof(a), getattr(a, "sharding", None)) for a in leaves))
+            if sig not in compiled:
+                compiled[sig] = compile_chain([(p, functools.partial(_with_infos, f, x)) for p, f in steps])
+            progs = compiled[sig]
+        outs = []
+        for prog, (_, args) in zip(progs, steps):
+            outs.append(prog(*args(x, outs)))
+        return outs[-1]
+
+    return planner
+
+
+def _with_infos(args, x, infos):
+    return args(x, infos)

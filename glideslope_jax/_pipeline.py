@@ -14,17 +14,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._fov_reported import finished_plan
-from ._jit import jit
+from ._jit import chained, jit
 from ._lane_pool import pooled_starts
 from ._newton import NewtonConfig, NewtonResult, _newton_core, newton_problem
-from ._numerics import fcumsum, tree_where
+from ._newton_starts import newton_starts
+from ._numerics import tree_where
 from ._optimize import _optimize_core
 from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, plan_table, raise_for, scenario_beta
 from ._refine import RefineResult, _refine_logmap_core
 from ._results import RESULTS
 from ._scenario import Scenario, input_flags
 from ._search import PAPER_A, PAPER_N, GridResult, _grid_core
-from ._timing import check_impulses, equal_times, logmap_times, slot_index
+from ._timing import check_impulses, equal_times
 
 
 class SolverConfig(NamedTuple):
@@ -108,8 +109,10 @@ STAGES = ("equal", "grid", "refined", "optimized")
 def _plan_core(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, count=None) -> PlanResult:
     """Traceable pipeline for one scenario; never raises (batches vmap it): its stages
     (:func:`_plan_stages`) and the finish of the Plans it reports (:func:`finish_result`).
-    The planners compile the two as separate programs (:func:`_single_planner`,
-    :func:`glideslope_jax._executor.chunk_planner`): the same numbers.
+    The planners compile them as separate programs (:func:`plan`'s three, the stages before
+    and from the Newton stage and the finish; :func:`glideslope_jax._executor.chunk_planner`'s
+    four, the Newton starts in a pool of lanes between), compiled together on the first call
+    (:func:`glideslope_jax._jit.chained`): the same numbers to the solver's tolerance.
 
     ``count``: optional () traced number of impulses <= N: the plan has ``count`` impulses
     in N slots, the rest ghosts at T (:func:`glideslope_jax.evaluate_on_table`), so one
@@ -187,7 +190,7 @@ def _plan_prefix(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, 
     start = tree_where(refined.plan.feasible, refined.plan, tree_where(grid.plan.feasible, grid.plan, equal))
     if count is not None and not bucket_supported(cfg):
         raise ValueError("config: plans with ghost slots need refine_steps = 0 and times_method 'newton'")
-    starts = _newton_starts(scn, grid, start, key, N, cfg, count=count) if pooled_newton(N, cfg, optimize) else None
+    starts = newton_starts(scn, grid, start, key, N, cfg, count=count) if pooled_newton(N, cfg, optimize) else None
     return _Prefix(equal, grid, refined, start, table, starts)
 
 
@@ -300,69 +303,44 @@ def bucket_supported(cfg: SolverConfig) -> bool:
     return cfg.refine_steps == 0 and cfg.times_method == "newton"
 
 
-def _newton_starts(scn, grid: GridResult, start: Plan, key, N, cfg: SolverConfig, *, count=None):
-    """(K, N) start times of the Newton stage: the best plan so far and equal spacing, then
-    about a third each of the next best grid candidates (feasible ones first, then the least
-    fuel among the rest: the solver's phase 1 brings a start inside the constraints), random
-    log-normal perturbations of the best, and uniform random gap fractions above the minimum
-    gap (other basins: with loose constraints the optimum often merges impulses)."""
-    K = cfg.newton.starts
-    T = scn.duration
-    dtype = T.dtype
-    rows = [start.times, equal_times(T, N, count)]
-    rest = max(K - 2, 0)
-    n_uniform = max(1, rest // 3) if rest else 0
-    n_grid = min(rest // 3, grid.fuel.size - 1)
-    n_pert = rest - n_uniform - n_grid
-    score = jnp.where(grid.feasible, grid.fuel, 1e9 + jnp.where(jnp.isfinite(grid.fuel), grid.fuel, 1e9)).ravel()
-    if n_grid > 0:
-        _, idx = jax.lax.top_k(-score, n_grid + 1)
-        aa, nn = jnp.meshgrid(grid.a, grid.n, indexing="ij")
-        for i in idx[1:]:
-            rows.append(logmap_times(T, N, aa.ravel()[i], nn.ravel()[i], count))
-    # A ghost slot's gap is zero, so it sits at T.
-    real_gap = None if count is None else (slot_index(N - 1, count) < count - 1)[None, :]
-    arcs = N - 1 if count is None else jnp.asarray(count - 1, dtype)
-
-    def from_gaps(gaps):
-        t = jnp.concatenate([jnp.zeros((gaps.shape[0], 1), dtype), fcumsum(gaps)], axis=1)
-        t = (t * (T / t[:, -1:])).at[:, -1].set(T)
-        return list(t if count is None else jnp.where(slot_index(N, count)[None, :] >= count - 1, T, t))
-
-    k_pert, k_uni = jax.random.split(key)
-    if n_pert > 0:
-        spread = jnp.asarray(cfg.newton.spread, dtype)
-        g = jnp.diff(start.times)[None, :] * jnp.exp(spread * jax.random.normal(k_pert, (n_pert, N - 1), dtype))
-        # A select between the products and the sums of from_gaps: XLA's CPU code contracts
-        # a product feeding a sum into one fused multiply-add, or not, with the program's
-        # other sizes, and these starts came out an ulp apart with the chunk's size. (A gap
-        # is positive; a zero one is a ghost slot's.)
-        rows += from_gaps(jnp.where(g > 0, g, 0.0))
-    if n_uniform > 0:
-        w = jax.random.exponential(k_uni, (n_uniform, N - 1), dtype)
-        w = w if count is None else jnp.where(real_gap, w, 0.0)
-        w = w / fcumsum(w)[:, -1:]
-        slack = jnp.maximum(T - arcs * scn.min_gap, 0.0)
-        gaps = jnp.where(slack > 0, scn.min_gap + slack * w, T * w)
-        rows += from_gaps(gaps if count is None else jnp.where(real_gap, gaps, 0.0))
-    return jnp.stack(rows[:K])
-
-
 # (N, config, method, dtype) of the planners this process has compiled (for plan()'s message).
 _COMPILED: set = set()
 
 
 @functools.cache
 def _single_planner(N, cfg, optimize):
-    # One scenario is one row of the same traceable core the batch planner vmaps; Newton's
-    # method converges to the same KKT point whatever the vector layout, so plan() and a
-    # batch row agree to the solver's tolerance without planning padding copies.
+    # The stages of one row as one program (benchmarks/bench_compile.py; plan() runs them as
+    # two, _single_chain).
     return jit(lambda s, k: _plan_stages(s, k, N, cfg, optimize), fast_compile=True, cache_key=(N, cfg, optimize))
 
 
 @functools.cache
+def _single_chain(N, cfg, optimize):
+    # plan()'s programs: the stages before the Newton stage, the rest of them (a
+    # program each, so the first compiles while the second is traced), and the finish;
+    # compiled together on the first call (_jit.chained). One scenario is one row of the
+    # same traceable core the batch planner vmaps; Newton's method converges to the same
+    # KKT point whatever the vector layout, so plan() and a batch row agree to the solver's
+    # tolerance without planning padding copies.
+    prefix = jit(
+        lambda s, k: _plan_prefix(s, k, N, cfg, optimize), fast_compile=True, cache_key=("prefix", N, cfg, optimize)
+    )
+    suffix = jit(
+        lambda s, k, p: _plan_suffix(s, k, p, N, cfg, optimize),
+        fast_compile=True,
+        cache_key=("suffix", N, cfg, optimize),
+    )
+    steps = [
+        (prefix, lambda x, o: x),
+        (suffix, lambda x, o: (*x, o[0])),
+        (_single_finisher(N, cfg), lambda x, o: (x[0], o[1])),
+    ]
+    return chained(steps)
+
+
+@functools.cache
 def _single_finisher(N, cfg):
-    # finish_result after _single_planner's program, as a program of its own (see there).
+    # finish_result after the stages, as a program of its own (see there).
     del N  # part of the cache key only: the shapes follow N
     return jit(lambda s, r: finish_result(s, r, cfg), fast_compile=True, cache_key=("finish", cfg))
 
@@ -402,7 +380,7 @@ def plan(
     config = SolverConfig() if config is None else config
     if not isinstance(config, SolverConfig):
         raise ValueError(f"config: must be a SolverConfig, got {type(config).__name__}")
-    fn = _single_planner(int(N), config, method == "optimize")
+    fn = _single_chain(int(N), config, method == "optimize")
     key = (int(N), config, method, jnp.result_type(scn.r0))
     say = key not in _COMPILED and (sys.stderr.isatty() if progress is None else progress)
     if say:
@@ -410,7 +388,7 @@ def plan(
               "on 2 cores; JAX's persistent compilation cache makes later processes faster)",
               file=sys.stderr, flush=True)  # fmt: skip
         t0 = time.perf_counter()
-    res = jax.block_until_ready(_single_finisher(int(N), config)(scn, fn(scn, jax.random.PRNGKey(seed))))
+    res = jax.block_until_ready(fn(scn, jax.random.PRNGKey(seed)))
     _COMPILED.add(key)
     if say:
         print(f"glideslope_jax: planner for N={N} ready ({time.perf_counter() - t0:.1f} s, planning included)",

@@ -5,10 +5,11 @@ For benchmarks that time their tracing and compilation apart (``jit(...).lower(.
 .compile()``, ``benchmarks/bench_compile.py``): ``evaluate_jit`` is what
 :func:`glideslope_jax.evaluate` runs, ``solve_beta_jit`` :func:`glideslope_jax.solve_beta`,
 ``refine_logmap_jit`` and ``optimize_jit`` the (a, n) refinement and the Adam times,
-``single_planner(N, config, optimize)`` the one-row program of the stages
-:func:`glideslope_jax.plan` runs, ``single_finisher(N, config)`` the program it runs after it
-(the field-of-view finish of the Plans it reports), and ``plan_core`` the traced pipeline of
-both. Their arguments (some static, some
+``single_planner(N, config, optimize)`` the stages :func:`glideslope_jax.plan` runs, as one
+one-row program (``plan()`` itself runs them as two, before and from the Newton stage,
+compiled together with the third: ``glideslope_jax._jit.compile_chain``),
+``single_finisher(N, config)`` the program it runs after them (the field-of-view finish of
+the Plans it reports), and ``plan_core`` the traced pipeline of both. Their arguments (some static, some
 keyword-only) may change; call the functions themselves for anything else.
 """
 

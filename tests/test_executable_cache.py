@@ -109,3 +109,25 @@ def test_off_by_default_and_beside_the_cli_xla_cache(tmp_path):
     env["GLIDESLOPE_EXECUTABLE_CACHE"] = "off"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
     assert out.split() == ["None", "None"]
+
+
+def test_a_chain_is_written_then_loaded_whole(cache, monkeypatch):
+    # compile_chain: each program's output shapes feed the next one's trace; with the cache
+    # on, every program is written, and a new process's chain loads them all (no compile).
+    from glideslope_jax import _jit
+
+    f = _jit.jit(lambda x: (2.0 * x, x.sum()), cache_key=("test_chain_f",))
+    g = _jit.jit(lambda y, s: y + s, cache_key=("test_chain_g",))
+    x = jax.numpy.arange(4.0)
+    steps = [(f, lambda infos: (x,)), (g, lambda infos: infos[0])]
+    cf, cg = _jit.compile_chain(steps)
+    assert np.array_equal(np.asarray(cg(*cf(x))), 2.0 * np.arange(4.0) + 6.0)
+    assert len(list(cache.glob("*.exe"))) == 2
+    ec._LOADED.clear()
+
+    def no_compile(*a, **k):
+        raise AssertionError("compiled again instead of loading the file")
+
+    monkeypatch.setattr(_jit, "_compile", no_compile)
+    cf2, cg2 = _jit.compile_chain(steps)
+    assert np.array_equal(np.asarray(cg2(*cf2(x))), np.asarray(cg(*cf(x))))
