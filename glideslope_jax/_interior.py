@@ -35,16 +35,8 @@ class _State(NamedTuple):
     best_lam: jnp.ndarray
     best_kkt: jnp.ndarray
     step: jnp.ndarray
-    viol: jnp.ndarray
     best_keep: object = None
 
-
-PHASE1_WINDOW = 4
-"""Iterations over which phase 1 must make progress (:data:`PHASE1_PROGRESS`)."""
-
-PHASE1_PROGRESS = 0.01
-"""Least relative decrease of phase 1's violation over :data:`PHASE1_WINDOW` iterations;
-below it a start that has never got inside the constraints stops (see :func:`_solver`)."""
 
 _COLORS = 3
 """Seed directions of the compressed derivatives: variable j gets seed j mod 3. A row of the
@@ -140,9 +132,10 @@ def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, 
     to f at the first strictly feasible iterate. A start outside the constraints is first
     brought inside by Gauss-Newton steps on the violations (phase 1: least squares of
     min(0, c - margin) over the same derivatives and trial steps); one that cannot be stops
-    with best_f = inf, as soon as its violation falls by less than :data:`PHASE1_PROGRESS`
-    over :data:`PHASE1_WINDOW` iterations. Traceable and vmappable (over scenarios; the starts are its own
-    batch). Only two copies of fc are traced (the Newton derivatives and the trial steps),
+    with best_f = inf. Phase 1 runs to the iteration cap however slowly its violation falls:
+    on 4 of 10,000 sampled rows a start whose violation fell by less than 1 % over 4 (or 8)
+    iterations got inside later and found the row's only feasible plans. Traceable and
+    vmappable (over scenarios; the starts are its own batch). Only two copies of fc are traced (the Newton derivatives and the trial steps),
     which keeps the compile small.
 
     ``fixed``: optional (n,) bool, variables fc does not depend on (a ghost impulse's time):
@@ -287,18 +280,8 @@ def _solver(fc, m, dtype, *, max_iter, line_search, mu0, tol, fixed=None, patter
         # No trial passed: the next iteration (the same point) tries shorter steps, down to
         # about 1e-6 of the Newton step before the start gives up.
         step = jnp.where(found | conv, 1.0, s.step * alphas[-1] * 0.5)
-        # Phase 1 gives up where it stalls: its violation down by less than 1 % over four
-        # iterations. The phase-1 starts of rows with no feasible plan then stop instead of
-        # running to the cap (over two iterations, one failed line search in between was
-        # enough to stop a start that got inside five iterations later, to the row's best
-        # plan; benchmarks/newton_lane_pool.py).
-        v = violation(c)
-        stall = ~(s.inside | feasible) & (s.it >= PHASE1_WINDOW) & (v > (1.0 - PHASE1_PROGRESS) * s.viol[0])
-        done = conv | stall | (step < 1e-6) | (s.it + 1 >= max_iter)
-        viol = jnp.concatenate([s.viol[1:], v[None]])
-        return _State(
-            x_new, lam_new, mu, scale, s.inside | feasible, s.it + 1, done, conv, *best, step, viol, best_keep
-        )
+        done = conv | (step < 1e-6) | (s.it + 1 >= max_iter)
+        return _State(x_new, lam_new, mu, scale, s.inside | feasible, s.it + 1, done, conv, *best, step, best_keep)
 
     def start(x0):
         zero = 0.0 * x0[0]
@@ -306,9 +289,8 @@ def _solver(fc, m, dtype, *, max_iter, line_search, mu0, tol, fixed=None, patter
         no = zero != 0
         inf0 = inf + zero
         return _State(
-            x0, lam0, zero, zero + 1, no, zero.astype(jnp.int32), no, no, x0, inf0, lam0, lam0, inf0, zero + 1,
-            jnp.full(PHASE1_WINDOW, inf0), keep,
-        )  # fmt: skip
+            x0, lam0, zero, zero + 1, no, zero.astype(jnp.int32), no, no, x0, inf0, lam0, lam0, inf0, zero + 1, keep
+        )
 
     return start, body
 
