@@ -246,6 +246,41 @@ def test_planned_rows_report_what_evaluate_gives(sampled32):
     assert mattered >= 1, mattered
 
 
+# Four of bench_batch's sampled N = 6 rows (sample_scenarios(80000, seed=0)'s N = 6 rows 6048,
+# 7947, 8325 and 8944), each with a feasible plan (found by 8cd0e56's planner) that a rule
+# stopping slow phase-1 starts lost: their starts get inside the constraints late.
+SLOW_PHASE1 = [
+    ({"r0": [-66.664, 15.422, 369.101], "v0": [-0.007362, -0.000415, 0.040761], "rT": [-429.526, -5.043, 2378.179],
+      "vT": [-0.199752, -0.011266, 1.105977], "duration": 4238.522, "impulses": 6,
+      "constraints": {"fov_deg": 76.65, "min_gap": 300.2, "max_dv": 3.267}},
+     [0.0, 542.6541443771436, 1986.8737037339363, 3299.0540407380777, 3599.9094385846442, 4238.522]),
+    ({"r0": [191.465, 1.804, 243.668], "v0": [0.163833, -0.002026, 0.208502], "rT": [2015.786, -20.759, 2565.381],
+      "vT": [1.089727, -0.013478, 1.386836], "duration": 5010.207, "impulses": 6,
+      "constraints": {"fov_deg": 35.14, "min_gap": 388.8, "max_dv": 2.738}},
+     [0.0, 1905.2717491235962, 3481.6395899638214, 4002.120088361577, 4620.777222444592, 5010.207]),
+    ({"r0": [3247.951, 18.809, -5171.705], "v0": [-1.765179, -0.006643, 2.810691], "rT": [98.832, 6.958, -157.369],
+      "vT": [-0.079688, -0.0003, 0.126887], "duration": 5620.368, "impulses": 6,
+      "constraints": {"fov_deg": 81.38, "min_gap": 357.8, "max_dv": 5.02}},
+     [0.0, 461.1912131364571, 821.2157478756518, 1774.2668213172283, 3747.444485661628, 5620.368]),
+    ({"r0": [7203.037, -29.693, 2119.272], "v0": [-4.828378, 0.015973, -1.420601], "rT": [410.324, -7.221, 120.725],
+      "vT": [-0.062069, 0.000205, -0.018262], "duration": 6535.273, "impulses": 6,
+      "constraints": {"fov_deg": 54.84, "min_gap": 437.5, "max_dv": 6.087}},
+     [0.0, 492.21852102493915, 929.7540590539721, 2428.119622189114, 4377.632731012441, 6535.273]),
+]  # fmt: skip
+
+
+def test_rows_with_a_feasible_plan_are_planned_feasible():
+    """A row with a feasible plan (checked here by the exact evaluation) is never reported
+    infeasible, and its plan is no worse than the known one."""
+    scns = [scenario_from_dict(r, validate=False)[0] for r, _ in SLOW_PHASE1]
+    known = [gs.evaluate(s, np.asarray(t)) for s, (_, t) in zip(scns, SLOW_PHASE1)]
+    assert all(bool(p.feasible) for p in known)
+    b = gs.plan_batch(gs.stack_scenarios(scns), 6, config=CFG, chunk=32, progress=False)
+    assert np.all(b.status == gs.RESULTS.ok), b.status
+    fuel = np.array([float(p.total_dv) for p in known])
+    assert np.all(b.best.total_dv <= fuel * (1 + 1e-9)), (b.best.total_dv, fuel)
+
+
 def test_host_rows_stack_like_device_rows():
     """Rows built with NumPy fields (Scenario.create(host=True), what glideslope batch
     parses) hold the same numbers as device rows, and stack_scenarios of either (its host
