@@ -135,8 +135,8 @@ def _interior_point(fc, x0s, m, *, max_iter, line_search, mu0, tol, fixed=None, 
     with best_f = inf. Phase 1 runs to the iteration cap however slowly its violation falls:
     on 4 of 10,000 sampled rows a start whose violation fell by less than 1 % over 4 (or 8)
     iterations got inside later and found the row's only feasible plans. Traceable and
-    vmappable (over scenarios; the starts are its own batch). Only two copies of fc are traced (the Newton derivatives and the trial steps),
-    which keeps the compile small.
+    vmappable (over scenarios; the starts are its own batch). Only two copies of fc are
+    traced (the Newton derivatives and the trial steps), which keeps the compile small.
 
     ``fixed``: optional (n,) bool, variables fc does not depend on (a ghost impulse's time):
     their block of the Newton systems is the identity and their step zero. ``pattern``: the

@@ -116,7 +116,7 @@ def _spec(info):
     return jax.ShapeDtypeStruct(info.shape, info.dtype, weak_type=getattr(info, "weak_type", False))
 
 
-def compile_chain(steps, workers=None):
+def compile_chain(steps, workers=None, load=True):
     """Compile programs that take one another's outputs, each XLA compile in a background
     thread while this one traces the next: a list of compiled programs, in order.
 
@@ -131,6 +131,8 @@ def compile_chain(steps, workers=None):
     static arguments, ``make_args(infos)`` its arguments (arrays, or ``jax.ShapeDtypeStruct``
     built from ``infos``: the output shapes, as ``ShapeDtypeStruct`` pytrees, of the steps
     before it). Each compiled program is called with arrays of its arguments' shapes.
+    ``load=False``: compile every program, none loaded from the executable cache (whose
+    files are then replaced).
 
     >>> import jax, jax.numpy as jnp
     >>> f, g = jit(lambda x: 2 * x), jit(lambda y: y + 1)
@@ -145,7 +147,7 @@ def compile_chain(steps, workers=None):
         for program, make_args in steps:
             args = make_args(infos)
             key = program._chain_key(args) if storable else None
-            compiled = None if key is None else _executable_cache.load(key)
+            compiled = None if key is None or not load else _executable_cache.load(key)
             if compiled is not None:
                 infos.append(jax.tree_util.tree_map(_spec, compiled.out_info))
                 jobs.append(_done(compiled))
@@ -184,14 +186,25 @@ def chained(steps):
             leaves, tree = jax.tree_util.tree_flatten(x)
             sig = (tree, tuple((jax.typeof(a), getattr(a, "sharding", None)) for a in leaves))
             if sig not in compiled:
-                compiled[sig] = compile_chain([(p, functools.partial(_with_infos, f, x)) for p, f in steps])
+                chain = [(p, functools.partial(_with_infos, f, x)) for p, f in steps]
+                compiled[sig] = compile_chain(chain)
+                try:
+                    return _run(compiled[sig], steps, x)
+                except jax.errors.JaxRuntimeError:  # a cached file that loads but cannot run
+                    if _executable_cache.executable_cache_dir() is None:
+                        raise
+                    compiled[sig] = compile_chain(chain, load=False)
             progs = compiled[sig]
-        outs = []
-        for prog, (_, args) in zip(progs, steps):
-            outs.append(prog(*args(x, outs)))
-        return outs[-1]
+        return _run(progs, steps, x)
 
     return planner
+
+
+def _run(progs, steps, x):
+    outs = []
+    for prog, (_, args) in zip(progs, steps):
+        outs.append(prog(*args(x, outs)))
+    return outs[-1]
 
 
 def _with_infos(args, x, infos):

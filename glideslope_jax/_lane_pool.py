@@ -21,8 +21,8 @@ import jax.numpy as jnp
 from jax import lax
 
 POOL_LANES = 64
-"""Lanes of the pool (rounded to a multiple of the starts per row); fewer where a chunk has
-fewer starts."""
+"""Lanes of the pool: starts run at once, whatever the chunk's number of starts (a lane with
+no start left idles)."""
 
 POOL_ROWS = 128
 """Rows of a chunk's pool program (per device): a chunk with fewer rows is padded to it, so

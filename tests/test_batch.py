@@ -235,9 +235,11 @@ def test_planned_rows_report_what_evaluate_gives(sampled32):
         p = gs.evaluate(scn, b.best.times[i])
         # Within 1e-9 deg from 0.01 deg on. Below, a maximum is resolved to FINISH_TOL in
         # its cosine, FINISH_TOL / sin(angle) rad (a cosine within some ulps of 1 cannot tell
-        # points of the arc apart more finely), and the two searches may stop at other points.
+        # points of the arc apart more finely), and the two searches may stop at other points;
+        # never further apart than the field-of-view search's 1e-6 deg guarantee.
         ang = np.radians(np.asarray(p.fov_arc_deg))
-        tol = np.where(ang >= np.radians(0.01), 1e-9, np.degrees(FINISH_TOL / np.maximum(np.sin(ang), 1e-300)))
+        near_axis = np.minimum(np.degrees(FINISH_TOL / np.maximum(np.sin(ang), 1e-300)), 1e-6)
+        tol = np.where(ang >= np.radians(0.01), 1e-9, near_axis)
         assert np.all(np.abs(b.best.fov_arc_deg[i] - np.asarray(p.fov_arc_deg)) <= tol), (i, b.best.fov_arc_deg[i])
         assert bool(b.best.fov_ok[i]) == bool(p.fov_ok) and bool(b.best.feasible[i])
         raw = np.degrees(np.asarray(unfinished(scn, p)))

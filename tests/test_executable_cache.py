@@ -131,3 +131,11 @@ def test_a_chain_is_written_then_loaded_whole(cache, monkeypatch):
     monkeypatch.setattr(_jit, "_compile", no_compile)
     cf2, cg2 = _jit.compile_chain(steps)
     assert np.array_equal(np.asarray(cg2(*cf2(x))), np.asarray(cg(*cf(x))))
+
+    # load=False (the planner's retry when a loaded file cannot run) compiles every program.
+    monkeypatch.undo()
+    compiled = []
+    real = _jit._compile
+    monkeypatch.setattr(_jit, "_compile", lambda lowered, key: compiled.append(key) or real(lowered, key))
+    cf3, cg3 = _jit.compile_chain(steps, load=False)
+    assert len(compiled) == 2 and np.array_equal(np.asarray(cg3(*cf3(x))), np.asarray(cg(*cf(x))))
