@@ -282,11 +282,15 @@ def plan_table(scn: Scenario, beta, T):
 def _evaluate(scn: Scenario, times, beta, check_root, fov_samples):
     # Compact: the planner's own exact evaluation (a returned plan re-evaluates to its own
     # numbers), a smaller program, and no slower for evaluate_batch's rows.
+    # beta None: solved here for the last firing time (check_root is then on).
     times = jnp.asarray(times, jnp.result_type(times, scn.r0))
+    if beta is None:
+        beta = _beta_on_line(line(scn), times[-1])
     return evaluate_on_table(scn, times, plan_table(scn, beta, times[-1]), check_root, fov_samples, compact=True)[0]
 
 
 _evaluate_jit = jit(_evaluate, fast_compile=True, static_argnums=(3, 4), cache_key=())
+_line_host = jit(line)
 
 
 def scenario_beta(scn: Scenario, T=None):
@@ -333,18 +337,15 @@ def evaluate(scn: Scenario, times, beta=None, *, fov_samples=FOV_SAMPLES, throw=
         bad_beta = not np.isfinite(float(beta))
         if throw and bad_beta:
             raise ValueError(f"beta: must be finite, got {float(beta)}")
-    # The line once for the check and the root (eagerly it is some 40 operations, each a
-    # dispatch: two of them were 80 % of a compiled evaluate()'s 17 ms).
-    ln = line(scn) if (throw and not _traced(times, beta, scn)) or beta is None else None
     if throw and not _traced(times, beta, scn):
         _check_times(times)
-        rho_T, rd0, rdT = (float(x) for x in ln[1:])
+        # One small compiled program: eagerly the line is a dozen operations, each compiled
+        # on its first use (0.4 s of a first evaluate()).
+        rho_T, rd0, rdT = (float(x) for x in _line_host(scn)[1:])
         if rho_T > 0 and rd0 > 0 and rdT > 0:
             check_reachable(float(np.asarray(times)[-1]), rd0, rdT, rho_T)
-    check_root = beta is None
-    if beta is None:
-        beta = _beta_on_line(ln, jnp.asarray(times)[-1])
-    plan = _evaluate_jit(scn, jnp.asarray(times), beta, check_root, fov_samples)
+    # beta=None: the root is solved inside the evaluation's program (one compile, not two).
+    plan = _evaluate_jit(scn, jnp.asarray(times), beta, beta is None, fov_samples)
     if bad_beta:
         # A NaN beta must not come back as fuel: the plan is invalid input.
         plan = plan._replace(result=jnp.asarray(RESULTS.invalid_input, jnp.int32), feasible=jnp.asarray(False))

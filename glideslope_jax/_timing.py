@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import brief
+from ._jit import jit
 from ._numerics import last_axis
 
 MAX_IMPULSES = 100
@@ -92,9 +93,23 @@ def equal_times(T, N, count=None):
     [0.0, 5.0, 10.0]
     """
     check_impulses(N, "N")
+    return (_equal_host if _concrete(T, count) else _equal_times)(T, N, count)
+
+
+def _equal_times(T, N, count):
     s = _unit_grid(N, count, jnp.result_type(T, float))
     t = (s * T).at[-1].set(T)
     return t if count is None else jnp.where(slot_index(N, count) >= count - 1, T, t)
+
+
+def _concrete(*xs):
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(xs))
+
+
+# Called on concrete values (a user's script, the CLI), one compiled program instead of a
+# dozen eager operations, each its own compile on first use (logmap_times took 1.1 s).
+# COMPILER_OPTIONS compile each operation as an eager call does: the same numbers.
+_equal_host = jit(_equal_times, static_argnums=(1,))
 
 
 def logmap_fraction(s, a, n):
@@ -133,12 +148,19 @@ def logmap_times(T, N, a, n, count=None):
     check_impulses(N, "N")
     _check_positive("a", a)
     _check_positive("n", n)
+    return (_logmap_host if _concrete(T, a, n, count) else _logmap_times)(T, N, a, n, count)
+
+
+def _logmap_times(T, N, a, n, count):
     a, n = jnp.broadcast_arrays(jnp.asarray(a, jnp.result_type(a, float)), jnp.asarray(n, jnp.result_type(n, float)))
     a, n = a[..., None], n[..., None]
     s = last_axis(_unit_grid(N, count, jnp.result_type(T, a, n)), a.ndim)
     t = T * logmap_fraction(s, a, n)
     t = t.at[..., 0].set(0.0).at[..., -1].set(T)
     return t if count is None else jnp.where(last_axis(slot_index(N, count) >= count - 1, t.ndim), T, t)
+
+
+_logmap_host = jit(_logmap_times, static_argnums=(1,))
 
 
 def logmap_n_bound(a, N, count=None):
