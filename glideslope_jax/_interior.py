@@ -85,7 +85,7 @@ def lagrangian_derivs(fc, x, lam, pattern=None):
 
     ``pattern``: optional static (m, n) bool sparsity of J (:func:`band_pattern`), each row
     within three consecutive columns, for a Lagrangian whose Hessian has bandwidth 2: then 3
-    seed directions serve any n > 5 instead of n (Curtis, Powell & Reid compression for J,
+    seed directions serve any n > 3 instead of n (Curtis, Powell & Reid compression for J,
     each column read back from its own seed; substitution for H, :func:`_band_hessian`).
     """
     n = x.shape[0]
@@ -98,10 +98,12 @@ def lagrangian_derivs(fc, x, lam, pattern=None):
         g, (f, c, hint) = jax.grad(lagrangian, has_aux=True)(y)
         return g, f, c, lax.stop_gradient(hint)
 
-    # Up to five times the dense form is kept: with it a planner's rows come out the same
-    # bit for bit in chunks of 4 and of 32 on one device (N = 6, tests/test_batch.py); with
-    # the compressed form (N >= 8, with five seeds as with three) some 1e-12 apart.
-    if pattern is None or n <= 5:
+    # The compressed form from four variables on (N = 6: three seeds instead of four). It
+    # used to start at six, because its rows came out some 1e-12 apart in chunks of 4 and
+    # of 32; since the batch planners run the Newton stage in a pool of lanes whose shapes do
+    # not depend on the chunk, every N's rows are the same bit for bit in any chunk
+    # (tests/test_batch.py, benchmarks/chunk_independence.py).
+    if pattern is None or n <= _COLORS:
         prim, tang = jax.vmap(lambda v: jax.jvp(outs, (x,), (v,)))(jnp.eye(n, dtype=x.dtype))
         (_, f, c, hint), (H, df, Jt, _) = jax.tree_util.tree_map(lambda p: p[0], prim), tang
         return f, c, df, Jt.T, 0.5 * (H + H.T), hint

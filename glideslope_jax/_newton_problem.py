@@ -113,6 +113,6 @@ def newton_problem(
         x0s = starts_times[:, 1:-1] / T_ref
     else:
         x0s = jnp.concatenate([starts_times[:, 1:-1] / starts_times[:, -1:], starts_times[:, -1:] / T_ref], axis=1)
-    # The time constraints' Hessian is banded: five seed directions instead of N - 2 (the
+    # The time constraints' Hessian is banded: three seed directions instead of N - 2 (the
     # duration couples every time, so a free duration keeps the dense form).
     return row, x0s, _Solver(N, m, fov_samples, keep_plans, max_iter, line_search, free is None)
