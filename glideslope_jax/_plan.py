@@ -295,7 +295,19 @@ _line_host = jit(line)
 
 def scenario_beta(scn: Scenario, T=None):
     """beta for a scenario's duration (or for T [s]), by the jitted Newton; traceable."""
-    return _beta_on_line(line(scn), scn.duration if T is None else T)
+    T = scn.duration if T is None else T
+    if not _traced(scn, T):
+        return _scenario_beta_host(scn, T)
+    return _beta_on_line(line(scn), T)
+
+
+def _scenario_beta_on(scn, T):
+    return _beta_on_line(line(scn), T)
+
+
+# On concrete values, the line and the root as one program: eagerly the line is a dozen
+# operations, each compiled on its first use.
+_scenario_beta_host = jit(_scenario_beta_on, fast_compile=True)
 
 
 def _beta_on_line(ln, T):
@@ -339,17 +351,17 @@ def evaluate(scn: Scenario, times, beta=None, *, fov_samples=FOV_SAMPLES, throw=
             raise ValueError(f"beta: must be finite, got {float(beta)}")
     if throw and not _traced(times, beta, scn):
         _check_times(times)
-        # One small compiled program: eagerly the line is a dozen operations, each compiled
-        # on its first use (0.4 s of a first evaluate()).
-        rho_T, rd0, rdT = (float(x) for x in _line_host(scn)[1:])
-        if rho_T > 0 and rd0 > 0 and rdT > 0:
-            check_reachable(float(np.asarray(times)[-1]), rd0, rdT, rho_T)
     # beta=None: the root is solved inside the evaluation's program (one compile, not two).
     plan = _evaluate_jit(scn, jnp.asarray(times), beta, beta is None, fov_samples)
     if bad_beta:
         # A NaN beta must not come back as fuel: the plan is invalid input.
         plan = plan._replace(result=jnp.asarray(RESULTS.invalid_input, jnp.int32), feasible=jnp.asarray(False))
     if throw and not _traced(plan.result):
+        if RESULTS(int(plan.result)) is RESULTS.unreachable_duration and not _traced(scn):
+            # The reachable range in the message, from the line (one small program, only here:
+            # eagerly the line is a dozen operations, each compiled on its first use).
+            rho_T, rd0, rdT = (float(x) for x in _line_host(scn)[1:])
+            check_reachable(float(np.asarray(times)[-1]), rd0, rdT, rho_T)
         if RESULTS(int(plan.result)) is RESULTS.singular_arc:
             raise GlideslopeError(describe_singular(scn, plan))
         raise_for(plan.result, allow_infeasible=True)
