@@ -98,11 +98,13 @@ def lagrangian_derivs(fc, x, lam, pattern=None):
         g, (f, c, hint) = jax.grad(lagrangian, has_aux=True)(y)
         return g, f, c, lax.stop_gradient(hint)
 
-    # The compressed form from four variables on (N = 6: three seeds instead of four). It
-    # used to start at six, because its rows came out some 1e-12 apart in chunks of 4 and
-    # of 32; since the batch planners run the Newton stage in a pool of lanes whose shapes do
-    # not depend on the chunk, every N's rows are the same bit for bit in any chunk
-    # (tests/test_batch.py, benchmarks/chunk_independence.py).
+    # The compressed form from four variables on (N = 6: three seeds instead of four; 201 ->
+    # 219 rows/s on sampled N = 6 rows). It used to start at six, because its rows came out
+    # some 1e-12 apart in chunks of 4 and of 32. In the batch planners' pool of lanes, whose
+    # shapes do not depend on the chunk, N = 6 and 9 rows are the same bit for bit in any
+    # chunk (tests/test_batch.py), and 3 of 32 N = 7 rows up to 1.3e-14 apart
+    # (benchmarks/chunk_independence.py; an optimisation barrier on the seed products left
+    # one row 8e-16 apart, so XLA's CPU code still rounds some step by its lane).
     if pattern is None or n <= _COLORS:
         prim, tang = jax.vmap(lambda v: jax.jvp(outs, (x,), (v,)))(jnp.eye(n, dtype=x.dtype))
         (_, f, c, hint), (H, df, Jt, _) = jax.tree_util.tree_map(lambda p: p[0], prim), tang
