@@ -2,21 +2,23 @@
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._eval_checks import _check_times, _is_real, _times_array, _traced
 from ._failures import describe_singular
 from ._fov import arc_fov_max, norm3
-from ._jit import jit
+from ._jit import chained, jit
 from ._numerics import fsum
 from ._profile import beta_residual, reachable, solve_beta
 from ._profile_table import ProfileTable, profile_table, sigma_at_times
 from ._results import RESULTS, GlideslopeError, code_from_flags
-from ._scenario import MAX_DURATION, Scenario, brief, check_reachable, dynamics, input_flags, line
-from ._timing import MAX_IMPULSES, check_times, slot_index
+from ._scenario import Scenario, brief, check_reachable, dynamics, input_flags, line
+from ._timing import slot_index
 
 FOV_SAMPLES = 32
 """Samples per arc of the field-of-view search before its Newton refinement (the default)."""
@@ -238,6 +240,11 @@ def evaluate_on_table(
     :func:`glideslope_jax._fov_reported.finished_plan` finishes.
     """
     parts, arcs = _evaluate_parts(scn, times, table, count, compact=compact)
+    return _plan_of_parts(scn, table, parts, arcs, check_root, fov_samples, compact=compact, count=count, finish=finish)
+
+
+def _plan_of_parts(scn, table, parts, arcs, check_root, fov_samples, *, compact, count=None, finish=True):
+    # evaluate_on_table after the impulses: the arcs' field-of-view maxima and the Plan.
     fov_arc, theta = arc_fov_max(
         dynamics(scn), arcs.t_start, arcs.dts, arcs.start, arcs.v_plus, arcs.end, scn.axis, fov_samples,
         compact=compact, finish=finish,
@@ -282,15 +289,41 @@ def plan_table(scn: Scenario, beta, T):
 def _evaluate(scn: Scenario, times, beta, check_root, fov_samples):
     # Compact: the planner's own exact evaluation (a returned plan re-evaluates to its own
     # numbers), a smaller program, and no slower for evaluate_batch's rows.
-    # beta None: solved here for the last firing time (check_root is then on).
+    return _evaluate_tail(scn, *_evaluate_head(scn, times, beta), check_root, fov_samples)
+
+
+def _evaluate_head(scn: Scenario, times, beta):
+    # The profile table and the impulses (beta None: solved here for the last firing time).
     times = jnp.asarray(times, jnp.result_type(times, scn.r0))
     if beta is None:
         beta = _beta_on_line(line(scn), times[-1])
-    return evaluate_on_table(scn, times, plan_table(scn, beta, times[-1]), check_root, fov_samples, compact=True)[0]
+    table = plan_table(scn, beta, times[-1])
+    return (table, *_evaluate_parts(scn, times, table, compact=True))
+
+
+def _evaluate_tail(scn: Scenario, table, parts, arcs, check_root, fov_samples):
+    # The field-of-view maxima and the Plan.
+    return _plan_of_parts(scn, table, parts, arcs, check_root, fov_samples, compact=True)[0]
 
 
 _evaluate_jit = jit(_evaluate, fast_compile=True, static_argnums=(3, 4), cache_key=())
 _line_host = jit(line)
+_evaluate_head_jit = jit(_evaluate_head, fast_compile=True, cache_key=())
+
+
+@functools.cache
+def _evaluate_chain(check_root, fov_samples):
+    # evaluate() on concrete values: the table and impulses, then the field-of-view maxima,
+    # as two programs compiled together on the first call (_jit.chained: the second traced
+    # while XLA compiles the first), which cuts that call from about 1.7 to 1.3 s. Later
+    # calls dispatch two programs instead of one (about 0.4 ms more). The same arithmetic as
+    # _evaluate_jit (traced calls inline that one), to rounding.
+    tail = jit(
+        lambda s, t, p, a: _evaluate_tail(s, t, p, a, check_root, fov_samples),
+        fast_compile=True,
+        cache_key=("evaluate_tail", check_root, fov_samples),
+    )
+    return chained([(_evaluate_head_jit, lambda x, o: x), (tail, lambda x, o: (x[0], *o[0]))])
 
 
 def scenario_beta(scn: Scenario, T=None):
@@ -352,7 +385,10 @@ def evaluate(scn: Scenario, times, beta=None, *, fov_samples=FOV_SAMPLES, throw=
     if throw and not _traced(times, beta, scn):
         _check_times(times)
     # beta=None: the root is solved inside the evaluation's program (one compile, not two).
-    plan = _evaluate_jit(scn, jnp.asarray(times), beta, beta is None, fov_samples)
+    if _traced(scn, times, beta):
+        plan = _evaluate_jit(scn, jnp.asarray(times), beta, beta is None, fov_samples)
+    else:
+        plan = _evaluate_chain(beta is None, fov_samples)(scn, jnp.asarray(times), beta)
     if bad_beta:
         # A NaN beta must not come back as fuel: the plan is invalid input.
         plan = plan._replace(result=jnp.asarray(RESULTS.invalid_input, jnp.int32), feasible=jnp.asarray(False))
@@ -366,42 +402,6 @@ def evaluate(scn: Scenario, times, beta=None, *, fov_samples=FOV_SAMPLES, throw=
             raise GlideslopeError(describe_singular(scn, plan))
         raise_for(plan.result, allow_infeasible=True)
     return plan
-
-
-def _is_real(x):
-    if isinstance(x, (bool, np.bool_, str, bytes)):
-        return False
-    dt = getattr(x, "dtype", None)
-    if dt is not None:
-        return np.dtype(dt).kind in "iuf"
-    return isinstance(x, (int, float))
-
-
-def _times_array(times):
-    """Concrete firing times as a float array; a ValueError naming ``times`` for anything that
-    is not a 1-D sequence of 2 to MAX_IMPULSES numbers."""
-    if isinstance(times, (str, bytes, dict)) or (not hasattr(times, "__len__") and not hasattr(times, "shape")):
-        raise ValueError(f"times: must be a 1-D list or array of numbers [s], got {brief(times)}")
-    n = len(times) if not hasattr(times, "shape") else (np.shape(times)[0] if np.ndim(times) else 0)
-    if n > MAX_IMPULSES:
-        raise ValueError(f"times: at most {MAX_IMPULSES} firing times, got {n}")
-    if hasattr(times, "dtype"):
-        if np.dtype(times.dtype).kind not in "iuf":
-            raise ValueError(f"times: must be numbers [s], got an array of {np.dtype(times.dtype)}")
-        return times
-    if not all(_is_real(x) for x in times):
-        raise ValueError(f"times: must be a 1-D list of numbers [s], got {brief(times)}")
-    return [float(x) for x in times]
-
-
-def _traced(*xs):
-    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(xs))
-
-
-def _check_times(times):
-    t = check_times(times)
-    if t[-1] > MAX_DURATION:
-        raise ValueError(f"times: the last firing time must be at most {MAX_DURATION:g} s, got {t[-1]}")
 
 
 def raise_for(code, allow_infeasible=False):

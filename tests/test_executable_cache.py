@@ -2,7 +2,9 @@
 
 Each test points the cache at its own temporary folder and then back where it was (the suite
 runs with the cache in <repo>/.cache/xla-executables, tests/conftest.py). The program is
-evaluate()'s, small; JAX's in-memory caches are cleared first, so what a test writes is a
+evaluate()'s single-program form (``programs.evaluate_jit``, what evaluate() runs inside a
+trace; on concrete values it runs two programs compiled together, whose files the chain's own
+test checks), small; JAX's in-memory caches are cleared first, so what a test writes is a
 fresh compile, as a new process would write it.
 """
 
@@ -16,6 +18,7 @@ import pytest
 
 import glideslope_jax as gs
 from glideslope_jax import _executable_cache as ec
+from glideslope_jax.programs import evaluate_jit
 
 jax.config.update("jax_enable_x64", True)
 
@@ -37,6 +40,10 @@ def _leaves_equal(a, b):
     )
 
 
+def _evaluate(scn, times, fov_samples=gs.FOV_SAMPLES):
+    return evaluate_jit(scn, jax.numpy.asarray(times), None, True, fov_samples)
+
+
 @pytest.fixture(scope="module")
 def case():
     scn = gs.paper_approach()
@@ -44,14 +51,14 @@ def case():
     # The reference: the plain jitted program, the cache off.
     before = gs.executable_cache_dir()
     gs.enable_executable_cache(None)
-    ref = gs.evaluate(scn, times)
+    ref = _evaluate(scn, times)
     gs.enable_executable_cache(before)
     return scn, times, ref
 
 
 def test_written_then_loaded_with_the_same_numbers(cache, case, monkeypatch):
     scn, times, ref = case
-    first = gs.evaluate(scn, times)
+    first = _evaluate(scn, times)
     files = sorted(cache.glob("*.exe"))
     assert len(files) == 1 and files[0].stat().st_size > 0
     assert _leaves_equal(first, ref)
@@ -63,18 +70,18 @@ def test_written_then_loaded_with_the_same_numbers(cache, case, monkeypatch):
         raise AssertionError("compiled again instead of loading the file")
 
     monkeypatch.setattr(ec, "_fresh_compile", no_compile)
-    again = gs.evaluate(scn, times)
+    again = _evaluate(scn, times)
     assert _leaves_equal(again, ref)
     assert sorted(cache.glob("*.exe")) == files
 
 
 def test_keys_follow_static_settings_and_argument_types(cache, case):
     scn, times, _ = case
-    gs.evaluate(scn, times)
-    gs.evaluate(scn, times, fov_samples=16)  # a static setting: another program
-    gs.evaluate(scn, list(times))  # the same shapes and dtypes: the same program
+    _evaluate(scn, times)
+    _evaluate(scn, times, fov_samples=16)  # a static setting: another program
+    _evaluate(scn, list(times))  # the same shapes and dtypes: the same program
     assert len(list(cache.glob("*.exe"))) == 2
-    gs.evaluate(scn, [*times[:4], times[-1]])  # N = 5: another shape, another program
+    _evaluate(scn, [*times[:4], times[-1]])  # N = 5: another shape, another program
     assert len(list(cache.glob("*.exe"))) == 3
     key = ec.cache_key("p", (), (np.ones(3),), {})
     assert key == ec.cache_key("p", (), (np.zeros(3),), {})  # values do not matter
@@ -86,11 +93,11 @@ def test_keys_follow_static_settings_and_argument_types(cache, case):
 
 def test_a_broken_file_is_compiled_again_and_replaced(cache, case):
     scn, times, ref = case
-    gs.evaluate(scn, times)
+    _evaluate(scn, times)
     (path,) = cache.glob("*.exe")
     path.write_bytes(b"not an executable")
     ec._LOADED.clear()
-    assert _leaves_equal(gs.evaluate(scn, times), ref)
+    assert _leaves_equal(_evaluate(scn, times), ref)
     assert path.stat().st_size > 1000
 
 
