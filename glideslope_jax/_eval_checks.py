@@ -3,7 +3,6 @@ is compiled: a ValueError that names the field."""
 
 from __future__ import annotations
 
-import jax
 import numpy as np
 
 from ._scenario import MAX_DURATION, brief
@@ -34,10 +33,6 @@ def _times_array(times):
     if not all(_is_real(x) for x in times):
         raise ValueError(f"times: must be a 1-D list of numbers [s], got {brief(times)}")
     return [float(x) for x in times]
-
-
-def _traced(*xs):
-    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(xs))
 
 
 def _check_times(times):

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._eval_checks import _check_times, _is_real, _times_array, _traced
+from ._eval_checks import _check_times, _is_real, _times_array
 from ._failures import describe_singular
 from ._fov import arc_fov_max, norm3
 from ._jit import chained, jit
@@ -18,7 +18,7 @@ from ._profile import beta_residual, reachable, solve_beta
 from ._profile_table import ProfileTable, profile_table, sigma_at_times
 from ._results import RESULTS, GlideslopeError, code_from_flags
 from ._scenario import Scenario, brief, check_reachable, dynamics, input_flags, line
-from ._timing import slot_index
+from ._timing import _traced, slot_index
 
 FOV_SAMPLES = 32
 """Samples per arc of the field-of-view search before its Newton refinement (the default)."""
@@ -315,9 +315,10 @@ _evaluate_head_jit = jit(_evaluate_head, fast_compile=True, cache_key=())
 def _evaluate_chain(check_root, fov_samples):
     # evaluate() on concrete values: the table and impulses, then the field-of-view maxima,
     # as two programs compiled together on the first call (_jit.chained: the second traced
-    # while XLA compiles the first), which cuts that call from about 1.7 to 1.3 s. Later
-    # calls dispatch two programs instead of one (about 0.4 ms more). The same arithmetic as
-    # _evaluate_jit (traced calls inline that one), to rounding.
+    # while XLA compiles the first): 2.64 -> 2.12 s, the mean of five fresh processes each
+    # beside the one-program form. Later calls dispatch two programs instead of one (1.4 ->
+    # 1.8 ms). The same arithmetic as _evaluate_jit (traced calls inline that one), to
+    # rounding.
     tail = jit(
         lambda s, t, p, a: _evaluate_tail(s, t, p, a, check_root, fov_samples),
         fast_compile=True,
@@ -329,9 +330,7 @@ def _evaluate_chain(check_root, fov_samples):
 def scenario_beta(scn: Scenario, T=None):
     """beta for a scenario's duration (or for T [s]), by the jitted Newton; traceable."""
     T = scn.duration if T is None else T
-    if not _traced(scn, T):
-        return _scenario_beta_host(scn, T)
-    return _beta_on_line(line(scn), T)
+    return (_scenario_beta_on if _traced(scn, T) else _scenario_beta_host)(scn, T)
 
 
 def _scenario_beta_on(scn, T):

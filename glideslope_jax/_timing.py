@@ -93,7 +93,7 @@ def equal_times(T, N, count=None):
     [0.0, 5.0, 10.0]
     """
     check_impulses(N, "N")
-    return (_equal_host if _concrete(T, count) else _equal_times)(T, N, count)
+    return (_equal_times if _traced(T, count) else _equal_host)(T, N, count)
 
 
 def _equal_times(T, N, count):
@@ -102,8 +102,10 @@ def _equal_times(T, N, count):
     return t if count is None else jnp.where(slot_index(N, count) >= count - 1, T, t)
 
 
-def _concrete(*xs):
-    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(xs))
+def _traced(*xs):
+    """Whether any leaf of ``xs`` is a tracer (inside jit, grad or vmap): the entry points'
+    one test for running their host-side checks and compiled host paths."""
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(xs))
 
 
 # Called on concrete values (a user's script, the CLI), one compiled program instead of a
@@ -148,7 +150,7 @@ def logmap_times(T, N, a, n, count=None):
     check_impulses(N, "N")
     _check_positive("a", a)
     _check_positive("n", n)
-    return (_logmap_host if _concrete(T, a, n, count) else _logmap_times)(T, N, a, n, count)
+    return (_logmap_times if _traced(T, a, n, count) else _logmap_host)(T, N, a, n, count)
 
 
 def _logmap_times(T, N, a, n, count):

@@ -3,7 +3,8 @@
 
 For benchmarks that time their tracing and compilation apart (``jit(...).lower(...)
 .compile()``, ``benchmarks/bench_compile.py``): ``evaluate_jit`` is what
-:func:`glideslope_jax.evaluate` runs, ``solve_beta_jit`` :func:`glideslope_jax.solve_beta`,
+:func:`glideslope_jax.evaluate` runs inside a trace (on concrete values it runs the same
+arithmetic as two programs compiled together), ``solve_beta_jit`` :func:`glideslope_jax.solve_beta`,
 ``refine_logmap_jit`` and ``optimize_jit`` the (a, n) refinement and the Adam times,
 ``single_planner(N, config, optimize)`` the stages :func:`glideslope_jax.plan` runs, as one
 one-row program (``plan()`` itself runs them as two, before and from the Newton stage,
