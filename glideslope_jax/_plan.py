@@ -315,9 +315,9 @@ _evaluate_head_jit = jit(_evaluate_head, fast_compile=True, cache_key=())
 def _evaluate_chain(check_root, fov_samples):
     # evaluate() on concrete values: the table and impulses, then the field-of-view maxima,
     # as two programs compiled together on the first call (_jit.chained: the second traced
-    # while XLA compiles the first): 2.64 -> 2.12 s, the mean of five fresh processes each
-    # beside the one-program form. Later calls dispatch two programs instead of one (1.4 ->
-    # 1.8 ms). The same arithmetic as _evaluate_jit (traced calls inline that one), to
+    # while XLA compiles the first): 2.01 -> 1.49 s beside the one-program form, fresh
+    # processes alternating (benchmarks/first_call_ab.py). Later calls dispatch two programs
+    # instead of one (1.4 -> 1.8 ms). The same arithmetic as _evaluate_jit (traced calls inline that one), to
     # rounding.
     tail = jit(
         lambda s, t, p, a: _evaluate_tail(s, t, p, a, check_root, fov_samples),
