@@ -4,7 +4,7 @@ Part 1 (float64, this process): every jitted entry point is lowered and compiled
 time (``jit(...).lower(...).compile()``), so tracing + lowering and XLA compilation are timed
 apart, then the compiled executable is run (best of several repeats). Entry points and their
 default static settings: ``solve_beta``, ``evaluate`` (the profile table and 32 FOV samples
-per arc), ``grid_search`` (the paper's 90 x 30 grid, candidates over every device), ``refine_logmap`` (300 Adam steps),
+per arc), ``grid_search`` (its search as one program, ``programs.grid_jit``: the paper's 90 x 30 grid), ``refine_logmap`` (300 Adam steps),
 ``optimize_times`` (8 starts x 600 steps) and ``plan`` (all stages, ``SolverConfig()``, one row as
 ``plan()`` runs it). ``evaluate`` and ``plan`` run with ``FAST_COMPILE_OPTIONS``; the rows
 ``evaluate, COMPILER_OPTIONS`` and ``plan, COMPILER_OPTIONS`` compile the same programs with
@@ -55,6 +55,7 @@ from glideslope_jax import (  # noqa: E402
 )
 from glideslope_jax.programs import (  # noqa: E402
     evaluate_jit,
+    grid_jit,
     optimize_jit,
     plan_core,
     refine_logmap_jit,
@@ -93,7 +94,9 @@ def entry_points():
     times0 = gs.logmap_times(scn.duration, 6, a0, n0)
     key = jax.random.PRNGKey(0)
     f = jnp.asarray
-    grid = grid_program(6, True, 16384, 32, device_mesh())
+    # grid_search's search as one program (grid_search itself runs it as three, compiled
+    # together on its first call: part 2 times that call).
+    grid = grid_jit(6, True, 16384, 32, device_mesh())
     # plan()'s own program (one row), and the same with XLA's default CPU options (plain
     # jax.jit), for the README's note on COMPILER_OPTIONS.
     planner = single_planner(6, SolverConfig(), True)

@@ -12,7 +12,7 @@ from jax import lax
 from jax.sharding import PartitionSpec
 
 from ._candidates import candidate_verdicts, exact_candidate_plans
-from ._jit import jit
+from ._jit import chained, jit
 from ._plan import (
     FOV_SAMPLES,
     Plan,
@@ -125,12 +125,10 @@ def _grid_times(T, N, a_grid, n_grid, count=None):
     return jax.vmap(lambda a, n: logmap_times(T, N, a, n, count))(aa.ravel(), nn.ravel())
 
 
-def _grid_select(
-    scn, table, a_grid, n_grid, cands: _Candidates, N, *, enforce_bounds, converged, fov_samples, count=None
-):
-    """The best candidate of a grid, from its candidates (C,); ``converged`` is the beta
-    root's check for the scenario's duration."""
-    _, _, rd0, rdT = line(scn)
+def _grid_choice(a_grid, n_grid, cands: _Candidates, N, *, rd0, rdT, enforce_bounds, converged, count=None):
+    """The best candidate of a grid, from its candidates (C,): the GridResult without its
+    plan (None), and the best candidate's row of ``cands``. ``converged`` is the beta root's
+    check for the scenario's duration."""
     aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
     flat_a, flat_n = aa.ravel(), nn.ravel()
     ok_code = (cands.result == RESULTS.ok) | (cands.result == RESULTS.infeasible_constraints)
@@ -142,12 +140,29 @@ def _grid_select(
     score = jnp.where(feas, fuel, jnp.inf)
     k = jnp.argmin(score)
     best = jax.tree_util.tree_map(lambda x: x[k], cands)
-    plan = root_checked(_candidate_plans(scn, table, best, fov_samples, count), scn, table, converged)
     shape = aa.shape
-    return GridResult(
+    grid = GridResult(
         a_grid, n_grid, fuel.reshape(shape), feas.reshape(shape), bound_ok.reshape(shape),
-        flat_a[k], flat_n[k], score[k], jnp.isfinite(score[k]), plan,
+        flat_a[k], flat_n[k], score[k], jnp.isfinite(score[k]), None,
     )  # fmt: skip
+    return grid, best
+
+
+def _grid_plan(scn, table, grid: GridResult, best: _Candidates, *, converged, fov_samples, count=None):
+    """``grid`` with the exact Plan of its best candidate (``best``, its row of the candidates)."""
+    plan = _candidate_plans(scn, table, best, fov_samples, count)
+    return grid._replace(plan=root_checked(plan, scn, table, converged))
+
+
+def _grid_select(
+    scn, table, a_grid, n_grid, cands: _Candidates, N, *, enforce_bounds, converged, fov_samples, count=None
+):
+    """The best candidate of a grid and its exact Plan (:func:`_grid_choice`, :func:`_grid_plan`)."""
+    _, _, rd0, rdT = line(scn)
+    grid, best = _grid_choice(
+        a_grid, n_grid, cands, N, rd0=rd0, rdT=rdT, enforce_bounds=enforce_bounds, converged=converged, count=count
+    )
+    return _grid_plan(scn, table, grid, best, converged=converged, fov_samples=fov_samples, count=count)
 
 
 def _grid_core(
@@ -181,24 +196,24 @@ def _grid_core(
     return grid, jax.vmap(lambda p: root_checked(p, scn, table, converged))(extra)
 
 
-@functools.cache
-def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
-    """jit program of one scenario's grid with the candidate axis split over ``mesh``.
-
-    Each device evaluates its share of the candidates (shard_map); the selection of the best
-    runs on the gathered Plans. Candidates are padded with copies of the last one to a
-    multiple of ROW_GROUP per device. The program maps ``(scn, a_grid, n_grid)`` to
-    ``(GridResult, flags)``, ``flags`` (4,) bool: some value of a is not finite and > 0,
-    the same of n, the scenario is invalid, unreachable in its duration
-    (:func:`glideslope_jax.input_flags`).
-    """
+def _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh):
+    """The three traceable steps of one scenario's grid search (:func:`grid_program`)."""
     ndev = mesh.devices.size
     spec = PartitionSpec("batch")
 
-    def run(scn, a_grid, n_grid):
-        # The beta root in the same program: one dispatch for the whole search.
+    def head(scn, a_grid, n_grid):
+        # The beta root, the profile table every candidate shares, the root's check, and the
+        # input checks (grid_search reads them with the verdicts in one transfer, not a
+        # dispatch and a wait of their own).
         beta = scenario_beta(scn)
         table = plan_table(scn, jnp.where(jnp.isfinite(beta), beta, 0.0), scn.duration)
+        bad = lambda v: ~jnp.all(jnp.isfinite(v) & (v > 0))  # noqa: E731
+        flags = jnp.stack([bad(a_grid), bad(n_grid), *input_flags(scn)])
+        return table, root_converged(scn, table, scn.duration), flags
+
+    def candidates(scn, a_grid, n_grid, table, converged):
+        # The candidates' verdicts and the choice of the best; only the best's row leaves the
+        # program (the others' rows are never read).
         times = _grid_times(scn.duration, N, a_grid, n_grid)
         C = times.shape[0]
         times = _pad_candidates(times, padded_size(C, ndev))
@@ -208,15 +223,58 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
             in_specs=(PartitionSpec(), PartitionSpec(), spec),
             out_specs=spec,
         )(scn, table, times).first(C)
-        converged = root_converged(scn, table, scn.duration)
-        grid = _grid_select(
-            scn, table, a_grid, n_grid, cands, N, enforce_bounds=enforce_bounds, converged=converged,
-            fov_samples=fov_samples,
-        )  # fmt: skip
-        # The input checks ride in the same program: grid_search reads them with the verdicts
-        # in one transfer instead of a dispatch (or a copy of the grids) and a wait of their own.
-        bad = lambda v: ~jnp.all(jnp.isfinite(v) & (v > 0))  # noqa: E731
-        return grid, jnp.stack([bad(a_grid), bad(n_grid), *input_flags(scn)])
+        _, _, rd0, rdT = line(scn)
+        return _grid_choice(
+            a_grid, n_grid, cands, N, rd0=rd0, rdT=rdT, enforce_bounds=enforce_bounds, converged=converged
+        )
+
+    def select(scn, table, converged, flags, grid, best):
+        return _grid_plan(scn, table, grid, best, converged=converged, fov_samples=fov_samples), flags
+
+    return head, candidates, select
+
+
+@functools.cache
+def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
+    """The program of one scenario's grid with the candidate axis split over ``mesh``.
+
+    Each device evaluates its share of the candidates (shard_map); the selection of the best
+    runs on the gathered Plans. Candidates are padded with copies of the last one to a
+    multiple of ROW_GROUP per device. The program maps ``(scn, a_grid, n_grid)`` to
+    ``(GridResult, flags)``, ``flags`` (4,) bool: some value of a is not finite and > 0,
+    the same of n, the scenario is invalid, unreachable in its duration
+    (:func:`glideslope_jax.input_flags`).
+
+    It runs as three programs compiled together on the first call (:func:`glideslope_jax._jit.chained`):
+    the beta root and profile table, the candidates and the choice of the best, the best
+    candidate's exact Plan. Each compiles while the next is traced, which takes about a
+    quarter off the first call on 2 cores (``benchmarks/first_call_ab.py --call grid_search``),
+    for two more dispatches per call. That is on a one-device mesh (the default on a CPU
+    host, :func:`grid_devices`); over several devices it is :func:`grid_jit`, the same as one
+    program (the gathered candidates stay inside the program that selects from them).
+    """
+    if mesh.devices.size > 1:
+        return grid_jit(N, enforce_bounds, chunk, fov_samples, mesh)
+    head, candidates, select = (
+        jit(f, cache_key=(f"grid_{f.__name__}", N, enforce_bounds, chunk, fov_samples, mesh))
+        for f in _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh)
+    )
+    # x: the program's arguments (scn, a_grid, n_grid); o: the outputs of the steps before.
+    return chained([
+        (head, lambda x, o: x),
+        (candidates, lambda x, o: (*x, *o[0][:2])),
+        (select, lambda x, o: (x[0], *o[0], *o[1])),
+    ])  # fmt: skip
+
+
+@functools.cache
+def grid_jit(N, enforce_bounds, chunk, fov_samples, mesh):
+    """:func:`grid_program` as one jit program (for benchmarks that time its compile apart)."""
+    head, candidates, select = _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh)
+
+    def run(scn, a_grid, n_grid):
+        table, converged, flags = head(scn, a_grid, n_grid)
+        return select(scn, table, converged, flags, *candidates(scn, a_grid, n_grid, table, converged))
 
     return jit(run, cache_key=("grid_program", N, enforce_bounds, chunk, fov_samples, mesh))
 

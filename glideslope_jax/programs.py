@@ -6,6 +6,9 @@ For benchmarks that time their tracing and compilation apart (``jit(...).lower(.
 :func:`glideslope_jax.evaluate` runs inside a trace (on concrete values it runs the same
 arithmetic as two programs compiled together), ``solve_beta_jit`` :func:`glideslope_jax.solve_beta`,
 ``refine_logmap_jit`` and ``optimize_jit`` the (a, n) refinement and the Adam times,
+``grid_jit(N, enforce_bounds, chunk, fov_samples, mesh)`` :func:`glideslope_jax.grid_search`'s
+search as one program (on one device it runs as three compiled together,
+:func:`glideslope_jax.grid_program`),
 ``single_planner(N, config, optimize)`` the stages :func:`glideslope_jax.plan` runs, as one
 one-row program (``plan()`` itself runs them as two, before and from the Newton stage,
 compiled together with the third: ``glideslope_jax._jit.compile_chain``),
@@ -23,9 +26,11 @@ from ._pipeline import _single_planner as single_planner
 from ._plan import _evaluate_jit as evaluate_jit
 from ._profile import _solve_beta_jit as solve_beta_jit
 from ._refine import _refine_logmap_jit as refine_logmap_jit
+from ._search import grid_jit as grid_jit
 
 __all__ = [
     "evaluate_jit",
+    "grid_jit",
     "optimize_jit",
     "plan_core",
     "refine_logmap_jit",
