@@ -55,8 +55,8 @@ def evaluate_candidates(scn: Scenario, times, table: ProfileTable, fov_samples, 
     >>> scn = paper_approach()
     >>> table = plan_table(scn, scenario_beta(scn), scn.duration)
     >>> times = jnp.stack([logmap_times(scn.duration, 6, a, 1.3) for a in (2.0, 8.6)])
-    >>> plans, _ = evaluate_candidates(scn, times, table, 32)
-    >>> [round(float(f), 4) for f in plans.total_dv]
+    >>> fuel = jax.jit(lambda s, t, tab: evaluate_candidates(s, t, tab, 32)[0].total_dv)
+    >>> [round(float(f), 4) for f in fuel(scn, times, table)]
     [20.7285, 18.4021]
     """
     parts, fov_arc, theta = candidate_parts(scn, times, table, fov_samples, compact=compact, count=count)

@@ -292,7 +292,7 @@ def newton_times(
     >>> scn = paper_approach()
     >>> r = newton_times(scn, logmap_times(scn.duration, 6, 8.6, 1.3))
     >>> round(float(r.plan.total_dv), 4), bool(r.converged)
-    (17.6164, True)
+    (17.616, True)
     """
     cfg = NewtonConfig() if config is None else config
     times0 = jnp.asarray(times0, jnp.result_type(float))

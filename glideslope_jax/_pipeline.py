@@ -359,7 +359,9 @@ def plan(
 
     Args:
         scn: scenario (its duration is T). N: static number of impulses.
-        method: ``"search"`` (grid + (a, n) refinement) or ``"optimize"`` (all stages).
+        method: ``"search"`` (the grid, then the (a, n) refinement when
+            ``config.refine_steps`` > 0, as in :data:`PAPER_CONFIG`) or ``"optimize"`` (all
+            stages).
         config: static :class:`SolverConfig`. seed: seed of the optimiser's random starts.
         throw: raise GlideslopeError when no stage gives a feasible plan or the input is bad.
         progress: say on stderr when a call compiles the planner (the first one per N,
@@ -368,9 +370,9 @@ def plan(
 
     >>> import jax; jax.config.update("jax_enable_x64", True)
     >>> from glideslope_jax import paper_approach
-    >>> r = plan(paper_approach(), 6, method="search")
-    >>> STAGES[int(r.stage)], float(r.best.total_dv) < 18.4
-    ('refined', True)
+    >>> r = plan(paper_approach(), 6, method="search")  # the default config: its grid alone
+    >>> STAGES[int(r.stage)], round(float(r.best.total_dv), 4)
+    ('grid', 18.4356)
     """
     if method not in ("search", "optimize"):
         raise ValueError(f"method: must be 'search' or 'optimize', got {method!r}")

@@ -82,6 +82,7 @@ def profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes=PROFILE_NODES):
         :class:`ProfileTable`.
 
     >>> import jax; jax.config.update("jax_enable_x64", True)
+    >>> from glideslope_jax import linear_transfer_time
     >>> tab = profile_table(0.0, 10.0, 0.1, 9850.0, float(linear_transfer_time(10.0, 0.1, 9850.0)))
     >>> round(float(sigma_at(tab, tab.T)), 9)
     1.0
