@@ -1,0 +1,119 @@
+"""Where the test suite's time goes: a pytest plugin that records, per test, the time JAX
+spends tracing, lowering and compiling (``jax.monitoring`` events) and each program the
+executable cache stores, and a report of them.
+
+Record (a cold suite, as CI runs it; the log goes to ``--dir``, default
+``/tmp/suite_profile``)::
+
+    rm -rf .cache && PYTHONPATH=benchmarks python -m pytest -p suite_profile
+
+then ``python benchmarks/suite_profile.py report [--dir DIR]`` prints the seconds in tests,
+XLA compile, tracing and lowering (worker processes only: the tests' own subprocesses,
+notebooks, CLI runs and multi-process runs, are in their tests' time but not in the
+events), the slowest test files and tests with their compile share, and the planner programs
+the executable cache stored more than once (compiled twice, by both workers or again).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import hashlib
+import json
+import os
+import threading
+import time
+from pathlib import Path
+
+_DIR = Path(os.environ.get("SUITE_PROFILE_DIR", "/tmp/suite_profile"))
+_EVENTS = {
+    "/jax/core/compile/backend_compile_duration": "compile",
+    "/jax/core/compile/jaxpr_trace_duration": "trace",
+    "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
+}
+_state = {"test": "<collection>", "out": None}
+_lock = threading.Lock()
+
+
+def _write(record):
+    with _lock:
+        _state["out"].write(json.dumps(record) + "\n")
+        _state["out"].flush()
+
+
+def pytest_configure(config):
+    import jax.monitoring
+
+    from glideslope_jax import _executable_cache
+
+    _DIR.mkdir(parents=True, exist_ok=True)
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+    _state["out"] = open(_DIR / f"{worker}.jsonl", "a")
+
+    def on_event(event, seconds, **kw):
+        if event in _EVENTS:
+            _write({"test": _state["test"], "kind": _EVENTS[event], "s": seconds, "fun": kw.get("fun_name")})
+
+    jax.monitoring.register_event_duration_secs_listener(on_event)
+    store = _executable_cache.store
+
+    def recorded_store(text, compiled):
+        # The executable cache's name of a program: which planner was compiled.
+        _write({"test": _state["test"], "kind": "store", "key": hashlib.sha1(text.encode()).hexdigest(),
+                "program": text[:200]})  # fmt: skip
+        return store(text, compiled)
+
+    _executable_cache.store = recorded_store
+
+
+def pytest_runtest_protocol(item, nextitem):
+    _state["test"] = item.nodeid
+    _state["t0"] = time.perf_counter()
+
+
+def pytest_runtest_logfinish(nodeid, location):
+    _write({"test": nodeid, "kind": "test", "s": time.perf_counter() - _state.get("t0", time.perf_counter())})
+
+
+def report(directory):
+    rows = [json.loads(line) for f in sorted(Path(directory).glob("*.jsonl")) for line in f.open()]
+    per_test = collections.defaultdict(lambda: collections.defaultdict(float))
+    for r in rows:
+        if "s" in r:
+            per_test[r["test"]][r["kind"]] += r["s"]
+    total = collections.defaultdict(float)
+    for d in per_test.values():
+        for k, v in d.items():
+            total[k] += v
+    print(f"tests {total['test']:.0f} s; in the workers: XLA compile {total['compile']:.0f} s, "
+          f"tracing {total['trace']:.0f} s, lowering {total['lower']:.0f} s")  # fmt: skip
+    files = collections.defaultdict(lambda: collections.defaultdict(float))
+    for t, d in per_test.items():
+        for k, v in d.items():
+            files[t.split("::")[0]][k] += v
+    print("\nslowest files: tests [s] (compile, trace)")
+    for f, d in sorted(files.items(), key=lambda x: -x[1]["test"])[:15]:
+        print(f"  {d['test']:7.1f} ({d['compile']:6.1f}, {d['trace']:5.1f})  {f}")
+    print("\nslowest tests: tests [s] (compile, trace)")
+    for t, d in sorted(per_test.items(), key=lambda x: -x[1]["test"])[:25]:
+        print(f"  {d['test']:7.1f} ({d['compile']:6.1f}, {d['trace']:5.1f})  {t}")
+    stores = collections.defaultdict(list)
+    for r in rows:
+        if r["kind"] == "store":
+            stores[r["key"]].append(r["test"])
+    again = {k: v for k, v in stores.items() if len(v) > 1}
+    print(f"\nexecutable cache: {sum(map(len, stores.values()))} programs stored, {len(stores)} distinct;"
+          f" stored more than once: {len(again)}")  # fmt: skip
+    for tests in again.values():
+        print(f"  {len(tests)} x  {tests}")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("command", choices=["report"])
+    ap.add_argument("--dir", default=str(_DIR))
+    report(ap.parse_args().dir)
+
+
+if __name__ == "__main__":
+    main()
