@@ -2,12 +2,12 @@
 spends tracing, lowering and compiling (``jax.monitoring`` events) and each program the
 executable cache stores, and a report of them.
 
-Record (a cold suite, as CI runs it; the log goes to ``--dir``, default
+Record (a cold suite, as CI runs it; the log goes to ``$SUITE_PROFILE_DIR``, default
 ``/tmp/suite_profile``)::
 
-    rm -rf .cache && PYTHONPATH=benchmarks python -m pytest -p suite_profile
+    rm -rf .cache && PYTHONPATH=tests python -m pytest -p suite_profile
 
-then ``python benchmarks/suite_profile.py report [--dir DIR]`` prints the seconds in tests,
+then ``python tests/suite_profile.py report [--dir DIR]`` prints the seconds in tests,
 XLA compile, tracing and lowering (worker processes only: the tests' own subprocesses,
 notebooks, CLI runs and multi-process runs, are in their tests' time but not in the
 events), the slowest test files and tests with their compile share, and the planner programs
