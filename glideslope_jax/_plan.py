@@ -317,8 +317,8 @@ def _evaluate_chain(check_root, fov_samples):
     # as two programs compiled together on the first call (_jit.chained: the second traced
     # while XLA compiles the first): 2.01 -> 1.49 s beside the one-program form, fresh
     # processes alternating (benchmarks/first_call_ab.py). Later calls dispatch two programs
-    # instead of one (1.4 -> 1.8 ms). The same arithmetic as _evaluate_jit (traced calls inline that one), to
-    # rounding.
+    # instead of one (1.4 -> 1.8 ms). The same arithmetic as _evaluate_jit (which traced
+    # calls inline), to rounding.
     tail = jit(
         lambda s, t, p, a: _evaluate_tail(s, t, p, a, check_root, fov_samples),
         fast_compile=True,
