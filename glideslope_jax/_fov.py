@@ -3,12 +3,14 @@ the approach axis and its continuous maximum along each coasting arc."""
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 from jax import lax
 
-from ._fov_finish import FINISH_TOL, _finish_humps
 from ._fov_humps import _two_humps, _two_humps_loop
+from ._fov_polish import _cos, _dot, _polish_times
 from ._numerics import dot3, fbroadcast
 
 
@@ -40,31 +42,6 @@ def los_angle(r, axis):
     return jnp.arctan2(safe_norm(jnp.cross(r, axis)), dot3(r, axis))
 
 
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _cos_and_slopes(r, v, a, axis):
-    """cos of the line-of-sight angle and its first two time derivatives at (r, v, a),
-    each given as a tuple of components.
-
-    With f = (r . e) / |r|: f' = (v . e)/|r| - (r . e)(r . v)/|r|^3 and
-    f'' = (a . e)/|r| - (2 (v . e)(r . v) + (r . e)(v . v + r . a))/|r|^3 + 3 (r . e)(r . v)^2/|r|^5.
-    """
-    nr2 = _dot(r, r)
-    inv = 1.0 / jnp.sqrt(jnp.where(nr2 > 0, nr2, 1.0))
-    inv2 = inv * inv
-    re, ve, ae, rv = _dot(r, axis), _dot(v, axis), _dot(a, axis), _dot(r, v)
-    f = jnp.where(nr2 > 0, re * inv, 1.0)
-    f1 = (ve - re * rv * inv2) * inv
-    f2 = (ae - (2 * ve * rv + re * (_dot(v, v) + _dot(r, a))) * inv2 + 3 * re * rv * rv * inv2 * inv2) * inv
-    return f, f1, f2
-
-
-def _cos(r, e):
-    return _dot(r, e) / jnp.sqrt(jnp.maximum(_dot(r, r), 1e-300))
-
-
 def _sampled(dyn, t_start, dts, r_start, v_plus, *, axis, samples):
     """Each arc's samples (M, S) as (r . e, |r|^2 or 1 at the target, 1 at the target else 0).
 
@@ -86,9 +63,10 @@ def _cos_abs_cos(re, safe, at_target):
 
 def _refined_humps(
     dyn, t_start, dts, r_start, v_plus, axis, *, samples, newton_steps, compact=False, finish=True, floor=None,
-    differentiable=True,
+    differentiable=True, with_cos=True,
 ):  # fmt: skip
-    """The sampled cosines (M, S) of each arc and its two best local maxima of the angle,
+    """The sampled cosines (M, S) of each arc (None without ``with_cos``: then the search is
+    a program of its own, :func:`_sampled_humps`) and its two best local maxima of the angle,
     polished by Newton steps: [(x, y, z) components of hump 1, of hump 2] (see
     :func:`arc_fov_max`), their sample indices (k1, k2), and the refined times (M, 2) [s
     from the arc's start]. ``compact`` runs the search and the Newton steps as loops (same
@@ -98,22 +76,43 @@ def _refined_humps(
     the end points passes it: XLA's CPU code recomputed all the samples for those slices,
     doubling the search's cost). ``differentiable`` off: the humps are the polish's own
     undifferentiated points (see :func:`_polish_humps`)."""
-    re, safe, at_target = _sampled(dyn, t_start, dts, r_start, v_plus, axis=axis, samples=samples)
-    cos = (re + at_target) / jnp.sqrt(safe)
-    # The search only picks times; it is not differentiated.
-    q = lax.stop_gradient(_cos_abs_cos(re, safe, at_target))
-    ks = _two_humps_loop(q) if compact else _two_humps(q)
+    if with_cos:
+        re, safe, at_target = _sampled(dyn, t_start, dts, r_start, v_plus, axis=axis, samples=samples)
+        cos = (re + at_target) / jnp.sqrt(safe)
+        # The search only picks times; it is not differentiated.
+        ks = _search_humps(lax.stop_gradient(_cos_abs_cos(re, safe, at_target)), compact)
+        # The ends' samples are the arc's exact end points: the floor a hump must beat.
+        ends = jnp.minimum(cos[:, 0], cos[:, -1])
+    else:
+        cos = None
+        arcs = lax.stop_gradient((dyn, t_start, dts, tuple(r_start), tuple(v_plus), axis))
+        ks, ends = _sampled_humps(arcs, samples=samples, compact=compact)
     h = lax.stop_gradient(dts) / (samples - 1)
     # Both humps at once, as a trailing axis of 2: one copy of the polish in the program.
     x1 = jnp.stack(ks, axis=-1) * h[:, None]
-    # The ends' samples are the arc's exact end points: the floor a hump must beat.
     if finish and floor is None:
-        floor = jnp.minimum(cos[:, 0], cos[:, -1])
+        floor = ends
     humps, t = _polish_humps(
         dyn, t_start, r_start, v_plus, axis, x1, h=h, samples=samples, newton_steps=newton_steps, compact=compact,
         floor=lax.stop_gradient(floor) if finish else None, differentiable=differentiable,
     )  # fmt: skip
     return cos, ks, humps, t
+
+
+def _search_humps(q, compact):
+    # The two best local maxima's sample indices of cos|cos| samples q (M, S).
+    return _two_humps_loop(q) if compact else _two_humps(q)
+
+
+@functools.partial(jax.jit, static_argnames=("samples", "compact"))
+def _sampled_humps(arcs, *, samples, compact):
+    # _refined_humps' search where its sampled cosines are not wanted: a program of its own
+    # inside the caller's (as _polish_times), traced once rather than by each derivative
+    # pass. The hump indices (k1, k2) and the smaller cos(angle) of each arc's end samples.
+    dyn, t_start, dts, r_start, v_plus, axis = arcs
+    re, safe, at_target = _sampled(dyn, t_start, dts, r_start, v_plus, axis=axis, samples=samples)
+    cos = (re + at_target) / jnp.sqrt(safe)
+    return _search_humps(_cos_abs_cos(re, safe, at_target), compact), jnp.minimum(cos[:, 0], cos[:, -1])
 
 
 def _polish_humps(
@@ -133,103 +132,34 @@ def _polish_humps(
 
     ``differentiable`` off: the points are the polish's own, with no derivative in the arc's
     start state (a fifth of the polish's program: for maxima that are only reported)."""
-    e = (axis[0], axis[1], axis[2])
-    dyn_c = lax.stop_gradient(dyn)
-    t0c = lax.stop_gradient(t_start)
-    r_comp, v_comp = tuple(r_start), tuple(v_plus)
-    rs, vs = lax.stop_gradient(r_comp), lax.stop_gradient(v_comp)
-    col = lambda v: v[:, None]  # noqa: E731
-    h2, t0c2 = col(h), col(t0c)
-    rs2, vs2 = tuple(map(col, rs)), tuple(map(col, vs))
-    # Newton from the bracket's sample, clipped to the bracket: quadratic convergence from a
-    # sample spacing away.
-    x1 = lax.stop_gradient(x1)
-    lo, hi = jnp.maximum(x1 - h2, 0.0), jnp.minimum(x1 + h2, h2 * (samples - 1))
-    ref = dyn_c.phase(t0c2, x1, rs2, vs2)
-
-    def slopes(t):
-        rt, vt = dyn_c.state_near(t0c2, t, x1, ref, rs2, vs2)
-        return _cos_and_slopes(rt, vt, dyn_c.acceleration(t0c2 + t, rt, vt), e)
-
-    check = floor is not None and newton_steps >= 2
-
-    def newton(_, c):
-        t = c[0]
-        _, f1, f2 = slopes(t)
-        # Newton on f' = 0 where f is convex (near a maximum of the angle); else stay put.
-        step = jnp.where(f2 > 0, f1 / jnp.where(f2 > 0, f2, 1.0), 0.0)
-        t_new = jnp.clip(t - step, lo, hi)
-        # For the finish, the last two steps, f'' and whether the step was clipped: whether
-        # it converged (carried only then: the other polishes keep their small loop).
-        return (t_new, c[2], step, f2, t_new != t - step) if check else (t_new,)
-
-    zero = jnp.zeros_like(x1)
-    c = (x1, zero, zero, zero, zero != 0) if check else (x1,)
-    if compact:
-        c = lax.fori_loop(0, newton_steps, newton, c)
-    else:
-        for i in range(newton_steps):
-            c = newton(i, c)
-    t = c[0]
-    if check:
-        _, s_prev, s_last, f2_last, clipped = c
-        # Converged: convex, not clipped, and the error left after the last step (quadratic
-        # convergence: about |s_last|^3 / s_prev^2) promises less than FINISH_TOL of cos.
-        # Clipped at the arc's end, the hump is that end's (its own candidate).
-        e3 = jnp.where(s_last == 0, 0.0, jnp.abs(s_last) ** 3 / jnp.where(s_prev != 0, s_prev * s_prev, 0.0))
-        conv = (f2_last > 0) & ~clipped & (0.5 * f2_last * e3 * e3 <= FINISH_TOL)
-        end = h2 * (samples - 1)
-        at_end = clipped & ((t >= end - 1e-9 * h2) | (t <= 1e-9 * h2))
-        need = ~conv & ~at_end & jnp.isfinite(t)
-
-        def slopes_at(j, t):
-            # The humps of flat indices j (K,) into the (M, 2) layout, at times t (K,).
-            arc = j // 2
-            # Per-hump values, and per-arc ones of any layout that broadcasts to (M, 2) (the
-            # dynamics' phase: CW's is per hump, YA's per arc).
-            pick = lambda a: jnp.broadcast_to(a, x1.shape).reshape(-1)[j]  # noqa: E731
-            rt, vt = dyn_c.state_near(
-                t0c[arc], t, pick(x1), jax.tree_util.tree_map(pick, ref), tuple(c[arc] for c in rs),
-                tuple(c[arc] for c in vs),
-            )  # fmt: skip
-            return _cos_and_slopes(rt, vt, dyn_c.acceleration(t0c[arc] + t, rt, vt), e)
-
-        t = _finish_humps(slopes, slopes_at, t, lo, hi, h2, end=end, need=need, floor=floor[:, None])
-    # The refined point, differentiable in the arc's start state (t held fixed). The
-    # bracket's sample stands in where the polish went astray (a worse cosine). The choice
-    # is made on the search's (undifferentiated) states, so the point itself is computed once.
-    r_t = dyn_c.state_near(t0c2, t, x1, ref, rs2, vs2)[0]
-    r_1 = dyn_c.state_near(t0c2, x1, x1, ref, rs2, vs2)[0]
-    back = _cos(r_t, e) > _cos(r_1, e)
-    t = jnp.where(back, x1, t)
+    linear = differentiable and getattr(dyn, "time_invariant", False)
+    mode = "points" if not differentiable else "cols" if linear else "times"
+    arcs = lax.stop_gradient((dyn, t_start, tuple(r_start), tuple(v_plus), (axis[0], axis[1], axis[2])))
+    x1, h, floor = lax.stop_gradient((x1, h, floor))
+    t, out = _polish_times(arcs, x1, h, floor, samples=samples, newton_steps=newton_steps, compact=compact, mode=mode)
     if not differentiable:
-        pts = tuple(jnp.where(back, a, b) for a, b in zip(r_1, r_t))
-        return [tuple(c[:, j] for c in pts) for j in range(2)], t
+        return [tuple(c[:, j] for c in out) for j in range(2)], t
+    # The refined point, differentiable in the arc's start state (t held fixed).
     # fbroadcast: reverse mode sums the two humps' cotangents in a fixed order (a plain
     # broadcast's transpose is a reduction whose rounding follows the batch shape).
     spread = lambda v: fbroadcast(v, 2, 1)  # noqa: E731
-    r_s, v_s = tuple(map(spread, r_comp)), tuple(map(spread, v_comp))
-    if getattr(dyn, "time_invariant", False):
-        pts = _linear_point(dyn_c, t0c2, t, x1, ref, (*r_s, *v_s))
+    r_s, v_s = tuple(map(spread, tuple(r_start))), tuple(map(spread, tuple(v_plus)))
+    if linear:
+        pts = _linear_point(out, (*r_s, *v_s))
     else:
-        ref1 = dyn.phase(spread(t_start), x1, r_s, v_s)
-        pts = dyn.state_near(spread(t_start), t, x1, ref1, r_s, v_s)[0]
+        x1c = lax.stop_gradient(x1)
+        ref1 = dyn.phase(spread(t_start), x1c, r_s, v_s)
+        pts = dyn.state_near(spread(t_start), t, x1c, ref1, r_s, v_s)[0]
     humps = [tuple(c[:, j] for c in pts) for j in range(2)]
     return humps, t
 
 
-def _linear_point(dyn, t0, tau, tau_ref, ref, state):
-    """The position at ``tau`` [s] of arcs with start ``state`` (six components), for
-    dynamics whose transition does not depend on the arc's start time (``time_invariant``):
-    the transition's 3 x 6 block is computed once, without derivatives, and the position is
-    its product with the state, summed in a fixed order. Computed inside the derivative
-    passes instead, XLA's CPU code recomputed that block for each seed direction of the
-    Newton stage's Hessian and for each component, a fifth of an iteration's time."""
-    one, zero = jnp.ones_like(tau), jnp.zeros_like(tau)
-    cols = []
-    for i in range(6):
-        e = tuple(one if k == i else zero for k in range(6))
-        cols.append(dyn.state_near(t0, tau, tau_ref, ref, e[:3], e[3:])[0])
+def _linear_point(cols, state):
+    """The position of arcs with start ``state`` (six components) from the transition's
+    columns (:func:`glideslope_jax._fov_polish._linear_cols`, computed once without
+    derivatives): their product with the state, summed in a fixed order. Computed inside the
+    derivative passes instead, XLA's CPU code recomputed that block for each seed direction
+    of the Newton stage's Hessian and for each component, a fifth of an iteration's time."""
     cols = lax.optimization_barrier(lax.stop_gradient(cols))
     out = []
     for k in range(3):
@@ -302,7 +232,7 @@ def arc_fov_humps_hinted(
     if hint is None:
         _, (k1, k2), humps, t = _refined_humps(
             dyn, t_start, dts, r_start, v_plus, axis, samples=samples, newton_steps=newton_steps, compact=compact,
-            finish=finish,
+            finish=finish, with_cos=False,
         )  # fmt: skip
         early = k1 <= k2
         order = lambda a: jnp.stack([jnp.where(early, a[0], a[1]), jnp.where(early, a[1], a[0])], axis=-1)  # noqa: E731

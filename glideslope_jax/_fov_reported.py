@@ -26,7 +26,7 @@ def reported_arc_maxima(dyn, arcs, axis, samples):
     floor = jnp.minimum(_cos(r_start, e), _cos(r_end, e))
     _, _, cands, _ = _refined_humps(
         dyn, t_start, dts, r_start, v_plus, axis, samples=samples, newton_steps=3, compact=True, floor=floor,
-        differentiable=False,
+        differentiable=False, with_cos=False,
     )  # fmt: skip
     return jnp.arctan2(*_angle_parts(_largest(cands + [r_start, r_end], e), e))
 

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 
 from ._interior import _interior_point, _solver
 from ._plan import FOV_SAMPLES, plan_table, scenario_beta
-from ._scenario import Scenario
+from ._scenario import Scenario, scenario_geometry
 from ._time_constraints import _time_constraints, band_pattern
 from ._timing import slot_index
 
@@ -26,6 +26,9 @@ class _Row(NamedTuple):
     keep: object
     mu0: jnp.ndarray
     tol: jnp.ndarray
+    # The scenario's line and input flags (_plan.scenario_geometry): computed once, not in
+    # each iteration's evaluations (a twentieth of the loop's program).
+    geo: object
 
 
 def _problem(d: _Row, N, fov_samples, keep_plans):
@@ -50,7 +53,7 @@ def _problem(d: _Row, N, fov_samples, keep_plans):
     def fc(x, hint):
         T = duration(x)
         f, c, frac = _time_constraints(
-            scn, times_of(x), table_of(T), fov_samples, count, hint, with_plan=keep_plans and hint is None
+            scn, times_of(x), table_of(T), fov_samples, count, hint, with_plan=keep_plans and hint is None, geo=d.geo
         )
         c = jnp.concatenate(c)
         if free is not None:
@@ -108,7 +111,7 @@ def newton_problem(
     # from its own full evaluation (the same impulses and humps, at the default sampling):
     # the winner needs no evaluation of its own, a seventh of the planner's program.
     keep_plans = start_plan is not None and free is None and fov_samples == FOV_SAMPLES
-    row = _Row(scn, table, count, c_shift, free, start_plan if keep_plans else None, mu0, tol)
+    row = _Row(scn, table, count, c_shift, free, start_plan if keep_plans else None, mu0, tol, scenario_geometry(scn))
     if free is None:
         x0s = starts_times[:, 1:-1] / T_ref
     else:

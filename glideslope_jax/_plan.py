@@ -17,7 +17,7 @@ from ._numerics import fsum
 from ._profile import beta_residual, reachable, solve_beta
 from ._profile_table import ProfileTable, profile_table, sigma_at_times
 from ._results import RESULTS, GlideslopeError, code_from_flags
-from ._scenario import Scenario, brief, check_reachable, dynamics, input_flags, line
+from ._scenario import Scenario, brief, check_reachable, dynamics, line, scenario_geometry
 from ._timing import _traced, slot_index
 
 FOV_SAMPLES = 32
@@ -94,7 +94,7 @@ def arc_slots(N, count):
     return lambda x: x[src]
 
 
-def impulses_on_table(scn: Scenario, times, table: ProfileTable, count=None, *, compact=True):
+def impulses_on_table(scn: Scenario, times, table: ProfileTable, count=None, *, compact=True, ln=None):
     """The impulse points on the ideal line and the CW-targeted impulses (MODEL.md section 5).
 
     Returns (x, y, z) component tuples, each (N,): positions [m], v_minus, v_plus, dv [m/s],
@@ -104,10 +104,11 @@ def impulses_on_table(scn: Scenario, times, table: ProfileTable, count=None, *, 
     ``count``: optional () traced number of impulses <= N, the rest ghosts
     (:func:`glideslope_jax._timing.ghost_mask`; their times must be the last firing time):
     a ghost sits at rT with v_minus = v_plus = vT, no impulse and no singular arc.
-    ``compact``: the profile table's node search as a loop (:func:`sigma_at`).
+    ``compact``: the profile table's node search as a loop (:func:`sigma_at`). ``ln``: the
+    scenario's :func:`glideslope_jax.line`, if already computed.
     """
     N = times.shape[0]
-    u, rho_T, _, _ = line(scn)
+    u, rho_T, _, _ = line(scn) if ln is None else ln
     rho = sigma_at_times(table, times, compact=compact) * rho_T
     if count is None:
         pos = tuple((scn.r0[i] + rho * u[i]).at[-1].set(scn.rT[i]) for i in range(3))
@@ -152,13 +153,14 @@ class _Arcs(NamedTuple):
     end: tuple
 
 
-def _evaluate_parts(scn: Scenario, times, table: ProfileTable, count=None, *, compact=True):
-    """Impulses, fuel and input flags of one plan, and its arcs for the field-of-view search."""
+def _evaluate_parts(scn: Scenario, times, table: ProfileTable, count=None, *, compact=True, geo=None):
+    """Impulses, fuel and input flags of one plan, and its arcs for the field-of-view search
+    (``geo``: :func:`glideslope_jax._scenario.scenario_geometry`, if already computed)."""
     dtype = jnp.result_type(times, scn.r0)
     times = jnp.asarray(times, dtype)
     N = times.shape[0]
-    u, rho_T, rd0, rdT = line(scn)
-    invalid, unreachable = input_flags(scn)
+    ln, invalid, unreachable = scenario_geometry(scn) if geo is None else geo
+    u, rho_T, rd0, rdT = ln
     dts = jnp.diff(times)
     if count is None:
         invalid |= ~jnp.all(jnp.isfinite(times)) | ~jnp.all(dts > 0) | (times[0] != 0)
@@ -171,7 +173,7 @@ def _evaluate_parts(scn: Scenario, times, table: ProfileTable, count=None, *, co
     rho_safe = jnp.where(rho_T > 0, rho_T, 1.0)
     # The plan's own T is its last firing time, which need not be scn.duration.
     unreachable = (unreachable | ~reachable(times[-1], rd0, rdT, rho_safe)) & ~invalid
-    pos, v_minus, v_plus, dv, singular = impulses_on_table(scn, times, table, count, compact=compact)
+    pos, v_minus, v_plus, dv, singular = impulses_on_table(scn, times, table, count, compact=compact, ln=ln)
     arc = arc_slots(N, count)
     start, end = tuple(arc(p[:-1]) for p in pos), tuple(arc(p[1:]) for p in pos)
     vp_arc = tuple(arc(v[:-1]) for v in v_plus)
@@ -180,10 +182,11 @@ def _evaluate_parts(scn: Scenario, times, table: ProfileTable, count=None, *, co
     return parts, _Arcs(arc(times[:-1]), arc(dts), start, vp_arc, end)
 
 
-def _assemble(scn: Scenario, table: ProfileTable, parts: _Parts, fov_arc, theta, count=None):
-    """The Plan of one evaluation from its parts and its arcs' field-of-view maxima [rad]."""
+def _assemble(scn: Scenario, table: ProfileTable, parts: _Parts, fov_arc, theta, count=None, *, ln=None):
+    """The Plan of one evaluation from its parts and its arcs' field-of-view maxima [rad]
+    (``ln``: the scenario's :func:`glideslope_jax.line`, if already computed)."""
     N = parts.times.shape[0]
-    _, rho_T, _, _ = line(scn)
+    _, rho_T, _, _ = line(scn) if ln is None else ln
     rho_safe = jnp.where(rho_T > 0, rho_T, 1.0)
     dts, dv_norm, total = parts.dts, parts.dv_norm, parts.total
     if count is not None:

@@ -300,9 +300,10 @@ def line(scn: Scenario):
     return u, rho_T, dot3(scn.v0, u), dot3(scn.vT, u)
 
 
-def input_flags(scn: Scenario):
-    """Traceable: (invalid, unreachable) bool flags for a scenario (batched rows)."""
-    _, rho_T, rd0, rdT = line(scn)
+def input_flags(scn: Scenario, ln=None):
+    """Traceable: (invalid, unreachable) bool flags for a scenario (batched rows); ``ln``:
+    its :func:`line`, if already computed."""
+    _, rho_T, rd0, rdT = line(scn) if ln is None else ln
     leaves = [scn.r0, scn.v0, scn.rT, scn.vT, scn.axis]
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x), axis=-1) for x in leaves]), axis=0)
     finite &= jnp.isfinite(scn.duration) & jnp.isfinite(scn.mean_motion)
@@ -313,6 +314,14 @@ def input_flags(scn: Scenario):
         invalid |= ~orbit_ok(scn.target)
     unreachable = ~reachable(scn.duration, rd0, rdT, jnp.where(rho_T > 0, rho_T, 1.0))
     return invalid, unreachable & ~invalid
+
+
+def scenario_geometry(scn: Scenario):
+    """(:func:`line`, invalid, unreachable) of a scenario, traceable: what every evaluation
+    of its plans shares, computed once by a caller that evaluates many plans in a loop (the
+    Newton stage's iterations: ``geo`` of :func:`glideslope_jax._plan._evaluate_parts`)."""
+    ln = line(scn)
+    return (ln, *input_flags(scn, ln))
 
 
 def orbit_ok(orbit: TargetOrbit):

@@ -49,7 +49,7 @@ def time_constraints(scn: Scenario, times, table: ProfileTable, fov_samples: int
     return _time_constraints(scn, times, table, fov_samples, count)[:2]
 
 
-def _time_constraints(scn, times, table, fov_samples, count=None, hint=None, *, with_plan=False):
+def _time_constraints(scn, times, table, fov_samples, count=None, hint=None, *, with_plan=False, geo=None):
     """:func:`time_constraints`, and the fractions (N-1, 2) of each arc at its refined humps
     (:func:`glideslope_jax._fov.arc_fov_humps_hinted`); with ``hint`` (such fractions from a nearby
     point) the humps are polished from there instead of searched (trial points).
@@ -64,10 +64,13 @@ def _time_constraints(scn, times, table, fov_samples, count=None, hint=None, *, 
     would run a loop over every lane of a batch at each iteration (measured: 197 -> 122
     rows/s). The one Plan that is reported is finished afterwards
     (:func:`glideslope_jax._fov_reported.finished_plan`).
+
+    ``geo``: the scenario's :func:`glideslope_jax._plan.scenario_geometry`, if already
+    computed (once, outside the Newton stage's loop).
     """
     N = times.shape[0]
     T = times[-1]
-    parts, arc_ = _evaluate_parts(scn, times, table, count)
+    parts, arc_ = _evaluate_parts(scn, times, table, count, geo=geo)
     pos, dv_norm = parts.pos, parts.dv_norm
     humps, frac = arc_fov_humps_hinted(
         dynamics(scn), arc_.t_start, arc_.dts, arc_.start, arc_.v_plus, scn.axis, samples=fov_samples, hint=hint,
@@ -92,7 +95,8 @@ def _time_constraints(scn, times, table, fov_samples, count=None, hint=None, *, 
         return parts.total, (fov, gap, dv_c), frac
     ends = jnp.maximum(point_angle(arc_.start, scn.axis), point_angle(arc_.end, scn.axis))
     fov_arc = jnp.maximum(jnp.maximum(humps[:, 0], humps[:, 1]), ends)
-    plan, _ = _assemble(scn, table, parts, fov_arc, jnp.zeros((N - 1, 1), fov_arc.dtype), count)
+    ln = None if geo is None else geo[0]
+    plan, _ = _assemble(scn, table, parts, fov_arc, jnp.zeros((N - 1, 1), fov_arc.dtype), count, ln=ln)
     return parts.total, (fov, gap, dv_c), (frac, plan)
 
 
