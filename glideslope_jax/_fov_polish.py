@@ -41,8 +41,8 @@ def _cos(r, e):
 @functools.partial(jax.jit, static_argnames=("samples", "newton_steps", "compact", "mode"))
 def _polish_times(arcs, x1, h, floor, *, samples, newton_steps, compact, mode):
     # _polish_humps' undifferentiated part, a program of its own inside the caller's: traced
-    # once, not again by each derivative pass of the Newton stage's Hessian (whose tracing
-    # it doubled), and its jaxpr reused by every caller of the same shapes. The refined
+    # once and bound whole by each AD level of the Newton stage's Hessian (not op by op),
+    # and its jaxpr reused by every caller of the same shapes. The refined
     # times (M, 2), and (mode) the points reached ("points"), the transition's columns at
     # them (_linear_point, "cols") or nothing ("times"). arcs: (dyn, t_start, r_start,
     # v_plus, axis components).
