@@ -147,9 +147,8 @@ def _polish_humps(
     if linear:
         pts = _linear_point(out, (*r_s, *v_s))
     else:
-        x1c = lax.stop_gradient(x1)
-        ref1 = dyn.phase(spread(t_start), x1c, r_s, v_s)
-        pts = dyn.state_near(spread(t_start), t, x1c, ref1, r_s, v_s)[0]
+        ref1 = dyn.phase(spread(t_start), x1, r_s, v_s)
+        pts = dyn.state_near(spread(t_start), t, x1, ref1, r_s, v_s)[0]
     humps = [tuple(c[:, j] for c in pts) for j in range(2)]
     return humps, t
 

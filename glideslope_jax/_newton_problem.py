@@ -26,8 +26,8 @@ class _Row(NamedTuple):
     keep: object
     mu0: jnp.ndarray
     tol: jnp.ndarray
-    # The scenario's line and input flags (_plan.scenario_geometry): computed once, not in
-    # each iteration's evaluations (a twentieth of the loop's program).
+    # The scenario's line and input flags (_scenario.scenario_geometry): computed once, not
+    # in each iteration's evaluations (nine copies of the line in plan()'s Newton program).
     geo: object
 
 

@@ -65,7 +65,7 @@ def _time_constraints(scn, times, table, fov_samples, count=None, hint=None, *, 
     rows/s). The one Plan that is reported is finished afterwards
     (:func:`glideslope_jax._fov_reported.finished_plan`).
 
-    ``geo``: the scenario's :func:`glideslope_jax._plan.scenario_geometry`, if already
+    ``geo``: the scenario's :func:`glideslope_jax._scenario.scenario_geometry`, if already
     computed (once, outside the Newton stage's loop).
     """
     N = times.shape[0]
