@@ -7,7 +7,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ._fov import arc_fov_max
+from ._fov import arc_fov_max, reported_arc_maxima
 from ._fov_reported import arc_fov_verdicts
 from ._plan import _assemble, _evaluate_parts
 from ._profile_table import ProfileTable
@@ -85,16 +85,15 @@ def candidate_verdicts(scn: Scenario, times, table: ProfileTable, fov_samples, *
 
 def exact_candidate_plans(scn: Scenario, table: ProfileTable, rows, fov_samples, count=None):
     """Exact Plans of candidates from their rows of :func:`candidate_verdicts` (C,), or of
-    one candidate from its row: the arcs' maxima refined as the verdicts' are (the same
-    function, the arcs padded to a multiple of ROW_GROUP, so the numbers are the same)."""
+    one candidate from its row: the arcs' maxima refined as the verdicts' are
+    (:func:`glideslope_jax._fov.reported_arc_maxima`, as :func:`glideslope_jax.evaluate` on
+    concrete values refines them; the arcs padded to a multiple of ROW_GROUP, so the numbers
+    are the same)."""
     parts, arcs = rows
     if parts.total.ndim:
         return jax.vmap(lambda p, a: exact_candidate_plans(scn, table, (p, a), fov_samples, count))(parts, arcs)
     M = arcs.dts.shape[0]
     size = -(-M // ROW_GROUP) * ROW_GROUP
     padded = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], size - M)]), arcs)
-    fov_arc, theta = arc_fov_max(
-        dynamics(scn), padded.t_start, padded.dts, padded.start, padded.v_plus, padded.end, scn.axis, fov_samples,
-        compact=True,
-    )  # fmt: skip
-    return _assemble(scn, table, parts, fov_arc[:M], theta[:M], count)[0]
+    fov_arc = reported_arc_maxima(dynamics(scn), padded, scn.axis, fov_samples)
+    return _assemble(scn, table, parts, fov_arc[:M], jnp.zeros((M, 1), fov_arc.dtype), count)[0]

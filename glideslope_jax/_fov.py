@@ -310,3 +310,21 @@ def _largest(cands, e):
         r_max = tuple(jnp.where(take, a, b) for a, b in zip(c, r_max))
         c_max = jnp.where(take, cc, c_max)
     return r_max
+
+
+def reported_arc_maxima(dyn, arcs, axis, samples):
+    """(M,) each arc's largest line-of-sight angle [rad], finished, as
+    :func:`arc_fov_max` (compact) finds it, with no derivatives: for the Plans that are only
+    reported (:func:`glideslope_jax._fov_reported.finished_plan`, and :func:`glideslope_jax.evaluate`
+    on concrete values), a third smaller program than the differentiable search. ``arcs``:
+    ``t_start``, ``dts`` (M,) [s] and ``start``, ``v_plus``, ``end`` ((x, y, z) components,
+    each (M,)), as for :func:`arc_fov_max`."""
+    args = (dyn, arcs.t_start, arcs.dts, tuple(arcs.start), tuple(arcs.v_plus), tuple(arcs.end), axis)
+    dyn, t_start, dts, r_start, v_plus, r_end, axis = lax.stop_gradient(args)
+    e = (axis[0], axis[1], axis[2])
+    floor = jnp.minimum(_cos(r_start, e), _cos(r_end, e))
+    _, _, cands, _ = _refined_humps(
+        dyn, t_start, dts, r_start, v_plus, axis, samples=samples, newton_steps=3, compact=True, floor=floor,
+        differentiable=False, with_cos=False,
+    )  # fmt: skip
+    return jnp.arctan2(*_angle_parts(_largest(cands + [r_start, r_end], e), e))

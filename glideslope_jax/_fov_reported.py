@@ -7,46 +7,30 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from ._fov import _angle_parts, _cos, _cos_abs_cos, _largest, _refined_humps, _sampled, arc_fov_max
+from ._fov import _cos_abs_cos, _sampled, reported_arc_maxima
 from ._plan import Plan, _Arcs, arc_slots
 from ._results import RESULTS
 from ._scenario import Scenario, dynamics
 from ._timing import slot_index
 
 
-def reported_arc_maxima(dyn, arcs, axis, samples):
-    """(M,) each arc's largest line-of-sight angle [rad], finished, as
-    :func:`arc_fov_max` (compact) finds it, with no derivatives: for the few Plans of a
-    search that are reported (:func:`finished_plan`), a smaller program than the
-    differentiable search. ``arcs``: ``t_start``, ``dts`` (M,) [s] and ``start``,
-    ``v_plus``, ``end`` ((x, y, z) components, each (M,)), as for :func:`arc_fov_verdicts`."""
-    args = (dyn, arcs.t_start, arcs.dts, tuple(arcs.start), tuple(arcs.v_plus), tuple(arcs.end), axis)
-    dyn, t_start, dts, r_start, v_plus, r_end, axis = lax.stop_gradient(args)
-    e = (axis[0], axis[1], axis[2])
-    floor = jnp.minimum(_cos(r_start, e), _cos(r_end, e))
-    _, _, cands, _ = _refined_humps(
-        dyn, t_start, dts, r_start, v_plus, axis, samples=samples, newton_steps=3, compact=True, floor=floor,
-        differentiable=False, with_cos=False,
-    )  # fmt: skip
-    return jnp.arctan2(*_angle_parts(_largest(cands + [r_start, r_end], e), e))
-
-
 def arc_fov_verdicts(dyn, arcs, axis, *, limit, samples, batch):
     """Whether each arc's largest line-of-sight angle is within ``limit``, decided exactly
     with the fewest refinements: a grid's many arcs, most of them far from the cone's edge.
 
-    The arcs are sampled as in :func:`arc_fov_max`. An arc whose sampled maximum is above the
+    The arcs are sampled as in :func:`glideslope_jax.arc_fov_max`. An arc whose sampled maximum is above the
     limit breaks it whatever lies between the samples; one whose sampled maximum is below the
     limit by more than the samples' curvature allows between them (the largest second
     difference of cos|cos| over the arc: eight times the most a smooth maximum can rise
     above its nearest sample) meets it. Only the arcs in between get the refinement of
-    :func:`arc_fov_max` (compact), gathered ``batch`` at a time (static, a multiple of
+    :func:`glideslope_jax._fov.reported_arc_maxima` (the search of :func:`glideslope_jax.arc_fov_max`,
+    compact, without derivatives), gathered ``batch`` at a time (static, a multiple of
     ROW_GROUP), as many rounds as there are such arcs. With ``limit`` infinite every arc
     meets it. Not differentiated.
 
     Args:
         dyn: dynamics. arcs: the arcs' ``t_start``, ``dts`` (M,) [s] and ``start``,
-            ``v_plus``, ``end`` ((x, y, z) components, each (M,)), as for :func:`arc_fov_max`.
+            ``v_plus``, ``end`` ((x, y, z) components, each (M,)), as for :func:`glideslope_jax.arc_fov_max`.
         axis: (3,) unit vector. limit: () half-angle [rad] (inf: none). samples, batch:
             static.
 
@@ -77,7 +61,7 @@ def arc_fov_verdicts(dyn, arcs, axis, *, limit, samples, batch):
     def one_round(j, ok):
         idx = lax.dynamic_slice_in_dim(order, j * batch, batch)
         g = [jnp.take(f, idx, mode="clip") for f in fields]  # fillers repeat the last arc; dropped
-        ang = arc_fov_max(dyn, g[0], g[1], g[2:5], g[5:8], g[8:11], axis, samples, compact=True)[0]
+        ang = reported_arc_maxima(dyn, _Arcs(g[0], g[1], g[2:5], g[5:8], g[8:11]), axis, samples)
         return ok.at[idx].set(ang <= limit, mode="drop")
 
     return lax.fori_loop(0, rounds, one_round, ~has | (finite & sure))

@@ -11,7 +11,7 @@ import numpy as np
 
 from ._eval_checks import _check_times, _is_real, _times_array
 from ._failures import describe_singular
-from ._fov import arc_fov_max, norm3
+from ._fov import arc_fov_max, norm3, reported_arc_maxima
 from ._jit import chained, jit
 from ._numerics import fsum
 from ._profile import beta_residual, reachable, solve_beta
@@ -292,7 +292,8 @@ def plan_table(scn: Scenario, beta, T):
 def _evaluate(scn: Scenario, times, beta, check_root, fov_samples):
     # Compact: the planner's own exact evaluation (a returned plan re-evaluates to its own
     # numbers), a smaller program, and no slower for evaluate_batch's rows.
-    return _evaluate_tail(scn, *_evaluate_head(scn, times, beta), check_root, fov_samples)
+    table, parts, arcs = _evaluate_head(scn, times, beta)
+    return _plan_of_parts(scn, table, parts, arcs, check_root, fov_samples, compact=True)[0]
 
 
 def _evaluate_head(scn: Scenario, times, beta):
@@ -305,8 +306,10 @@ def _evaluate_head(scn: Scenario, times, beta):
 
 
 def _evaluate_tail(scn: Scenario, table, parts, arcs, check_root, fov_samples):
-    # The field-of-view maxima and the Plan.
-    return _plan_of_parts(scn, table, parts, arcs, check_root, fov_samples, compact=True)[0]
+    # The field-of-view maxima and the Plan, on concrete values (nothing differentiates it):
+    # the maxima as the planners' reported Plans have them, a third fewer operations.
+    plan = _assemble(scn, table, parts, reported_arc_maxima(dynamics(scn), arcs, scn.axis, fov_samples), None)[0]
+    return root_checked(plan, scn, table) if check_root else plan
 
 
 _evaluate_jit = jit(_evaluate, fast_compile=True, static_argnums=(3, 4), cache_key=())
@@ -320,8 +323,8 @@ def _evaluate_chain(check_root, fov_samples):
     # as two programs compiled together on the first call (_jit.chained: the second traced
     # while XLA compiles the first): 2.01 -> 1.49 s beside the one-program form, fresh
     # processes alternating (benchmarks/first_call_ab.py). Later calls dispatch two programs
-    # instead of one (1.4 -> 1.8 ms). The same arithmetic as _evaluate_jit (which traced
-    # calls inline), to rounding.
+    # instead of one (1.4 -> 1.8 ms). The same numbers as _evaluate_jit (which traced calls
+    # inline) to rounding: its maxima are the differentiable search's.
     tail = jit(
         lambda s, t, p, a: _evaluate_tail(s, t, p, a, check_root, fov_samples),
         fast_compile=True,
