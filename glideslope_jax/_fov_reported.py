@@ -8,7 +8,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from ._fov import _cos_abs_cos, _sampled, reported_arc_maxima
-from ._plan import Plan, _Arcs, arc_slots
+from ._plan import Plan, _Arcs, _assemble, _evaluate_parts, arc_slots, root_checked
 from ._results import RESULTS
 from ._scenario import Scenario, dynamics
 from ._timing import slot_index
@@ -96,3 +96,15 @@ def finished_plan(scn: Scenario, plan: Plan, fov_samples, count=None) -> Plan:
         fov_arc_deg=arc_deg, max_fov_deg=jnp.max(arc_deg), fov_ok=fov_ok, feasible=code == RESULTS.ok,
         result=code.astype(plan.result.dtype),
     )  # fmt: skip
+
+
+def reported_plan(scn: Scenario, times, table, check_root, fov_samples, count=None) -> Plan:
+    """The Plan of firing times (N,) [s] as a solver reports it: that of
+    :func:`glideslope_jax.evaluate_on_table` (compact, finished), its arcs' maxima from
+    :func:`glideslope_jax._fov.reported_arc_maxima`, as :func:`glideslope_jax.evaluate` on
+    concrete values has them: the same numbers to rounding from a smaller program. The fuel
+    and impulses stay differentiable; the maxima are not."""
+    parts, arcs = _evaluate_parts(scn, times, table, count)
+    ang = reported_arc_maxima(dynamics(scn), arcs, scn.axis, fov_samples)
+    plan = _assemble(scn, table, parts, ang, jnp.zeros((ang.shape[0], 1), ang.dtype), count)[0]
+    return root_checked(plan, scn, table) if check_root else plan

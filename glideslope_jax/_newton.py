@@ -21,14 +21,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._fov_reported import finished_plan
+from ._fov_reported import finished_plan, reported_plan
 from ._jit import jit
 from ._newton_problem import _problem, newton_problem
 from ._numerics import tree_where
 from ._plan import (
     FOV_SAMPLES,
     Plan,
-    evaluate_on_table,
     plan_table,
     raise_for,
     root_checked,
@@ -199,7 +198,7 @@ def _newton_core(
 
     def exact_one(t):
         tab = table_of(t[-1])
-        return evaluate_on_table(scn, t, tab, True, FOV_SAMPLES, compact=True, count=count)[0]
+        return reported_plan(scn, t, tab, True, FOV_SAMPLES, count)
 
     exact = jax.vmap(exact_one)
     if keep_plans:

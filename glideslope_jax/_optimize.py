@@ -10,6 +10,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from ._fov_reported import reported_plan
 from ._jit import jit
 from ._numerics import fcumsum, fsum, project_simplex
 from ._plan import FOV_SAMPLES, evaluate_on_table, plan_table, raise_for, scenario_beta
@@ -97,7 +98,7 @@ def _optimize_core(scn, table0, times0, key, N, starts, *, steps, lr, spread, t_
     # The winning start's run; grads_finite holds over every start.
     out = jax.tree_util.tree_map(lambda x: x[k], outs)._replace(grads_finite=jnp.all(outs.grads_finite))
     times, table, T = unpack(out.best_params)
-    plan = evaluate_on_table(scn, times, table, True, fov_samples, compact=True)[0]
+    plan = reported_plan(scn, times, table, True, fov_samples)
     improved = jnp.isfinite(out.best_fuel) & (out.best_fuel < start_obj)
     params = times[1:-1] if not free_T else jnp.concatenate([times[1:-1], T[None]])
     return _result(plan, start_plan, params, improved, out)

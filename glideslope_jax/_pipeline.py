@@ -13,14 +13,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._fov_reported import finished_plan
+from ._fov_reported import finished_plan, reported_plan
 from ._jit import chained, jit
 from ._lane_pool import pooled_starts
 from ._newton import NewtonConfig, NewtonResult, _newton_core, newton_problem
 from ._newton_starts import newton_starts
 from ._numerics import tree_where
 from ._optimize import _optimize_core
-from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, plan_table, raise_for, scenario_beta
+from ._plan import FOV_SAMPLES, Plan, plan_table, raise_for, scenario_beta
 from ._refine import RefineResult, _refine_logmap_core
 from ._results import RESULTS
 from ._scenario import Scenario, input_flags
@@ -227,9 +227,7 @@ def _plan_suffix(scn: Scenario, key, pre: _Prefix, N: int, cfg: SolverConfig, op
         # A lighter search still reports exact numbers: every stage's plan is evaluated again
         # with the default field-of-view sampling, and the best is chosen from those.
         times = jnp.stack([p.times for p in cands])
-        again = jax.vmap(lambda t: evaluate_on_table(scn, t, table, True, FOV_SAMPLES, compact=True, count=count)[0])(
-            times
-        )
+        again = jax.vmap(lambda t: reported_plan(scn, t, table, True, FOV_SAMPLES, count))(times)
         cands = [jax.tree_util.tree_map(lambda x, i=i: x[i], again) for i in range(len(cands))]
     return _chosen((equal, grid, refined, optimized), cands, invalid=invalid, unreachable=unreachable)
 

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import optax
 from jax import lax
 
+from ._fov_reported import reported_plan
 from ._jit import jit
 from ._numerics import fsum
 from ._plan import FOV_SAMPLES, Plan, evaluate_on_table, plan_table, raise_for, scenario_beta
@@ -210,7 +211,7 @@ def _refine_logmap_core(scn, table, a0, n0, N, enforce_bounds, *, steps, lr, fov
     start_fuel = jnp.where(start_feasible, start_plan.total_dv, jnp.inf)
     out = _run(loss, p0, start_fuel, steps, lr)
     a, n = _logmap_from_params(out.best_params)
-    plan = evaluate_on_table(scn, logmap_times(T, N, a, n), table, True, fov_samples, compact=True)[0]
+    plan = reported_plan(scn, logmap_times(T, N, a, n), table, True, fov_samples)
     improved = jnp.isfinite(out.best_fuel) & (out.best_fuel < start_fuel)
     return _result(plan, start_plan, jnp.stack([a, n]), improved, out)
 
