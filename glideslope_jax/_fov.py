@@ -214,6 +214,7 @@ def arc_fov_humps_hinted(
     compact=True,
     hint=None,
     finish=True,
+    differentiable=True,
 ):
     """:func:`arc_fov_humps`, and where its humps are: (angles (M, 2) [rad], fractions (M, 2)
     of each arc's duration at the refined humps, in the angles' order; not differentiated).
@@ -223,6 +224,10 @@ def arc_fov_humps_hinted(
     samples (a line search's trial points; a hump that appears far from both is missed, so
     the caller must judge the point it accepts with the full search).
 
+    ``differentiable`` (static) off: angles without derivatives in the arcs' start states,
+    from a smaller program (:func:`_polish_humps`), for points that are only compared (a
+    line search's trials).
+
     ``finish`` (static; the search, not ``hint``): humps that may be the arc's maximum are
     finished where the Newton steps left them short (:func:`_finish_humps`); the Newton
     stage's iterates skip it (the Plans it reports are finished afterwards)."""
@@ -231,15 +236,16 @@ def arc_fov_humps_hinted(
     if hint is None:
         _, (k1, k2), humps, t = _refined_humps(
             dyn, t_start, dts, r_start, v_plus, axis, samples=samples, newton_steps=newton_steps, compact=compact,
-            finish=finish, with_cos=False,
+            finish=finish, differentiable=differentiable, with_cos=False,
         )  # fmt: skip
         early = k1 <= k2
         order = lambda a: jnp.stack([jnp.where(early, a[0], a[1]), jnp.where(early, a[1], a[0])], axis=-1)  # noqa: E731
     else:
         x1 = jnp.clip(hint, 0.0, 1.0) * lax.stop_gradient(dts)[:, None]
         humps, t = _polish_humps(
-            dyn, t_start, r_start, v_plus, axis, x1, h=h, samples=samples, newton_steps=newton_steps, compact=compact
-        )
+            dyn, t_start, r_start, v_plus, axis, x1, h=h, samples=samples, newton_steps=newton_steps, compact=compact,
+            differentiable=differentiable,
+        )  # fmt: skip
         order = lambda a: jnp.stack(a, axis=-1)  # noqa: E731
     ang = [jnp.arctan2(*_angle_parts(p, e)) for p in humps]
     dt_safe = jnp.where(dts > 0, lax.stop_gradient(dts), 1.0)[:, None]

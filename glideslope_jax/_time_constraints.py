@@ -72,9 +72,10 @@ def _time_constraints(scn, times, table, fov_samples, count=None, hint=None, *, 
     T = times[-1]
     parts, arc_ = _evaluate_parts(scn, times, table, count, geo=geo)
     pos, dv_norm = parts.pos, parts.dv_norm
+    # A trial point (hint) is only compared with the current one, never differentiated.
     humps, frac = arc_fov_humps_hinted(
         dynamics(scn), arc_.t_start, arc_.dts, arc_.start, arc_.v_plus, scn.axis, samples=fov_samples, hint=hint,
-        finish=False,
+        finish=False, differentiable=hint is None,
     )  # fmt: skip
     knots = point_angle(tuple(x[1:-1] for x in pos), scn.axis)
     # An absent limit (inf) is a constant constraint, as an absent impulse limit below.
