@@ -18,19 +18,20 @@ def arc_fov_verdicts(dyn, arcs, axis, *, limit, samples, batch):
     """Whether each arc's largest line-of-sight angle is within ``limit``, decided exactly
     with the fewest refinements: a grid's many arcs, most of them far from the cone's edge.
 
-    The arcs are sampled as in :func:`glideslope_jax.arc_fov_max`. An arc whose sampled maximum is above the
-    limit breaks it whatever lies between the samples; one whose sampled maximum is below the
-    limit by more than the samples' curvature allows between them (the largest second
-    difference of cos|cos| over the arc: eight times the most a smooth maximum can rise
-    above its nearest sample) meets it. Only the arcs in between get the refinement of
-    :func:`glideslope_jax._fov.reported_arc_maxima` (the search of :func:`glideslope_jax.arc_fov_max`,
-    compact, without derivatives), gathered ``batch`` at a time (static, a multiple of
-    ROW_GROUP), as many rounds as there are such arcs. With ``limit`` infinite every arc
-    meets it. Not differentiated.
+    The arcs are sampled as in :func:`glideslope_jax.arc_fov_max`. An arc whose sampled
+    maximum is above the limit breaks it whatever lies between the samples; one whose sampled
+    maximum is below the limit by more than the samples' curvature allows between them (the
+    largest second difference of cos|cos| over the arc: eight times the most a smooth maximum
+    can rise above its nearest sample) meets it. Only the arcs in between get the refinement
+    of :func:`glideslope_jax._fov.reported_arc_maxima` (the search of
+    :func:`glideslope_jax.arc_fov_max`, compact, without derivatives), gathered ``batch`` at
+    a time (static, a multiple of ROW_GROUP), as many rounds as there are such arcs. With
+    ``limit`` infinite every arc meets it. Not differentiated.
 
     Args:
         dyn: dynamics. arcs: the arcs' ``t_start``, ``dts`` (M,) [s] and ``start``,
-            ``v_plus``, ``end`` ((x, y, z) components, each (M,)), as for :func:`glideslope_jax.arc_fov_max`.
+            ``v_plus``, ``end`` ((x, y, z) components, each (M,)), as for
+            :func:`glideslope_jax.arc_fov_max`.
         axis: (3,) unit vector. limit: () half-angle [rad] (inf: none). samples, batch:
             static.
 
