@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from ._fov import arc_fov_humps_hinted, point_angle
 from ._plan import _assemble, _evaluate_parts
@@ -94,10 +95,14 @@ def _time_constraints(scn, times, table, fov_samples, count=None, hint=None, *, 
         fov, gap, dv_c = (jnp.where(g, 1.0, c) for g, c in zip(ghost_constraints(N, count), (fov, gap, dv_c)))
     if not with_plan:
         return parts.total, (fov, gap, dv_c), frac
-    ends = jnp.maximum(point_angle(arc_.start, scn.axis), point_angle(arc_.end, scn.axis))
-    fov_arc = jnp.maximum(jnp.maximum(humps[:, 0], humps[:, 1]), ends)
-    ln = None if geo is None else geo[0]
-    plan, _ = _assemble(scn, table, parts, fov_arc, jnp.zeros((N - 1, 1), fov_arc.dtype), count, ln=ln)
+    # The Plan is kept, never differentiated: built on stopped values, it adds no tangents to
+    # the Newton stage's derivative passes.
+    scn_, table_, parts_, arc_, humps_, ln = lax.stop_gradient(
+        (scn, table, parts, arc_, humps, None if geo is None else geo[0])
+    )
+    ends = jnp.maximum(point_angle(arc_.start, scn_.axis), point_angle(arc_.end, scn_.axis))
+    fov_arc = jnp.maximum(jnp.maximum(humps_[:, 0], humps_[:, 1]), ends)
+    plan, _ = _assemble(scn_, table_, parts_, fov_arc, jnp.zeros((N - 1, 1), fov_arc.dtype), count, ln=ln)
     return parts.total, (fov, gap, dv_c), (frac, plan)
 
 
