@@ -8,7 +8,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from ._fov import _cos_abs_cos, _sampled, reported_arc_maxima
-from ._plan import Plan, _Arcs, _assemble, _evaluate_parts, arc_slots, root_checked
+from ._plan import Plan, _Arcs, _evaluate_parts, _evaluate_tail, arc_slots
 from ._results import RESULTS
 from ._scenario import Scenario, dynamics
 from ._timing import slot_index
@@ -106,6 +106,4 @@ def reported_plan(scn: Scenario, times, table, check_root, fov_samples, count=No
     concrete values has them: the same numbers to rounding from a smaller program. The fuel
     and impulses stay differentiable; the maxima are not."""
     parts, arcs = _evaluate_parts(scn, times, table, count)
-    ang = reported_arc_maxima(dynamics(scn), arcs, scn.axis, fov_samples)
-    plan = _assemble(scn, table, parts, ang, jnp.zeros((ang.shape[0], 1), ang.dtype), count)[0]
-    return root_checked(plan, scn, table) if check_root else plan
+    return _evaluate_tail(scn, table, parts, arcs, check_root, fov_samples, count=count)

@@ -305,10 +305,11 @@ def _evaluate_head(scn: Scenario, times, beta):
     return (table, *_evaluate_parts(scn, times, table, compact=True))
 
 
-def _evaluate_tail(scn: Scenario, table, parts, arcs, check_root, fov_samples):
-    # The field-of-view maxima and the Plan, on concrete values (nothing differentiates it):
-    # the maxima as the planners' reported Plans have them, a third fewer operations.
-    plan = _assemble(scn, table, parts, reported_arc_maxima(dynamics(scn), arcs, scn.axis, fov_samples), None)[0]
+def _evaluate_tail(scn: Scenario, table, parts, arcs, check_root, fov_samples, *, count=None):
+    # The field-of-view maxima and the Plan where nothing differentiates the maxima: those of
+    # the planners' reported Plans, a third fewer operations (also _fov_reported.reported_plan).
+    ang = reported_arc_maxima(dynamics(scn), arcs, scn.axis, fov_samples)
+    plan = _assemble(scn, table, parts, ang, jnp.zeros((ang.shape[0], 1), ang.dtype), count)[0]
     return root_checked(plan, scn, table) if check_root else plan
 
 
