@@ -36,13 +36,13 @@ def _k2(e, a, mu):
     return jnp.sqrt(mu / (a * (1.0 - e * e)) ** 3)
 
 
-def _fundamental_rows(theta, J, e):
+def _fundamental_rows(trig, J, e):
     # YA eq. 83, entry by entry (rows of arrays), shared by the matrix and the kernel's
-    # component-wise propagation.
+    # component-wise propagation; trig = sincos(theta).
     # One polynomial sin and cos of theta (sincos), the double angle from them: with XLA's own
     # cos and sin here (differentiated twice by the Newton stage) the eccentric planner took
-    # about twice as long to trace and compile (commit 8ae66bb).
-    sn, cs = sincos(theta)
+    # about twice as long to trace and compile (commit 8ae66bb); callers share it.
+    sn, cs = trig
     rho = 1.0 + e * cs
     s, c = rho * sn, rho * cs
     sp = cs + e * ((cs - sn) * (cs + sn))
@@ -56,9 +56,9 @@ def _fundamental_rows(theta, J, e):
     ]
 
 
-def _fundamental_inverse_rows(theta, e):
-    # YA eq. 84 without its factor 1 / (1 - e^2).
-    sn, cs = sincos(theta)
+def _fundamental_inverse_rows(trig, e):
+    # YA eq. 84 without its factor 1 / (1 - e^2); trig = sincos(theta).
+    sn, cs = trig
     rho = 1.0 + e * cs
     s, c = rho * sn, rho * cs
     zero = jnp.zeros_like(rho)
@@ -83,7 +83,7 @@ def ya_fundamental(theta, J, e):
     Returns:
         (..., 4, 4) for the transformed state [x~, z~, x~', z~'].
     """
-    return _stack_rows(_fundamental_rows(theta, J, e))
+    return _stack_rows(_fundamental_rows(sincos(theta), J, e))
 
 
 def ya_fundamental_inverse(theta, e):
@@ -92,7 +92,7 @@ def ya_fundamental_inverse(theta, e):
     Args:
         theta: (...) true anomaly [rad]. e: () eccentricity.
     """
-    return _stack_rows(_fundamental_inverse_rows(theta, e)) / (1.0 - e * e)
+    return _stack_rows(_fundamental_inverse_rows(sincos(theta), e)) / (1.0 - e * e)
 
 
 def _to_tilde(theta, e, k2):
@@ -271,30 +271,35 @@ class YA(NamedTuple):
     def mean_motion(self):
         return self.orbit.mean_motion
 
-    def _constants(self, th0, r0, v0):
+    def _constants(self, trig0, r0, v0, inv=None):
         # [x~ z~ x~' z~'] at the arc's start through the inverse fundamental matrix (J = 0),
-        # and the out-of-plane pair (y~, y~').
+        # and the out-of-plane pair (y~, y~'); trig0 = sincos(theta0), inv its inverse rows
+        # when the caller has them.
         e, k2 = self.orbit.eccentricity, self.orbit.k2()
-        sn, cs = sincos(th0)
+        sn, cs = trig0
         rho = 1.0 + e * cs
         es, w = -e * sn, 1.0 / (k2 * rho)
         (x, y, z), (vx, vy, vz) = r0, v0
         tilde = (rho * x, rho * z, es * x + w * vx, es * z + w * vz)
-        inv = _fundamental_inverse_rows(th0, e)
+        inv = _fundamental_inverse_rows(trig0, e) if inv is None else inv
         q = 1.0 / (1.0 - e * e)
         c = tuple(q * (r[0] * tilde[0] + r[1] * tilde[1] + r[2] * tilde[2] + r[3] * tilde[3]) for r in inv)
         return c, (rho * y, es * y + w * vy)
 
-    def _evaluate(self, th0, th1, J, consts, velocity=True):
+    def _evaluate(self, th0, th1, J, consts, velocity=True, shared=None):
+        # The state at th1 from an arc's constants. shared: (sincos(th1), sincos(th1 - th0),
+        # the fundamental rows at (th1, J)) when the caller has them.
         e, k2 = self.orbit.eccentricity, self.orbit.k2()
         c, (y0, yp0) = consts
+        if shared is None:
+            trig1 = sincos(th1)
+            shared = trig1, sincos(th1 - th0), _fundamental_rows(trig1, J, e)
+        trig1, (sd, cd), rows = shared
         # Positions need the first two rows only.
-        rows = _fundamental_rows(th1, J, e)[: 4 if velocity else 2]
-        tilde = [r[0] * c[0] + r[1] * c[1] + r[2] * c[2] + r[3] * c[3] for r in rows]
+        tilde = [r[0] * c[0] + r[1] * c[1] + r[2] * c[2] + r[3] * c[3] for r in rows[: 4 if velocity else 2]]
         xt, zt = tilde[0], tilde[1]
-        sd, cd = sincos(th1 - th0)
         yt = cd * y0 + sd * yp0
-        sn, cs = sincos(th1)
+        sn, cs = trig1
         rho = 1.0 + e * cs
         pos = (xt / rho, yt / rho, zt / rho)
         if not velocity:
@@ -307,7 +312,7 @@ class YA(NamedTuple):
     def state_components(self, t0, tau, r0, v0):
         """(r, v) after ``tau`` [s] from (r0, v0) at time ``t0``, as tuples of components."""
         th0, th1 = self.orbit.anomaly(t0), self.orbit.anomaly(t0 + tau)
-        return self._evaluate(th0, th1, self.orbit.k2() * tau, self._constants(th0, r0, v0))
+        return self._evaluate(th0, th1, self.orbit.k2() * tau, self._constants(sincos(th0), r0, v0))
 
     def state(self, t0, tau, r0, v0):
         """(r, v) after ``tau`` [s] from (r0, v0) at time ``t0``: (..., 3) [m], (..., 3) [m/s]."""
@@ -325,7 +330,7 @@ class YA(NamedTuple):
         inverse. ``tau`` (the reference sample) buys nothing here."""
         del tau
         th0 = self.orbit.anomaly(t0)
-        return th0, self._constants(th0, r0, v0)
+        return th0, self._constants(sincos(th0), r0, v0)
 
     def state_near(self, t0, tau, tau_ref, ref_phase, r0, v0):
         """:meth:`state_components` from the arc's :meth:`phase` (``r0``, ``v0`` are in it)."""
@@ -357,7 +362,7 @@ class YA(NamedTuple):
         """
         spread = lambda v: fbroadcast(v, samples, 1)  # noqa: E731
         th0 = self.orbit.anomaly(t0)
-        c, (y0, yp0) = self._constants(th0, r0, v0)
+        c, (y0, yp0) = self._constants(sincos(th0), r0, v0)
         tau = spread(dts / (samples - 1)) * last_axis(jnp.arange(samples, dtype=dts.dtype), dts.ndim + 1)
         th1 = self.orbit.anomaly(spread(t0) + tau)
         consts = (tuple(map(spread, c)), (spread(y0), spread(yp0)))
@@ -373,18 +378,21 @@ class YA(NamedTuple):
         # The position rows of the in-plane transition, F(th1, J)[:2] Finv(th0) (2 x 4, on
         # [x~ z~ x~' z~'] at the start), formed once: both blocks of the targeting and the
         # free motion come from it (second derivatives of this are the Newton stage's cost).
-        F = _fundamental_rows(th1, J, e)[:2]
-        inv = _fundamental_inverse_rows(th0, e)
+        trig0, trig1 = sincos(th0), sincos(th1)
+        rows = _fundamental_rows(trig1, J, e)
+        F = rows[:2]
+        inv = _fundamental_inverse_rows(trig0, e)
         q = 1.0 / (1.0 - e * e)
         G = [
             [q * (f[0] * inv[0][j] + f[1] * inv[1][j] + f[2] * inv[2][j] + f[3] * inv[3][j]) for j in range(4)]
             for f in F
         ]
-        sn0, cs0 = sincos(th0)
+        sn0, cs0 = trig0
         rho0 = 1.0 + e * cs0
         es, w = -e * sn0, 1.0 / (k2 * rho0)
-        rho1 = 1.0 + e * sincos(th1)[1]
-        sd, cd = sincos(th1 - th0)
+        rho1 = 1.0 + e * trig1[1]
+        trig_d = sincos(th1 - th0)
+        sd, cd = trig_d
         (x0, y0, z0) = r_start
         # x = x~ / rho1; the start's x~ = rho0 x, x~' = es x + w vx (and z alike).
         free = (
@@ -406,5 +414,7 @@ class YA(NamedTuple):
         singular_out = (jnp.abs(dt) > thresh * jnp.abs(py)) & (dy != 0)
         vy = dy / jnp.where(jnp.abs(py) > 0, py, 1.0)
         v_plus = (vx, vy, vz)
-        _, v_minus = self._evaluate(th0, th1, J, self._constants(th0, r_start, v_plus))
+        _, v_minus = self._evaluate(
+            th0, th1, J, self._constants(trig0, r_start, v_plus, inv), shared=(trig1, trig_d, rows)
+        )
         return v_plus, v_minus, singular_in | singular_out
