@@ -110,7 +110,9 @@ def _mc_trajectories(result, max_trajectories, tag):
     ax.set_ylabel("z, radial toward Earth (R-bar) [m]  (plotted downward)")
     ax.set_title(f"Dispersed glideslope approaches, first {k} of {tag}")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    # Below the axes, not loc="best": the dispersed runs fill the plot, and matplotlib's
+    # search for the emptiest corner over thousands of their points takes seconds.
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3)
     fig.tight_layout()
     return fig
 
@@ -133,7 +135,9 @@ def _mc_terminal_error(result, tag):
         ax.set_ylabel("z error, radial toward Earth [m]  (plotted downward)")
         ax.set_title(f"{name}: terminal position error\n3-sigma x {st.pos_3sigma[0]:.3g} m, z {st.pos_3sigma[2]:.3g} m")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        # A fixed corner (not "best", a search over every run's point): the runs cluster
+        # around the mean, inside the ellipse.
+        ax.legend(fontsize=8, loc="upper right", framealpha=0.9)
     fig.suptitle(f"Terminal position error at the last burn ({tag})")
     fig.tight_layout()
     return fig
