@@ -17,11 +17,16 @@ jax.config.update("jax_enable_x64", True)
 _stm = jax.jit(ya_stm)
 
 
-@pytest.mark.parametrize("e", [0.0, 0.1, 0.5, 0.8, 0.95])
+@pytest.mark.parametrize("e", [0.0, 0.1, 0.5, 0.8, 0.95, 0.99])
 def test_kepler_solve_and_its_derivative(e):
     M = np.linspace(-np.pi, np.pi, 1001)
     E = np.asarray(eccentric_anomaly(M, e))
     assert np.max(np.abs(E - e * np.sin(E) - M)) < 4 * np.finfo(float).eps * np.pi
+    # Against Newton's iteration in extended precision (long double where the platform has it).
+    ref, Ml, el = E.astype(np.longdouble), M.astype(np.longdouble), np.longdouble(e)
+    for _ in range(6):
+        ref = ref - (ref - el * np.sin(ref) - Ml) / (1 - el * np.cos(ref))
+    assert float(np.max(np.abs(E - ref))) < 2.5e-15
     h = 1e-6
     for m in (-2.0, 0.3, 1.7):
         dM, de = jax.grad(eccentric_anomaly, argnums=(0, 1))(m, e)
