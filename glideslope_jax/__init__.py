@@ -53,6 +53,7 @@ from ._newton import NewtonConfig as NewtonConfig
 from ._newton import NewtonResult as NewtonResult
 from ._newton import newton_times as newton_times
 from ._optimize import optimize_times as optimize_times
+from ._orbit import TargetOrbit as TargetOrbit
 from ._pipeline import ADAM_CONFIG as ADAM_CONFIG
 from ._pipeline import PAPER_CONFIG as PAPER_CONFIG
 from ._pipeline import STAGES as STAGES
@@ -103,7 +104,6 @@ from ._trade import TradeResult as TradeResult
 from ._trade import trade_study as trade_study
 from ._truth import propagate_truth as propagate_truth
 from ._ya import YA as YA
-from ._ya import TargetOrbit as TargetOrbit
 from ._ya import ya_stm as ya_stm
 
 try:  # the installed distribution's version (pyproject.toml's), not a second copy of it

@@ -26,12 +26,12 @@ from ._executor import chunk_planner as chunk_planner
 from ._executor import plan_group as plan_group
 from ._executor import summarize as summarize
 from ._lane_pool import POOL_ROWS as POOL_ROWS
+from ._orbit import TargetOrbit
 from ._pipeline import STAGES, SolverConfig, bucket_supported
 from ._plan import FOV_SAMPLES, Plan, _evaluate, scenario_beta
 from ._scenario import Scenario
 from ._sharding import local_mesh, rows_program
 from ._timing import MAX_IMPULSES, check_impulses
-from ._ya import TargetOrbit
 
 
 def stack_scenarios(scenarios) -> Scenario:

@@ -270,9 +270,10 @@ class CW(NamedTuple):
     The kernel asks a dynamics object for a few things about a coasting arc that starts at
     absolute time ``t0`` [s]: the state after ``tau`` seconds (:meth:`state`,
     :meth:`state_components`, and :meth:`state_near` next to a known sample), the
-    acceleration of the equations of motion (:meth:`acceleration`), positions at equally
-    spaced samples (:meth:`sample_positions`, with :meth:`phase` for :meth:`state_near`), and
-    the two-point targeting of an arc (:meth:`target`). Vectors travel as tuples of (x, y, z)
+    acceleration of the equations of motion (:meth:`acceleration`; :meth:`motion_near`, both
+    at once), positions at equally spaced samples (:meth:`sample_positions`, with
+    :meth:`phase` for :meth:`state_near`), and the two-point targeting of an arc
+    (:meth:`target`). Vectors travel as tuples of (x, y, z)
     components, except in :meth:`state`: arrays with a trailing axis of 3 vectorise poorly
     on a CPU. CW is time-invariant and ignores ``t0``; a time-varying model (an eccentric
     target's transition matrix) implements the same methods.
@@ -311,6 +312,12 @@ class CW(NamedTuple):
         s = sin_ref * dc + cos_ref * ds
         c = cos_ref * dc - sin_ref * ds
         return _state_components(n, n * tau, (s, c, 1 - c), r0, v0)
+
+    def motion_near(self, t0, tau, tau_ref, ref_phase, r0, v0):
+        """(r, v) of :meth:`state_near` and the :meth:`acceleration` there, as components (a
+        time-varying model shares its anomaly between them)."""
+        r, v = self.state_near(t0, tau, tau_ref, ref_phase, r0, v0)
+        return r, v, self.acceleration(t0 + tau, r, v)
 
     def acceleration(self, t, r, v):
         """Acceleration of the equations of motion at (r, v), as components [m/s^2]."""

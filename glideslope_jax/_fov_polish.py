@@ -56,8 +56,7 @@ def _polish_times(arcs, x1, h, floor, *, samples, newton_steps, compact, mode):
     ref = dyn.phase(t0c2, x1, rs2, vs2)
 
     def slopes(t):
-        rt, vt = dyn.state_near(t0c2, t, x1, ref, rs2, vs2)
-        return _cos_and_slopes(rt, vt, dyn.acceleration(t0c2 + t, rt, vt), e)
+        return _cos_and_slopes(*dyn.motion_near(t0c2, t, x1, ref, rs2, vs2), e)
 
     check = floor is not None and newton_steps >= 2
 
@@ -96,11 +95,11 @@ def _polish_times(arcs, x1, h, floor, *, samples, newton_steps, compact, mode):
             # Per-hump values, and per-arc ones of any layout that broadcasts to (M, 2) (the
             # dynamics' phase: CW's is per hump, YA's per arc).
             pick = lambda a: jnp.broadcast_to(a, x1.shape).reshape(-1)[j]  # noqa: E731
-            rt, vt = dyn.state_near(
+            motion = dyn.motion_near(
                 t0c[arc], t, pick(x1), jax.tree_util.tree_map(pick, ref), tuple(c[arc] for c in rs),
                 tuple(c[arc] for c in vs),
             )  # fmt: skip
-            return _cos_and_slopes(rt, vt, dyn.acceleration(t0c[arc] + t, rt, vt), e)
+            return _cos_and_slopes(*motion, e)
 
         t = _finish_humps(slopes, slopes_at, t, lo, hi, h2, end=end, need=need, floor=floor[:, None])
     # The bracket's sample stands in where the polish went astray (a worse cosine). The

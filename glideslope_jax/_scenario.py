@@ -19,8 +19,9 @@ from ._cw import CW, R_EARTH
 from ._cw import mean_motion as _mean_motion
 from ._jit import jit
 from ._numerics import dot3
+from ._orbit import MAX_SEMI_MAJOR_AXIS, TargetOrbit
 from ._profile import is_approach, linear_transfer_time_host, reachable
-from ._ya import MAX_SEMI_MAJOR_AXIS, YA, TargetOrbit
+from ._ya import YA
 
 # Host checks of one scenario at a time: one dispatch each instead of a dozen eager operations.
 _reachable_host = jit(reachable)

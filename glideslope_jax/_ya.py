@@ -13,9 +13,10 @@ integral J = k^2 (t - t0), k^2 = sqrt(mu / p^3)). Here: the in-plane fundamental
 its inverse, the transformation to and from physical coordinates, and the 6x6 state transition matrix.
 For e = 0 it is the CW matrix of :func:`glideslope_jax.cw_stm` (tests/test_ya.py).
 
-:class:`TargetOrbit` describes the target's orbit and :class:`YA` puts this motion behind the
-evaluation kernel's dynamics seam (the methods of :class:`glideslope_jax.CW`), so that
-``evaluate``, the solvers, batches and the Monte Carlo plan on an eccentric target unchanged.
+:class:`YA` puts this motion, about a :class:`glideslope_jax.TargetOrbit` (:mod:`._orbit`),
+behind the evaluation kernel's dynamics seam (the methods of :class:`glideslope_jax.CW`), so
+that ``evaluate``, the solvers, batches and the Monte Carlo plan on an eccentric target
+unchanged.
 The true anomaly from time (the Kepler solve) is in :mod:`._kepler`.
 """
 
@@ -26,14 +27,10 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from ._checks import _scalar
-from ._cw import MU_EARTH, R_EARTH, sincos
+from ._cw import MU_EARTH, sincos
 from ._kepler import true_anomaly
 from ._numerics import fbroadcast, last_axis
-
-
-def _k2(e, a, mu):
-    return jnp.sqrt(mu / (a * (1.0 - e * e)) ** 3)
+from ._orbit import TargetOrbit, _k2
 
 
 def _fundamental_rows(trig, J, e):
@@ -159,100 +156,6 @@ def ya_stm(t0, t1, e, a, theta0, mu=MU_EARTH):
     return _from_tilde(th1, e, k2) @ prop @ _to_tilde(th0, e, k2)
 
 
-class TargetOrbit(NamedTuple):
-    """The target's Keplerian orbit about the Earth (a point mass, mu = MU_EARTH).
-
-    A pytree of () arrays, traced like every physical number of a scenario (a new orbit does
-    not recompile). Build it with :meth:`create`, which checks the values.
-
-    Attributes:
-        eccentricity: () e, 0 <= e < 1.
-        semi_major_axis: () a [m]; the perigee radius a (1 - e) is at least the Earth's radius.
-        true_anomaly0: () the target's true anomaly at t = 0, the first firing time [rad].
-    """
-
-    eccentricity: jnp.ndarray
-    semi_major_axis: jnp.ndarray
-    true_anomaly0: jnp.ndarray
-
-    @classmethod
-    def create(cls, eccentricity, *, semi_major_axis=None, perigee_altitude=None, true_anomaly_deg=0.0):
-        """Build and check an orbit; errors name the field (``target.<name>``).
-
-        Args:
-            eccentricity: e, 0 <= e < 1.
-            semi_major_axis: a [m]; or give ``perigee_altitude`` [m] above the Earth's
-                equatorial radius (a = (R_EARTH + h_p) / (1 - e)).
-            true_anomaly_deg: true anomaly at t = 0 [deg].
-
-        >>> orbit = TargetOrbit.create(0.1, perigee_altitude=400e3)
-        >>> round(float(orbit.semi_major_axis))
-        7531263
-        """
-        e = _orbit_number("eccentricity", eccentricity)
-        if not 0.0 <= e < 1.0:
-            raise ValueError(f"target.eccentricity: must be in [0, 1) (a closed orbit), got {e}")
-        if (semi_major_axis is None) == (perigee_altitude is None):
-            raise ValueError("target.semi_major_axis, target.perigee_altitude: give exactly one of them")
-        if semi_major_axis is not None:
-            a = _orbit_number("semi_major_axis", semi_major_axis)
-            where = "semi_major_axis"
-        else:
-            a = (R_EARTH + _orbit_number("perigee_altitude", perigee_altitude)) / (1.0 - e)
-            where = "perigee_altitude"
-        if not a * (1.0 - e) >= R_EARTH:
-            raise ValueError(
-                f"target.{where}: the perigee radius a (1 - e) = {a * (1.0 - e):.6g} m is below the Earth's "
-                f"radius {R_EARTH:g} m"
-            )
-        if a > MAX_SEMI_MAJOR_AXIS:
-            raise ValueError(
-                f"target.{where}: the semi-major axis must be at most {MAX_SEMI_MAJOR_AXIS:g} m, got {a:.6g}"
-            )
-        th = np.radians(np.fmod(_orbit_number("true_anomaly_deg", true_anomaly_deg), 360.0))
-        dtype = jnp.result_type(float)
-        return cls(jnp.asarray(e, dtype), jnp.asarray(a, dtype), jnp.asarray(th, dtype))
-
-    @classmethod
-    def circular(cls, mean_motion):
-        """The circular orbit of a mean motion n [rad/s] (e = 0, a = (mu / n^2)^(1/3))."""
-        n = jnp.asarray(mean_motion)
-        zero = jnp.zeros_like(n)
-        return cls(zero, (MU_EARTH / n**2) ** (1.0 / 3.0), zero)
-
-    @property
-    def mean_motion(self):
-        """() the orbit's mean motion sqrt(mu / a^3) [rad/s]."""
-        return jnp.sqrt(MU_EARTH / self.semi_major_axis**3)
-
-    def anomaly(self, t):
-        """(...) the target's true anomaly at time t [s] (continuous in t) [rad]."""
-        return true_anomaly(t, self.eccentricity, self.semi_major_axis, self.true_anomaly0)
-
-    def k2(self):
-        """() k^2 = sqrt(mu / p^3), p = a (1 - e^2) [rad/s]; theta-dot = k^2 rho^2."""
-        return _k2(self.eccentricity, self.semi_major_axis, MU_EARTH)
-
-    def rates(self, t):
-        """The frame's motion at time t: theta-dot [rad/s], theta-ddot [rad/s^2] and
-        mu / R^3 [1/s^2], R the target's orbit radius, and R [m], each (...)."""
-        e, k2 = self.eccentricity, self.k2()
-        th = self.anomaly(t)
-        sn, cs = sincos(th)
-        rho = 1.0 + e * cs
-        k4 = k2 * k2
-        p = self.semi_major_axis * (1.0 - e * e)
-        return k2 * rho**2, -2.0 * k4 * e * sn * rho**3, k4 * rho**3, p / rho
-
-
-MAX_SEMI_MAJOR_AXIS = 1e9
-"""Largest semi-major axis of a target orbit [m]."""
-
-
-def _orbit_number(name, v):
-    return _scalar(f"target.{name}", v, validate=True, positive=False)
-
-
 class YA(NamedTuple):
     """Yamanaka-Ankersen dynamics about an eccentric target, behind the kernel's seam.
 
@@ -339,14 +242,25 @@ class YA(NamedTuple):
         th1 = self.orbit.anomaly(t0 + tau)
         return self._evaluate(th0, th1, self.orbit.k2() * tau, consts)
 
-    def acceleration(self, t, r, v):
+    def motion_near(self, t0, tau, tau_ref, ref_phase, r0, v0):
+        """(r, v) of :meth:`state_near` and the :meth:`acceleration` there, components: one
+        Kepler solve and one sincos of the anomaly for both (the field-of-view polish's step)."""
+        del tau_ref, r0, v0
+        th0, consts = ref_phase
+        th1 = self.orbit.anomaly(t0 + tau)
+        trig1, J = sincos(th1), self.orbit.k2() * tau
+        shared = trig1, sincos(th1 - th0), _fundamental_rows(trig1, J, self.orbit.eccentricity)
+        r, v = self._evaluate(th0, th1, J, consts, shared=shared)
+        return r, v, self.acceleration(t0 + tau, r, v, trig=trig1)
+
+    def acceleration(self, t, r, v, trig=None):
         """Acceleration of the linearised relative motion at time t [m/s^2], components.
 
         In MODEL.md's frame, turning at theta-dot about -y: x'' = 2 w z' + w' z + (w^2 - m) x,
         y'' = -m y, z'' = -2 w x' - w' x + (w^2 + 2 m) z, with w = theta-dot,
-        m = mu / R^3 (e = 0: the CW equations).
+        m = mu / R^3 (e = 0: the CW equations). ``trig``: sincos of the anomaly at t, if known.
         """
-        w, wd, m, _ = self.orbit.rates(t)
+        w, wd, m, _ = self.orbit.rates(t, trig)
         return (2 * w * v[2] + wd * r[2] + (w * w - m) * r[0], -m * r[1],
                 -2 * w * v[0] - wd * r[0] + (w * w + 2 * m) * r[2])  # fmt: skip
 
