@@ -32,7 +32,8 @@ from test_ya import _truth  # noqa: E402  (scipy DOP853 two-body reference, rtol
 
 jax.config.update("jax_enable_x64", True)
 
-_eval = jax.jit(gs.evaluate)
+# The library's XLA options, as its own programs compile (a third less XLA time than the defaults).
+_eval = jax.jit(gs.evaluate, compiler_options=gs.COMPILER_OPTIONS)
 _stm = jax.jit(ya_stm)
 APPROACH = dict(r0=[10000.0, 0, 0], v0=[-10.0, 0, 0], rT=[150.0, 0, 0], vT=[-0.1, 0, 0])
 CONS = dict(fov_deg=40.0, min_gap=100.0, max_dv=15.0)
@@ -323,7 +324,7 @@ def test_ya_plan_is_exact_and_optimal_against_brute_force(planned):
     t1, t2 = np.meshgrid(g, g, indexing="ij")
     keep = t2 > t1
     times = np.stack([np.zeros(keep.sum()), t1[keep], t2[keep], np.full(keep.sum(), T)], axis=1)
-    brute = jax.jit(jax.vmap(lambda t: gs.evaluate(scn, t)))(jnp.asarray(times))
+    brute = jax.jit(jax.vmap(lambda t: gs.evaluate(scn, t)), compiler_options=gs.COMPILER_OPTIONS)(jnp.asarray(times))
     ok = np.asarray(brute.result) == 0
     assert ok.sum() > 100
     grid_best = float(np.min(np.asarray(brute.total_dv)[ok]))
@@ -396,9 +397,9 @@ def test_cli_plan_on_an_eccentric_target(tmp_path, capsys):
     assert out["dynamics"]["eccentricity"] == 0.3
     assert out["dynamics"]["true_anomaly_deg"] == pytest.approx(30.0)
     scn = gs.Scenario.create(**APPROACH, duration=gs.PAPER_T, target=target)
-    # evaluate itself, not the module's jax.jit(evaluate): the user's own jit compiles with
-    # XLA's default options, whose fusions may round the fuel an ulp apart (20.184658187105182
-    # beside 20.184658187105185 since the field-of-view finish joined the program).
+    # evaluate itself, not the module's jax.jit(evaluate): the traced path, compiled as one
+    # program, may round the fuel an ulp apart from evaluate's two (20.184658187105182 beside
+    # 20.184658187105185 with XLA's default options, since the field-of-view finish joined it).
     assert out["total_dv"] == float(gs.evaluate(scn, gs.equal_times(gs.PAPER_T, 6)).total_dv)
 
 
