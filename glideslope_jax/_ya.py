@@ -189,15 +189,16 @@ class YA(NamedTuple):
         c = tuple(q * (r[0] * tilde[0] + r[1] * tilde[1] + r[2] * tilde[2] + r[3] * tilde[3]) for r in inv)
         return c, (rho * y, es * y + w * vy)
 
+    def _at_end(self, th0, th1, J):
+        # What _evaluate reads at th1: sincos(th1), sincos(th1 - th0), the fundamental rows.
+        trig1 = sincos(th1)
+        return trig1, sincos(th1 - th0), _fundamental_rows(trig1, J, self.orbit.eccentricity)
+
     def _evaluate(self, th0, th1, J, consts, velocity=True, shared=None):
-        # The state at th1 from an arc's constants. shared: (sincos(th1), sincos(th1 - th0),
-        # the fundamental rows at (th1, J)) when the caller has them.
+        # The state at th1 from an arc's constants; shared: _at_end's, when the caller has it.
         e, k2 = self.orbit.eccentricity, self.orbit.k2()
         c, (y0, yp0) = consts
-        if shared is None:
-            trig1 = sincos(th1)
-            shared = trig1, sincos(th1 - th0), _fundamental_rows(trig1, J, e)
-        trig1, (sd, cd), rows = shared
+        trig1, (sd, cd), rows = self._at_end(th0, th1, J) if shared is None else shared
         # Positions need the first two rows only.
         tilde = [r[0] * c[0] + r[1] * c[1] + r[2] * c[2] + r[3] * c[3] for r in rows[: 4 if velocity else 2]]
         xt, zt = tilde[0], tilde[1]
@@ -247,11 +248,10 @@ class YA(NamedTuple):
         Kepler solve and one sincos of the anomaly for both (the field-of-view polish's step)."""
         del tau_ref, r0, v0
         th0, consts = ref_phase
-        th1 = self.orbit.anomaly(t0 + tau)
-        trig1, J = sincos(th1), self.orbit.k2() * tau
-        shared = trig1, sincos(th1 - th0), _fundamental_rows(trig1, J, self.orbit.eccentricity)
+        th1, J = self.orbit.anomaly(t0 + tau), self.orbit.k2() * tau
+        shared = self._at_end(th0, th1, J)
         r, v = self._evaluate(th0, th1, J, consts, shared=shared)
-        return r, v, self.acceleration(t0 + tau, r, v, trig=trig1)
+        return r, v, self.acceleration(t0 + tau, r, v, trig=shared[0])
 
     def acceleration(self, t, r, v, trig=None):
         """Acceleration of the linearised relative motion at time t [m/s^2], components.
@@ -292,8 +292,8 @@ class YA(NamedTuple):
         # The position rows of the in-plane transition, F(th1, J)[:2] Finv(th0) (2 x 4, on
         # [x~ z~ x~' z~'] at the start), formed once: both blocks of the targeting and the
         # free motion come from it (second derivatives of this are the Newton stage's cost).
-        trig0, trig1 = sincos(th0), sincos(th1)
-        rows = _fundamental_rows(trig1, J, e)
+        trig0, shared = sincos(th0), self._at_end(th0, th1, J)
+        trig1, (sd, cd), rows = shared
         F = rows[:2]
         inv = _fundamental_inverse_rows(trig0, e)
         q = 1.0 / (1.0 - e * e)
@@ -305,8 +305,6 @@ class YA(NamedTuple):
         rho0 = 1.0 + e * cs0
         es, w = -e * sn0, 1.0 / (k2 * rho0)
         rho1 = 1.0 + e * trig1[1]
-        trig_d = sincos(th1 - th0)
-        sd, cd = trig_d
         (x0, y0, z0) = r_start
         # x = x~ / rho1; the start's x~ = rho0 x, x~' = es x + w vx (and z alike).
         free = (
@@ -328,7 +326,5 @@ class YA(NamedTuple):
         singular_out = (jnp.abs(dt) > thresh * jnp.abs(py)) & (dy != 0)
         vy = dy / jnp.where(jnp.abs(py) > 0, py, 1.0)
         v_plus = (vx, vy, vz)
-        _, v_minus = self._evaluate(
-            th0, th1, J, self._constants(trig0, r_start, v_plus, inv), shared=(trig1, trig_d, rows)
-        )
+        _, v_minus = self._evaluate(th0, th1, J, self._constants(trig0, r_start, v_plus, inv), shared=shared)
         return v_plus, v_minus, singular_in | singular_out
