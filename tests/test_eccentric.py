@@ -125,6 +125,16 @@ def test_ya_dynamics_propagation_and_acceleration(e, th0):
     vm = dyn.state(t0, tau - h, jnp.asarray(x0[:3]), jnp.asarray(x0[3:]))[1]
     acc = np.asarray(dyn.acceleration(t0 + tau, tuple(r), tuple(v)))
     np.testing.assert_allclose((vp - vm) / (2 * h), acc, rtol=1e-6, atol=1e-12)
+    # motion_near (the polish's state and acceleration from one Kepler solve) is state_near
+    # and acceleration called apart, bit for bit.
+    t0a, taua, zero = jnp.asarray(t0), jnp.asarray(tau), jnp.asarray(0.0)
+    comp = tuple(map(jnp.asarray, x0[:3])), tuple(map(jnp.asarray, x0[3:]))
+    ref = dyn.phase(t0a, zero, *comp)
+    rn, vn, an = dyn.motion_near(t0a, taua, zero, ref, *comp)
+    rs, vs = dyn.state_near(t0a, taua, zero, ref, *comp)
+    np.testing.assert_array_equal(np.asarray(rn + vn), np.asarray(rs + vs))
+    np.testing.assert_array_equal(np.asarray(an), np.asarray(dyn.acceleration(t0a + taua, rs, vs)))
+    np.testing.assert_allclose(np.asarray(an), acc, rtol=1e-10, atol=1e-15)
     r1 = (jnp.asarray(100.0), jnp.asarray(-20.0), jnp.asarray(40.0))
     v_plus, v_minus, singular = dyn.target(jnp.asarray(t0), jnp.asarray(tau), tuple(map(jnp.asarray, x0[:3])), r1)
     out = P @ np.concatenate([x0[:3], np.asarray(v_plus)])
