@@ -273,9 +273,8 @@ class CW(NamedTuple):
     acceleration of the equations of motion (:meth:`acceleration`; :meth:`motion_near`, both
     at once), positions at equally spaced samples (:meth:`sample_positions`, with
     :meth:`phase` for :meth:`state_near`), and the two-point targeting of an arc
-    (:meth:`target`). Vectors travel as tuples of (x, y, z)
-    components, except in :meth:`state`: arrays with a trailing axis of 3 vectorise poorly
-    on a CPU. CW is time-invariant and ignores ``t0``; a time-varying model (an eccentric
+    (:meth:`target`). Vectors travel as tuples of (x, y, z) components, except in
+    :meth:`state`: arrays with a trailing axis of 3 vectorise poorly on a CPU. CW is time-invariant and ignores ``t0``; a time-varying model (an eccentric
     target's transition matrix) implements the same methods.
 
     Attributes:
