@@ -14,13 +14,16 @@ import sys
 from typing import NamedTuple
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ._jit import chained
-from ._lane_pool import POOL_ROWS
-from ._pipeline import _plan_prefix, _plan_stages, _plan_suffix, finish_result, newton_pool, pooled_newton
-from ._plan import Plan
+from ._lane_pool import POOL_ROWS, pooled_starts
+from ._newton import NewtonConfig, newton_problem
+from ._pipeline import _plan_prefix, _plan_stages, _plan_suffix, _Prefix, finish_result, pooled_newton
+from ._plan import FOV_SAMPLES, Plan
 from ._results import RESULTS
+from ._scenario import Scenario
 from ._sharding import ROW_GROUP, rows_program
 
 
@@ -75,12 +78,61 @@ def summarize(status, total_dv) -> str:
     return "\n".join(lines)
 
 
+def newton_inputs(scn: Scenario, table, starts, start: Plan, N: int, *, newton: NewtonConfig, fov_samples, count=None):
+    """The Newton stage's problem of one row (:func:`glideslope_jax._newton.newton_problem`)
+    from its profile table, start times and start Plan (:func:`_plan_prefix`'s): (data,
+    start points, static solver). It reads no other setting than ``newton`` and
+    ``fov_samples``, so one pool program serves every configuration that shares them."""
+    return newton_problem(
+        scn, table, starts, N, newton.static(), newton.traced(scn.r0.dtype), fov_samples=fov_samples,
+        start_plan=start if fov_samples == FOV_SAMPLES else None, count=count,
+    )  # fmt: skip
+
+
+class PoolInputs(NamedTuple):
+    """A chunk's rows as the Newton stage's pool reads them (:func:`pool_inputs`), padded to
+    POOL_ROWS rows per device: the pool's program then has one shape whatever the chunk."""
+
+    scns: Scenario
+    table: object
+    starts: object
+    start: Plan
+    real: jnp.ndarray
+    counts: object
+
+
+def pool_inputs(scns: Scenario, pre: _Prefix, real, counts=None) -> PoolInputs:
+    """A block of rows' :class:`PoolInputs` from :func:`_plan_prefix`'s (vmapped) results:
+    ``real`` (rows,) bool, False on a chunk's padding rows; ``counts`` a bucket's impulse
+    counts. The rows are padded to POOL_ROWS with copies of the first (not real: their
+    starts are not run), as :func:`glideslope_jax._lane_pool.pooled_starts` pads them."""
+    R = real.shape[0]
+    pad = lambda a: jnp.concatenate([a, jnp.repeat(a[:1], POOL_ROWS - R, axis=0)])  # noqa: E731
+    rows = jax.tree_util.tree_map(pad, (scns, pre.table, pre.starts, pre.start, counts))
+    return PoolInputs(*rows[:4], jnp.concatenate([real, jnp.zeros(POOL_ROWS - R, bool)]), rows[4])
+
+
+def newton_pool(inp: PoolInputs, N: int, newton: NewtonConfig, fov_samples):
+    """A block of rows' Newton starts (:func:`pool_inputs`) through one pool of lanes
+    (:func:`glideslope_jax._lane_pool.pooled_starts`): the final states (POOL_ROWS, K, ...),
+    :func:`_plan_suffix`'s ``runs`` (its first rows). The rows that are not real are not run."""
+    one = lambda s, t, st, sp, c: newton_inputs(s, t, st, sp, N, newton=newton, fov_samples=fov_samples, count=c)[:2]  # noqa: E731
+    rows = (inp.scns, inp.table, inp.starts, inp.start)
+    if inp.counts is None:
+        data, x0s = jax.vmap(lambda *r: one(*r, None))(*rows)
+    else:
+        data, x0s = jax.vmap(one)(*rows, inp.counts)
+    first = jax.tree_util.tree_map(lambda x: x[0], (*rows, inp.counts))
+    solver = newton_inputs(*first[:4], N, newton=newton, fov_samples=fov_samples, count=first[4])[2]
+    return pooled_starts(solver, data, x0s, jnp.sum(inp.real, dtype=jnp.int32))
+
+
 @functools.cache
 def chunk_planner(N, cfg, optimize, mesh, bucket=False):
     """The compiled planner of one chunk: vmap(_plan_core), each device planning its own rows
     of it (:func:`glideslope_jax._sharding.rows_program`), as programs run one after the
     other: the stages (with the Newton stage's starts run by a pool of lanes in a program of
-    their own between the stages before and after it, :func:`glideslope_jax._pipeline.newton_pool`),
+    their own between the stages before and after it, :func:`glideslope_jax._executor.newton_pool`),
     then the finish of the Plans they report (see
     :func:`glideslope_jax._pipeline.finish_result`).
 
@@ -101,19 +153,32 @@ def chunk_planner(N, cfg, optimize, mesh, bucket=False):
         # x: the planner's arguments (s, k, real, *c); o: the outputs of the programs before.
         return chained([(stages, lambda x, o: (x[0], x[1], *x[3:])), (fin, lambda x, o: (x[0], o[0], *x[3:]))]), shard
     pre_fn = jax.vmap(lambda s, k, *c: _plan_prefix(s, k, N, cfg, optimize, *c), in_axes=(0, None, *c_ax))
-    prefix, shard = rows_program(pre_fn, mesh, (True, False, *c_sp), cache_key=("chunk_prefix", *key))
-    pool = rows_program(lambda s, p, r, *c: newton_pool(s, p, r, N, cfg, *c), mesh, (True, True, True, *c_sp),
-                        cache_key=("chunk_pool", *key))[0]  # fmt: skip
-    suf_fn = jax.vmap(
-        lambda s, k, p, r, *c: _plan_suffix(s, k, p, N, cfg, optimize, count=c[0] if c else None, runs=r),
-        in_axes=(0, None, 0, 0, *c_ax),
-    )
-    suffix = rows_program(suf_fn, mesh, (True, False, True, True, *c_sp), cache_key=("chunk_suffix", *key))[0]
+
+    def prefix_fn(s, k, r, *c):
+        # The stages before the Newton stage, and the rows the pool reads, padded to its rows.
+        pre = pre_fn(s, k, *c)
+        return pre, pool_inputs(s, pre, r, *c)
+
+    prefix, shard = rows_program(prefix_fn, mesh, (True, False, True, *c_sp), cache_key=("chunk_prefix", *key))
+    # The pool reads only the Newton stage's settings and always has POOL_ROWS rows per
+    # device: one program (and one compile) for every chunk size and for configurations
+    # that differ only before the Newton stage.
+    pool = rows_program(lambda inp: newton_pool(inp, N, cfg.newton, cfg.fov_samples), mesh, (True,),
+                        cache_key=("chunk_pool", N, cfg.newton, cfg.fov_samples, bucket, mesh))[0]  # fmt: skip
+
+    def suffix_fn(s, k, p, r, *c):
+        r = jax.tree_util.tree_map(lambda a: a[: s.r0.shape[0]], r)  # the chunk's rows of the pool's
+        return jax.vmap(
+            lambda s, k, p, r, *c: _plan_suffix(s, k, p, N, cfg, optimize, count=c[0] if c else None, runs=r),
+            in_axes=(0, None, 0, 0, *c_ax),
+        )(s, k, p, r, *c)
+
+    suffix = rows_program(suffix_fn, mesh, (True, False, True, True, *c_sp), cache_key=("chunk_suffix", *key))[0]
 
     steps = [
-        (prefix, lambda x, o: (x[0], x[1], *x[3:])),
-        (pool, lambda x, o: (x[0], o[0], x[2], *x[3:])),
-        (suffix, lambda x, o: (x[0], x[1], o[0], o[1], *x[3:])),
+        (prefix, lambda x, o: x),
+        (pool, lambda x, o: (o[0][1],)),
+        (suffix, lambda x, o: (x[0], x[1], o[0][0], o[1], *x[3:])),
         (fin, lambda x, o: (x[0], o[2], *x[3:])),
     ]
     return chained(steps), shard

@@ -10,8 +10,9 @@ starts' total work, not the slowest lane's.
 
 A start's iterations do not depend on the lane it runs in, its neighbours in the pool or
 the pool's queue: the batch planners run the pool as a program of its own
-(:func:`glideslope_jax._pipeline.newton_pool`), whose shapes do not depend on the chunk,
-and a row's result is the same bit for bit in any chunk (``tests/test_batch.py``).
+(:func:`glideslope_jax._executor.newton_pool`) whose inputs are padded to POOL_ROWS rows
+per device, so one compiled pool serves every chunk size, and a row's result is the same
+bit for bit in any chunk (``tests/test_batch.py``).
 """
 
 from __future__ import annotations

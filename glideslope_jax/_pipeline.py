@@ -15,8 +15,7 @@ import numpy as np
 
 from ._fov_reported import finished_plan, reported_plan
 from ._jit import chained, jit
-from ._lane_pool import pooled_starts
-from ._newton import NewtonConfig, NewtonResult, _newton_core, newton_problem
+from ._newton import NewtonConfig, NewtonResult, _newton_core
 from ._newton_starts import newton_starts
 from ._numerics import tree_where
 from ._optimize import _optimize_core
@@ -125,7 +124,7 @@ def _plan_stages(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, 
     """:func:`_plan_core`'s stages: the PlanResult with the field-of-view maxima of the grid's
     and the Newton stage's Plans unfinished (a search's many candidates and iterates).
     :func:`_plan_prefix` then :func:`_plan_suffix` (a batch planner runs the Newton stage's
-    starts between the two, in a program of its own: :func:`newton_pool`)."""
+    starts between the two, in a program of its own: :func:`glideslope_jax._executor.newton_pool`)."""
     return _plan_suffix(scn, key, _plan_prefix(scn, key, N, cfg, optimize, count), N, cfg, optimize, count=count)
 
 
@@ -194,16 +193,6 @@ def _plan_prefix(scn: Scenario, key, N: int, cfg: SolverConfig, optimize: bool, 
     return _Prefix(equal, grid, refined, start, table, starts)
 
 
-def newton_inputs(scn: Scenario, pre: _Prefix, N: int, cfg: SolverConfig, count=None):
-    """The Newton stage's problem of one row (:func:`glideslope_jax._newton.newton_problem`):
-    (data, start points, static solver)."""
-    fs = cfg.fov_samples
-    return newton_problem(
-        scn, pre.table, pre.starts, N, cfg.newton.static(), cfg.newton.traced(scn.r0.dtype), fov_samples=fs,
-        start_plan=pre.start if fs == FOV_SAMPLES else None, count=count,
-    )  # fmt: skip
-
-
 def _plan_suffix(scn: Scenario, key, pre: _Prefix, N: int, cfg: SolverConfig, optimize: bool, *, count=None, runs=None):
     """The time optimisation (its starts' final states ``runs`` if already run) and the
     choice of the best stage: the PlanResult of :func:`_plan_stages`."""
@@ -230,21 +219,6 @@ def _plan_suffix(scn: Scenario, key, pre: _Prefix, N: int, cfg: SolverConfig, op
         again = jax.vmap(lambda t: reported_plan(scn, t, table, True, FOV_SAMPLES, count))(times)
         cands = [jax.tree_util.tree_map(lambda x, i=i: x[i], again) for i in range(len(cands))]
     return _chosen((equal, grid, refined, optimized), cands, invalid=invalid, unreachable=unreachable)
-
-
-def newton_pool(scns: Scenario, pre: _Prefix, real, N: int, cfg: SolverConfig, counts=None):
-    """A block of rows' Newton starts (``pre``: :func:`_plan_prefix`'s; ``counts``: a bucket's
-    impulse counts) through one pool of lanes (:func:`glideslope_jax._lane_pool.pooled_starts`):
-    the final states (rows, K, ...), :func:`_plan_suffix`'s ``runs``. ``real``: (rows,) bool,
-    False on a chunk's padding rows (after its real rows), whose starts are not run."""
-    one = lambda s, p, c: newton_inputs(s, p, N, cfg, c)[:2]  # noqa: E731
-    if counts is None:
-        data, x0s = jax.vmap(lambda s, p: one(s, p, None))(scns, pre)
-    else:
-        data, x0s = jax.vmap(one)(scns, pre, counts)
-    first = jax.tree_util.tree_map(lambda x: x[0], (scns, pre, None if counts is None else counts))
-    solver = newton_inputs(first[0], first[1], N, cfg, first[2])[2]
-    return pooled_starts(solver, data, x0s, jnp.sum(real, dtype=jnp.int32))
 
 
 def _chosen(stages, cands, *, invalid, unreachable) -> PlanResult:
