@@ -7,9 +7,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+import glideslope_jax as gs
 from glideslope_jax import cw_stm, mean_motion
 from glideslope_jax._cw import MU_EARTH, R_EARTH
 from glideslope_jax._kepler import eccentric_anomaly, true_anomaly
+from glideslope_jax._orbit import MAX_SEMI_MAJOR_AXIS
 from glideslope_jax._ya import ya_fundamental, ya_fundamental_inverse, ya_stm
 
 jax.config.update("jax_enable_x64", True)
@@ -35,6 +37,23 @@ def test_kepler_solve_and_its_derivative(e):
         if e > 0:
             fd_e = (eccentric_anomaly(m, e + h) - eccentric_anomaly(m, e - h)) / (2 * h)
             assert float(de) == pytest.approx(float(fd_e), rel=1e-7)
+
+
+def test_kepler_solve_at_the_largest_eccentricity_an_orbit_can_have():
+    """A target orbit's perigee is at least the Earth's radius and its semi-major axis at most
+    MAX_SEMI_MAJOR_AXIS, so e <= 1 - R_EARTH / MAX_SEMI_MAJOR_AXIS (0.9936): there the
+    four Danby steps stay within 1e-12 rad of Newton's iteration in extended precision
+    (6.4e-13 measured, against 2.5e-15 up to e = 0.99), near perigee included."""
+    e_max = 1.0 - R_EARTH / MAX_SEMI_MAJOR_AXIS
+    gs.TargetOrbit.create(e_max - 1e-9, perigee_altitude=0.0)
+    with pytest.raises(ValueError, match="semi-major axis must be at most"):
+        gs.TargetOrbit.create(e_max + 1e-6, perigee_altitude=0.0)
+    M = np.concatenate([np.linspace(-np.pi, np.pi, 20001), np.linspace(-1e-3, 1e-3, 2001)])
+    E = np.asarray(eccentric_anomaly(M, e_max))
+    ref, Ml, el = E.astype(np.longdouble), M.astype(np.longdouble), np.longdouble(e_max)
+    for _ in range(8):
+        ref = ref - (ref - el * np.sin(ref) - Ml) / (1 - el * np.cos(ref))
+    assert float(np.max(np.abs(E - ref))) < 1e-12
 
 
 def test_true_anomaly_is_continuous_and_keplerian():
