@@ -6,16 +6,17 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 from ._fov import arc_fov_max, reported_arc_maxima
-from ._fov_reported import arc_fov_verdicts
-from ._plan import _assemble, _evaluate_parts
+from ._fov_reported import arc_fov_classes
+from ._plan import _Arcs, _assemble, _evaluate_parts
 from ._profile_table import ProfileTable
+from ._results import RESULTS
 from ._scenario import Scenario, dynamics
-from ._sharding import ROW_GROUP
 
 VERDICT_BATCH = 64
-"""Arcs refined per round by :func:`candidate_verdicts` (a multiple of ROW_GROUP): the paper
+"""Arcs refined per round by :func:`settled_best` (a multiple of ROW_GROUP): the paper
 grid's 13,500 arcs have about one per cent near the cone's edge."""
 
 
@@ -63,37 +64,89 @@ def evaluate_candidates(scn: Scenario, times, table: ProfileTable, fov_samples, 
     return assemble_candidates(scn, table, parts, fov_arc, theta, count)
 
 
-def candidate_verdicts(scn: Scenario, times, table: ProfileTable, fov_samples, *, count=None):
-    """The verdicts of many candidates (a grid's): Plans (C,) whose fuel, impulses, gaps and
-    verdicts are exact, and the rows :func:`exact_candidate_plans` makes any of them exact from.
+def candidate_verdicts(scn: Scenario, times, table: ProfileTable, fov_samples):
+    """The sampled verdicts of many candidates (a grid's): Plans (C,) whose fuel, impulses and
+    gaps are exact and whose verdicts count every arc that its samples cannot decide as
+    within the cone; the candidates' parts (C,), what their Plans are made from; and the
+    arcs' classes (ok, need), each (C, N-1) bool
+    (:func:`glideslope_jax._fov_reported.arc_fov_classes`). :func:`settled_best` refines
+    the arcs that need it and gives the exact verdicts and the best candidate's exact Plan.
 
-    The field-of-view maximum of each arc is refined only where it decides the verdict
-    (:func:`glideslope_jax._fov_reported.arc_fov_verdicts`), and the Plans' angles stand in for the
-    verdict (0 within the cone, pi outside): only the verdicts, the fuel and the impulses of
-    these Plans are to be read.
+    The Plans' angles stand in for the verdict (0 within the cone or undecided, pi outside):
+    only the verdicts, the fuel and the impulses of these Plans are to be read.
     """
     C, N = times.shape
-    parts, arcs = jax.vmap(lambda t: _evaluate_parts(scn, t, table, count, compact=False))(times)
+    parts, arcs = jax.vmap(lambda t: _evaluate_parts(scn, t, table, compact=False))(times)
     flat = jax.tree_util.tree_map(lambda x: x.reshape(-1), arcs)
-    ok = arc_fov_verdicts(dynamics(scn), flat, scn.axis, limit=0.5 * scn.fov, samples=fov_samples, batch=VERDICT_BATCH)
+    ok, need = arc_fov_classes(dynamics(scn), flat, scn.axis, limit=0.5 * scn.fov, samples=fov_samples)
     # The verdict's stand-in angles: 0 within the cone, pi outside (finite: not an input error).
-    ang = jnp.where(ok, 0.0, jnp.pi).reshape(C, N - 1)
+    ang = jnp.where(ok | need, 0.0, jnp.pi).reshape(C, N - 1)
     none = jnp.zeros((N - 1, 1), ang.dtype)
-    plans = jax.vmap(lambda p, f: _assemble(scn, table, p, f, none, count)[0])(parts, ang)
-    return plans, (parts, arcs)
+    plans = jax.vmap(lambda p, f: _assemble(scn, table, p, f, none)[0])(parts, ang)
+    return plans, parts, (ok.reshape(C, N - 1), need.reshape(C, N - 1))
 
 
-def exact_candidate_plans(scn: Scenario, table: ProfileTable, rows, fov_samples, count=None):
-    """Exact Plans of candidates from their rows of :func:`candidate_verdicts` (C,), or of
-    one candidate from its row: the arcs' maxima refined as the verdicts' are
-    (:func:`glideslope_jax._fov.reported_arc_maxima`, as :func:`glideslope_jax.evaluate` on
-    concrete values refines them; the arcs padded to a multiple of ROW_GROUP, so the numbers
-    are the same)."""
-    parts, arcs = rows
-    if parts.total.ndim:
-        return jax.vmap(lambda p, a: exact_candidate_plans(scn, table, (p, a), fov_samples, count))(parts, arcs)
-    M = arcs.dts.shape[0]
-    size = -(-M // ROW_GROUP) * ROW_GROUP
-    padded = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], size - M)]), arcs)
-    fov_arc = reported_arc_maxima(dynamics(scn), padded, scn.axis, fov_samples)
-    return _assemble(scn, table, parts, fov_arc[:M], jnp.zeros((M, 1), fov_arc.dtype), count)[0]
+def _codes(result, arc_ok):
+    # A Plan whose arcs are not all within the cone is infeasible where it was ok.
+    inside = jnp.all(arc_ok, axis=1)
+    return jnp.where((result == RESULTS.ok) & ~inside, RESULTS.infeasible_constraints, result).astype(result.dtype)
+
+
+def _gathered_arcs(parts, idx, A):
+    # The arcs idx (flat: candidate * A + arc) of candidates' parts (C,), gathered straight
+    # from the parts (no flat copy of every arc), as _evaluate_parts makes its arcs.
+    cand, arc = idx // A, idx % A
+    at = lambda x, j: x[cand, j]  # noqa: E731
+    return _Arcs(
+        at(parts.times, arc), at(parts.dts, arc), tuple(at(p, arc) for p in parts.pos),
+        tuple(at(v, arc) for v in parts.v_plus), tuple(at(p, arc + 1) for p in parts.pos),
+    )  # fmt: skip
+
+
+def settled_best(scn: Scenario, table: ProfileTable, result, parts, classes, *, fov_samples, choose):
+    """The exact verdicts of :func:`candidate_verdicts`' Plans and the exact Plan of the best:
+    (result codes (C,), the best candidate's index k, its Plan).
+
+    ``result``: the Plans' result codes (C,); ``parts``, ``classes``: at least C candidates'
+    parts and arc classes (the first C are read). ``choose(result) -> k`` picks the best
+    candidate from result codes (C,). Each arc that ``classes`` marks as undecided is refined
+    (:func:`glideslope_jax._fov.reported_arc_maxima`), VERDICT_BATCH arcs a round, and a Plan
+    with an arc outside the cone is ``infeasible_constraints`` where it was ``ok``
+    (``feasible`` is ``result == ok``, as in a Plan). One more round refines the best
+    candidate's arcs (its last arc repeated to fill the round; an arc's numbers do not
+    depend on the others'), whose maxima make its Plan exact: the maxima
+    :func:`glideslope_jax.evaluate` finds on concrete values. One copy of the refinement
+    serves both, the program's largest part.
+    """
+    C = result.shape[0]
+    ok, need = (x[:C] for x in classes)
+    A = ok.shape[1]
+    parts = lax.stop_gradient(jax.tree_util.tree_map(lambda x: x[:C], parts))
+    dyn, axis, limit = lax.stop_gradient((dynamics(scn), scn.axis, 0.5 * scn.fov))
+    M, B = C * A, VERDICT_BATCH
+    order = jnp.nonzero(need.reshape(-1), size=M, fill_value=M - 1)[0]
+    order = jnp.concatenate([order, jnp.full(-(-M // B) * B - M, M - 1, order.dtype)])
+    count = jnp.sum(need)
+    rounds = (count + B - 1) // B
+    fill = jnp.minimum(jnp.arange(B, dtype=order.dtype), A - 1)
+
+    def one_round(j, carry):
+        done, _ = carry
+        last = j == rounds
+        # The choice only in the last round (a cond, not a select: the others skip it).
+        k = lax.cond(
+            last, lambda d: choose(_codes(result, d.reshape(C, A))).astype(order.dtype), lambda d: order[0], done
+        )
+        start = jnp.minimum(j, jnp.maximum(rounds - 1, 0)) * B
+        idx = jnp.where(last, k * A + fill, lax.dynamic_slice_in_dim(order, start, B))
+        ang = reported_arc_maxima(dyn, _gathered_arcs(parts, idx, A), axis, fov_samples)
+        # Only the round's real entries are written (its fillers repeat the last arc).
+        real = start + jnp.arange(B, dtype=order.dtype) < count
+        where = jnp.where(real & ~last, idx, M)
+        return done.at[where].set(ang <= limit, mode="drop"), ang
+
+    done, ang = lax.fori_loop(0, rounds + 1, one_round, (ok.reshape(-1), jnp.zeros(B, limit.dtype)))
+    codes = _codes(result, done.reshape(C, A))
+    k = choose(codes)
+    best = jax.tree_util.tree_map(lambda x: x[k], parts)
+    return codes, k, _assemble(scn, table, best, ang[:A], jnp.zeros((A, 1), ang.dtype))[0]

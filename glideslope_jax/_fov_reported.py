@@ -22,11 +22,12 @@ def arc_fov_verdicts(dyn, arcs, axis, *, limit, samples, batch):
     maximum is above the limit breaks it whatever lies between the samples; one whose sampled
     maximum is below the limit by more than the samples' curvature allows between them (the
     largest second difference of cos|cos| over the arc: eight times the most a smooth maximum
-    can rise above its nearest sample) meets it. Only the arcs in between get the refinement
-    of :func:`glideslope_jax._fov.reported_arc_maxima` (the search of
-    :func:`glideslope_jax.arc_fov_max`, compact, without derivatives), gathered ``batch`` at
-    a time (static, a multiple of ROW_GROUP), as many rounds as there are such arcs. With
-    ``limit`` infinite every arc meets it. Not differentiated.
+    can rise above its nearest sample) meets it (:func:`arc_fov_classes`). Only the arcs in
+    between get the refinement of :func:`glideslope_jax._fov.reported_arc_maxima` (the search
+    of :func:`glideslope_jax.arc_fov_max`, compact, without derivatives), gathered ``batch``
+    at a time (static, a multiple of ROW_GROUP), as many rounds as there are such arcs
+    (:func:`refined_verdicts`). With ``limit`` infinite every arc meets it. Not
+    differentiated.
 
     Args:
         dyn: dynamics. arcs: the arcs' ``t_start``, ``dts`` (M,) [s] and ``start``,
@@ -38,9 +39,17 @@ def arc_fov_verdicts(dyn, arcs, axis, *, limit, samples, batch):
     Returns:
         (M,) bool, the arc meets the limit (False where its maximum is not finite).
     """
-    t_start, dts, r_start, v_plus, r_end = arcs.t_start, arcs.dts, arcs.start, arcs.v_plus, arcs.end
-    args = lax.stop_gradient((dyn, t_start, dts, tuple(r_start), tuple(v_plus), tuple(r_end), axis))
-    dyn, t_start, dts, r_start, v_plus, r_end, axis = args
+    ok, need = arc_fov_classes(dyn, arcs, axis, limit=limit, samples=samples)
+    return refined_verdicts(dyn, arcs, axis, ok, need, limit=limit, samples=samples, batch=batch)
+
+
+def arc_fov_classes(dyn, arcs, axis, *, limit, samples):
+    """The sampled half of :func:`arc_fov_verdicts`: (ok, need), each (M,) bool: the arc meets
+    ``limit`` whatever lies between its samples, and the arc must be refined to tell."""
+    t_start, dts, r_start, v_plus = arcs.t_start, arcs.dts, arcs.start, arcs.v_plus
+    dyn, t_start, dts, r_start, v_plus, axis = lax.stop_gradient(
+        (dyn, t_start, dts, tuple(r_start), tuple(v_plus), axis)
+    )
     q = _cos_abs_cos(*_sampled(dyn, t_start, dts, r_start, v_plus, axis=axis, samples=samples))
     q_min = jnp.min(q, axis=1)
     curve = jnp.max(jnp.abs(q[:, :-2] - 2.0 * q[:, 1:-1] + q[:, 2:]), axis=1)
@@ -51,13 +60,21 @@ def arc_fov_verdicts(dyn, arcs, axis, *, limit, samples, batch):
     # (a straight one has no curvature) is refined rather than judged by its samples.
     sure = q_min - curve - 1e-9 >= q_lim
     need = has & (q_min >= q_lim) & ~sure
-    M = q_min.shape[0]
+    finite = jnp.isfinite(q_min) & jnp.isfinite(curve)
+    return ~has | (finite & sure), need
+
+
+def refined_verdicts(dyn, arcs, axis, ok, need, *, limit, samples, batch):
+    """The refined half of :func:`arc_fov_verdicts`: ``ok`` (M,) with each arc that ``need``
+    marks decided by its refined maximum (:func:`glideslope_jax._fov.reported_arc_maxima`),
+    ``batch`` arcs a round."""
+    fields = (arcs.t_start, arcs.dts, *arcs.start, *arcs.v_plus, *arcs.end)
+    dyn, fields, axis = lax.stop_gradient((dyn, fields, axis))
+    M = need.shape[0]
     order = jnp.nonzero(need, size=M, fill_value=M)[0]
     rounds = (jnp.sum(need) + batch - 1) // batch
     pad = -(-M // batch) * batch - M
     order = jnp.concatenate([order, jnp.full(pad, M, order.dtype)])
-    fields = (t_start, dts, *r_start, *v_plus, *r_end)
-    finite = jnp.isfinite(q_min) & jnp.isfinite(curve)
 
     def one_round(j, ok):
         idx = lax.dynamic_slice_in_dim(order, j * batch, batch)
@@ -65,7 +82,7 @@ def arc_fov_verdicts(dyn, arcs, axis, *, limit, samples, batch):
         ang = reported_arc_maxima(dyn, _Arcs(g[0], g[1], g[2:5], g[5:8], g[8:11]), axis, samples)
         return ok.at[idx].set(ang <= limit, mode="drop")
 
-    return lax.fori_loop(0, rounds, one_round, ~has | (finite & sure))
+    return lax.fori_loop(0, rounds, one_round, ok)
 
 
 def finished_plan(scn: Scenario, plan: Plan, fov_samples, count=None) -> Plan:

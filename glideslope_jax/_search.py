@@ -11,7 +11,7 @@ import numpy as np
 from jax import lax
 from jax.sharding import PartitionSpec
 
-from ._candidates import candidate_verdicts, exact_candidate_plans
+from ._candidates import candidate_verdicts, settled_best
 from ._jit import chained, jit
 from ._plan import (
     FOV_SAMPLES,
@@ -62,17 +62,19 @@ class GridResult(NamedTuple):
 
 
 class _Candidates(NamedTuple):
-    # Every candidate's verdict (C,), and the rows its Plans are built from: (Plans,) of a
-    # compact evaluation, or candidate_verdicts' (parts, arcs) of a flat one, whose exact
-    # Plan is made for the best candidate alone (none of the others' is kept).
+    # Every candidate's verdict (C,), and what its exact Plan is made from: a compact
+    # evaluation's Plans (C,) (``plans``), or a flat one's parts (C,) and sampled arc
+    # classes (ok, need), each (C, N-1) (``pending``: its verdicts are sampled, and
+    # _grid_select settles them and makes the best candidate's Plan exact).
     result: jnp.ndarray
     total_dv: jnp.ndarray
     feasible: jnp.ndarray
-    rows: tuple
+    plans: Plan | None = None
+    pending: tuple | None = None
 
     def first(self, size):
-        """The first ``size`` candidates' verdicts (padding dropped); the rows stay as they
-        are: they are read only at real candidates."""
+        """The first ``size`` candidates' verdicts (padding dropped); the Plans and pending
+        rows stay as they are: they are read only at real candidates."""
         return self._replace(result=self.result[:size], total_dv=self.total_dv[:size], feasible=self.feasible[:size])
 
 
@@ -94,9 +96,11 @@ def _candidates(scn, table, times, chunk, fov_samples, *, compact=False, count=N
                 return evaluate_on_table(scn, x, table, False, fov_samples, compact=True, count=count, finish=False)[0]
 
             plans = jax.vmap(one)(t)
-            return _Candidates(plans.result, plans.total_dv, plans.feasible, (plans,))
-        plans, rows = candidate_verdicts(scn, t, table, fov_samples, count=count)
-        return _Candidates(plans.result, plans.total_dv, plans.feasible, rows)
+            return _Candidates(plans.result, plans.total_dv, plans.feasible, plans=plans)
+        if count is not None:
+            raise ValueError("a flat grid evaluation has no ghost slots")
+        plans, parts, classes = candidate_verdicts(scn, t, table, fov_samples)
+        return _Candidates(plans.result, plans.total_dv, plans.feasible, pending=(parts, classes))
 
     # Chunks evaluated in sequence (lax.map), so the evaluation's working memory is bounded by
     # the chunk whatever the grid's size; chunks of ROW_GROUP multiples keep rows bit-stable.
@@ -112,57 +116,71 @@ def _candidates(scn, table, times, chunk, fov_samples, *, compact=False, count=N
     return jax.tree_util.tree_map(lambda x: x.reshape((chunks * batch,) + x.shape[2:]), out).first(size)
 
 
-def _candidate_plans(scn, table, cands: _Candidates, fov_samples, count=None) -> Plan:
-    """The exact Plans of candidates (a slice of ``cands``), or of one (``cands`` indexed by k)."""
-    if len(cands.rows) == 1:
-        return cands.rows[0]
-    return exact_candidate_plans(scn, table, cands.rows, fov_samples, count)
-
-
 def _grid_times(T, N, a_grid, n_grid, count=None):
     """(A * B, N) log-mapping firing times of every (a, n) of a grid, a major [s]."""
     aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
     return jax.vmap(lambda a, n: logmap_times(T, N, a, n, count))(aa.ravel(), nn.ravel())
 
 
+def _grid_scores(a_grid, n_grid, cands: _Candidates, N, *, rd0, rdT, enforce_bounds, converged, count=None):
+    """Each candidate's (C,) fuel [m/s] (inf where it could not be evaluated), eq. 10/11
+    bound, feasibility and score (its fuel where feasible, else inf)."""
+    aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
+    ok_code = (cands.result == RESULTS.ok) | (cands.result == RESULTS.infeasible_constraints)
+    fuel = jnp.where(ok_code & jnp.isfinite(cands.total_dv), cands.total_dv, jnp.inf)
+    bound_ok = logmap_valid(aa.ravel(), nn.ravel(), N, is_approach(rd0, rdT), count)
+    feas = cands.feasible & converged
+    if enforce_bounds:
+        feas = feas & bound_ok
+    return fuel, bound_ok, feas, jnp.where(feas, fuel, jnp.inf)
+
+
 def _grid_choice(a_grid, n_grid, cands: _Candidates, N, *, rd0, rdT, enforce_bounds, converged, count=None):
     """The best candidate of a grid, from its candidates (C,): the GridResult without its
     plan (None), and the best candidate's row of ``cands``. ``converged`` is the beta root's
     check for the scenario's duration."""
-    aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
-    flat_a, flat_n = aa.ravel(), nn.ravel()
-    ok_code = (cands.result == RESULTS.ok) | (cands.result == RESULTS.infeasible_constraints)
-    fuel = jnp.where(ok_code & jnp.isfinite(cands.total_dv), cands.total_dv, jnp.inf)
-    bound_ok = logmap_valid(flat_a, flat_n, N, is_approach(rd0, rdT), count)
-    feas = cands.feasible & converged
-    if enforce_bounds:
-        feas = feas & bound_ok
-    score = jnp.where(feas, fuel, jnp.inf)
+    fuel, bound_ok, feas, score = _grid_scores(
+        a_grid, n_grid, cands, N, rd0=rd0, rdT=rdT, enforce_bounds=enforce_bounds, converged=converged, count=count
+    )
     k = jnp.argmin(score)
     best = jax.tree_util.tree_map(lambda x: x[k], cands)
+    aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
     shape = aa.shape
     grid = GridResult(
         a_grid, n_grid, fuel.reshape(shape), feas.reshape(shape), bound_ok.reshape(shape),
-        flat_a[k], flat_n[k], score[k], jnp.isfinite(score[k]), None,
+        aa.ravel()[k], nn.ravel()[k], score[k], jnp.isfinite(score[k]), None,
     )  # fmt: skip
     return grid, best
-
-
-def _grid_plan(scn, table, grid: GridResult, best: _Candidates, *, converged, fov_samples, count=None):
-    """``grid`` with the exact Plan of its best candidate (``best``, its row of the candidates)."""
-    plan = _candidate_plans(scn, table, best, fov_samples, count)
-    return grid._replace(plan=root_checked(plan, scn, table, converged))
 
 
 def _grid_select(
     scn, table, a_grid, n_grid, cands: _Candidates, N, *, enforce_bounds, converged, fov_samples, count=None
 ):
-    """The best candidate of a grid and its exact Plan (:func:`_grid_choice`, :func:`_grid_plan`)."""
+    """The best candidate of a grid and its exact Plan (:func:`_grid_choice`): a compact
+    evaluation's Plan as it is, a flat one's from :func:`glideslope_jax._candidates.settled_best`,
+    which first settles the candidates' sampled verdicts (in this program, apart from the
+    candidates': on a grid's first call the two compile side by side)."""
     _, _, rd0, rdT = line(scn)
-    grid, best = _grid_choice(
-        a_grid, n_grid, cands, N, rd0=rd0, rdT=rdT, enforce_bounds=enforce_bounds, converged=converged, count=count
-    )
-    return _grid_plan(scn, table, grid, best, converged=converged, fov_samples=fov_samples, count=count)
+    kw = dict(rd0=rd0, rdT=rdT, enforce_bounds=enforce_bounds, converged=converged, count=count)
+    if cands.pending is None:
+        grid, best = _grid_choice(a_grid, n_grid, cands, N, **kw)
+        plan = best.plans
+    else:
+
+        def with_codes(codes):
+            return cands._replace(result=codes, feasible=codes == RESULTS.ok, pending=None)
+
+        # Settling turns some ok codes into infeasible ones: the fuel and the bounds stay.
+        fuel, bound_ok, _, _ = _grid_scores(a_grid, n_grid, cands, N, **kw)
+        eligible = converged & (bound_ok if enforce_bounds else True)
+
+        def choose(codes):
+            return jnp.argmin(jnp.where((codes == RESULTS.ok) & eligible, fuel, jnp.inf))
+
+        parts, classes = cands.pending
+        codes, _, plan = settled_best(scn, table, cands.result, parts, classes, fov_samples=fov_samples, choose=choose)
+        grid, _ = _grid_choice(a_grid, n_grid, with_codes(codes), N, **kw)
+    return grid._replace(plan=root_checked(plan, scn, table, converged))
 
 
 def _grid_core(
@@ -183,6 +201,8 @@ def _grid_core(
     E = 0 if extra_times is None else extra_times.shape[0]
     if E:
         times = jnp.concatenate([extra_times.astype(times.dtype), times])
+    if E and not compact:
+        raise ValueError("extra_times: only with a compact evaluation")
     cands = _candidates(scn, table, times, chunk, fov_samples, compact=compact, count=count)
     converged = root_converged(scn, table, scn.duration)
     rows = lambda lo, hi: jax.tree_util.tree_map(lambda x: x[lo:hi], cands)  # noqa: E731
@@ -192,8 +212,7 @@ def _grid_core(
     )  # fmt: skip
     if extra_times is None:
         return grid
-    extra = _candidate_plans(scn, table, rows(0, E), fov_samples, count)
-    return grid, jax.vmap(lambda p: root_checked(p, scn, table, converged))(extra)
+    return grid, jax.vmap(lambda p: root_checked(p, scn, table, converged))(rows(0, E).plans)
 
 
 def _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh):
@@ -211,9 +230,9 @@ def _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh):
         flags = jnp.stack([bad(a_grid), bad(n_grid), *input_flags(scn)])
         return table, root_converged(scn, table, scn.duration), flags
 
-    def candidates(scn, a_grid, n_grid, table, converged):
-        # The candidates' verdicts and the choice of the best; only the best's row leaves the
-        # program (the others' rows are never read).
+    def candidates(scn, a_grid, n_grid, table):
+        # Every candidate's sampled verdicts and rows (the verdicts are settled, and the best
+        # chosen, in the next program).
         times = _grid_times(scn.duration, N, a_grid, n_grid)
         C = times.shape[0]
         times = _pad_candidates(times, padded_size(C, ndev))
@@ -222,14 +241,16 @@ def _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh):
             mesh=mesh,
             in_specs=(PartitionSpec(), PartitionSpec(), spec),
             out_specs=spec,
-        )(scn, table, times).first(C)
-        _, _, rd0, rdT = line(scn)
-        return _grid_choice(
-            a_grid, n_grid, cands, N, rd0=rd0, rdT=rdT, enforce_bounds=enforce_bounds, converged=converged
-        )
+        )(scn, table, times)
+        return cands.first(C)
 
-    def select(scn, table, converged, flags, grid, best):
-        return _grid_plan(scn, table, grid, best, converged=converged, fov_samples=fov_samples), flags
+    def select(scn, a_grid, n_grid, head_out, cands):
+        table, converged, flags = head_out
+        grid = _grid_select(
+            scn, table, a_grid, n_grid, cands, N, enforce_bounds=enforce_bounds, converged=converged,
+            fov_samples=fov_samples,
+        )  # fmt: skip
+        return grid, flags
 
     return head, candidates, select
 
@@ -246,10 +267,12 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
     (:func:`glideslope_jax.input_flags`).
 
     It runs as three programs compiled together on the first call (:func:`glideslope_jax._jit.chained`):
-    the beta root and profile table, the candidates and the choice of the best, the best
-    candidate's exact Plan. Each compiles while the next is traced, which takes about a
-    quarter off the first call on 2 cores (``benchmarks/first_call_ab.py --call grid_search``),
-    for two more dispatches per call. That is on a one-device mesh (the default on a CPU
+    the beta root and profile table; every candidate's sampled verdicts and rows; the
+    refinement of the arcs the samples left undecided, the choice of the best and its exact
+    Plan. Each compiles while the next is traced, which takes about a quarter off the first
+    call on 2 cores (``benchmarks/first_call_ab.py --call grid_search``), for two more
+    dispatches per call; the refinement sits with the choice so that the candidates'
+    program, the longest compile, is smaller. That is on a one-device mesh (the default on a CPU
     host, :func:`grid_devices`); over several devices it is :func:`grid_jit`, the same as one
     program (the gathered candidates stay inside the program that selects from them).
     """
@@ -262,8 +285,8 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
     # x: the program's arguments (scn, a_grid, n_grid); o: the outputs of the steps before.
     return chained([
         (head, lambda x, o: x),
-        (candidates, lambda x, o: (*x, *o[0][:2])),
-        (select, lambda x, o: (x[0], *o[0], *o[1])),
+        (candidates, lambda x, o: (*x, o[0][0])),
+        (select, lambda x, o: (*x, o[0], o[1])),
     ])  # fmt: skip
 
 
@@ -273,8 +296,8 @@ def grid_jit(N, enforce_bounds, chunk, fov_samples, mesh):
     head, candidates, select = _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh)
 
     def run(scn, a_grid, n_grid):
-        table, converged, flags = head(scn, a_grid, n_grid)
-        return select(scn, table, converged, flags, *candidates(scn, a_grid, n_grid, table, converged))
+        out = head(scn, a_grid, n_grid)
+        return select(scn, a_grid, n_grid, out, candidates(scn, a_grid, n_grid, out[0]))
 
     return jit(run, cache_key=("grid_program", N, enforce_bounds, chunk, fov_samples, mesh))
 
