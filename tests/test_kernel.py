@@ -330,6 +330,22 @@ def test_fov_verdicts_equal_the_refined_maxima(random_arcs, batch):
         assert np.array_equal(got, want), (lim, np.flatnonzero(got != want)[:5])
 
 
+def test_grid_in_chunks_equals_one_chunk():
+    """A grid larger than its chunk is evaluated chunk by chunk (lax.map, the last chunk
+    padded), and the verdicts its samples leave open are settled after all chunks: the
+    same fuel, verdicts and best Plan bit for bit as in one chunk, on a sampled scenario
+    whose cone cuts through its grid."""
+    scn = scenario_from_dict(sample_scenarios(12, seed=5)[0])[0]
+    a, n = jnp.asarray(np.linspace(1.1, 10, 30)), jnp.asarray(np.linspace(0.1, 3.0, 12))
+    one = g.grid_search(scn, 6, a, n, enforce_bounds=False, throw=False)
+    split = g.grid_search(scn, 6, a, n, enforce_bounds=False, chunk=128, throw=False)
+    assert 0 < int(np.sum(np.asarray(one.feasible))) < one.feasible.size
+    for f in ("fuel", "feasible", "best_fuel", "best_a", "best_n"):
+        np.testing.assert_array_equal(np.asarray(getattr(split, f)), np.asarray(getattr(one, f)), err_msg=f)
+    for f in ("times", "dv_norm", "total_dv", "fov_arc_deg", "result"):
+        np.testing.assert_array_equal(np.asarray(getattr(split.plan, f)), np.asarray(getattr(one.plan, f)), err_msg=f)
+
+
 def test_grid_verdicts_equal_exact_evaluation():
     """grid_search's feasibility mask, fuel and best plan against evaluate_candidates (every
     arc refined) on the paper case and sampled scenarios, whose cones cut through their grids."""
