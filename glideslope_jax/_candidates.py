@@ -121,7 +121,8 @@ def settled_best(scn: Scenario, table: ProfileTable, result, parts, classes, *, 
     C = result.shape[0]
     ok, need = (x[:C] for x in classes)
     A = ok.shape[1]
-    parts = lax.stop_gradient(jax.tree_util.tree_map(lambda x: x[:C], parts))
+    parts = jax.tree_util.tree_map(lambda x: x[:C], parts)
+    frozen = lax.stop_gradient(parts)  # the refinement is not differentiated; the Plan's fuel is
     dyn, axis, limit = lax.stop_gradient((dynamics(scn), scn.axis, 0.5 * scn.fov))
     M, B = C * A, VERDICT_BATCH
     order = jnp.nonzero(need.reshape(-1), size=M, fill_value=M - 1)[0]
@@ -139,8 +140,8 @@ def settled_best(scn: Scenario, table: ProfileTable, result, parts, classes, *, 
         )
         start = jnp.minimum(j, jnp.maximum(rounds - 1, 0)) * B
         idx = jnp.where(last, k * A + fill, lax.dynamic_slice_in_dim(order, start, B))
-        ang = reported_arc_maxima(dyn, _gathered_arcs(parts, idx, A), axis, fov_samples)
-        # Only the round's real entries are written (its fillers repeat the last arc).
+        ang = reported_arc_maxima(dyn, _gathered_arcs(frozen, idx, A), axis, fov_samples)
+        # Only the round's real entries are written (its fillers read the grid's last arc).
         real = start + jnp.arange(B, dtype=order.dtype) < count
         where = jnp.where(real & ~last, idx, M)
         return done.at[where].set(ang <= limit, mode="drop"), ang
