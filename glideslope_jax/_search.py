@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
-from jax.sharding import PartitionSpec
+from jax.sharding import NamedSharding, PartitionSpec
 
 from ._candidates import candidate_verdicts, settled_best
 from ._jit import chained, jit
@@ -297,7 +297,12 @@ def grid_jit(N, enforce_bounds, chunk, fov_samples, mesh):
 
     def run(scn, a_grid, n_grid):
         out = head(scn, a_grid, n_grid)
-        return select(scn, a_grid, n_grid, out, candidates(scn, a_grid, n_grid, out[0]))
+        cands = candidates(scn, a_grid, n_grid, out[0])
+        if mesh.devices.size > 1:
+            # Gathered once onto every device: the settling loop's gathers from candidates
+            # split over the devices cost a collective each round (3x slower over 2 devices).
+            cands = lax.with_sharding_constraint(cands, NamedSharding(mesh, PartitionSpec()))
+        return select(scn, a_grid, n_grid, out, cands)
 
     return jit(run, cache_key=("grid_program", N, enforce_bounds, chunk, fov_samples, mesh))
 
