@@ -121,7 +121,7 @@ def settled_best(scn: Scenario, table: ProfileTable, result, parts, classes, *, 
     C = result.shape[0]
     ok, need = (x[:C] for x in classes)
     A = ok.shape[1]
-    parts = jax.tree_util.tree_map(lambda x: x[:C], parts)
+    # The parts are read where they are (a padded grid's slice of them was a copy of all).
     frozen = lax.stop_gradient(parts)  # the refinement is not differentiated; the Plan's fuel is
     dyn, axis, limit = lax.stop_gradient((dynamics(scn), scn.axis, 0.5 * scn.fov))
     M, B = C * A, VERDICT_BATCH

@@ -139,18 +139,25 @@ def _grid_choice(a_grid, n_grid, cands: _Candidates, N, *, rd0, rdT, enforce_bou
     """The best candidate of a grid, from its candidates (C,): the GridResult without its
     plan (None), and the best candidate's row of ``cands``. ``converged`` is the beta root's
     check for the scenario's duration."""
-    fuel, bound_ok, feas, score = _grid_scores(
+    fuel, bound_ok, feas, _ = _grid_scores(
         a_grid, n_grid, cands, N, rd0=rd0, rdT=rdT, enforce_bounds=enforce_bounds, converged=converged, count=count
     )
+    grid, k = _grid_result(a_grid, n_grid, fuel, bound_ok, feas)
+    return grid, jax.tree_util.tree_map(lambda x: x[k], cands)
+
+
+def _grid_result(a_grid, n_grid, fuel, bound_ok, feas):
+    """The GridResult (its plan None) of candidates' (C,) fuel, bounds and feasibility, and
+    the index of the best."""
+    score = jnp.where(feas, fuel, jnp.inf)
     k = jnp.argmin(score)
-    best = jax.tree_util.tree_map(lambda x: x[k], cands)
     aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
     shape = aa.shape
     grid = GridResult(
         a_grid, n_grid, fuel.reshape(shape), feas.reshape(shape), bound_ok.reshape(shape),
         aa.ravel()[k], nn.ravel()[k], score[k], jnp.isfinite(score[k]), None,
     )  # fmt: skip
-    return grid, best
+    return grid, k
 
 
 def _grid_select(
@@ -166,10 +173,6 @@ def _grid_select(
         grid, best = _grid_choice(a_grid, n_grid, cands, N, **kw)
         plan = best.plans
     else:
-
-        def with_codes(codes):
-            return cands._replace(result=codes, feasible=codes == RESULTS.ok, pending=None)
-
         # Settling turns some ok codes into infeasible ones: the fuel and the bounds stay.
         fuel, bound_ok, _, _ = _grid_scores(a_grid, n_grid, cands, N, **kw)
         eligible = converged & (bound_ok if enforce_bounds else True)
@@ -179,7 +182,7 @@ def _grid_select(
 
         parts, classes = cands.pending
         codes, _, plan = settled_best(scn, table, cands.result, parts, classes, fov_samples=fov_samples, choose=choose)
-        grid, _ = _grid_choice(a_grid, n_grid, with_codes(codes), N, **kw)
+        grid, _ = _grid_result(a_grid, n_grid, fuel, bound_ok, (codes == RESULTS.ok) & eligible)
     return grid._replace(plan=root_checked(plan, scn, table, converged))
 
 
