@@ -165,7 +165,9 @@ def test_four_devices_equal_one_device(planned):
         b = gs.plan_batch(gs.stack_scenarios(scns[:8]), 6, config=cfg, chunk=8, progress=False)
         grid = gs.grid_search(gs.paper_approach(), 6, devices=jax.devices())  # split over the 4 devices
         print(json.dumps({"dv": p.total_dv.tolist(), "fov": p.max_fov_deg.tolist(), "plan": b.best.total_dv.tolist(),
-                          "grid": np.asarray(grid.fuel).ravel().tolist()}))
+                          "grid": np.asarray(grid.fuel).ravel().tolist(),
+                          "feasible": np.asarray(grid.feasible).ravel().tolist(),
+                          "best": [float(grid.plan.total_dv), float(grid.plan.max_fov_deg)]}))
         """
     )
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
@@ -183,6 +185,9 @@ def test_four_devices_equal_one_device(planned):
     # A grid's candidates are independent: split over 4 devices they come out bit for bit.
     grid = gs.grid_search(gs.paper_approach(), 6)
     np.testing.assert_array_equal(np.asarray(four["grid"]), np.asarray(grid.fuel).ravel())
+    # Their verdicts, settled after the candidates are gathered, and the best's exact Plan.
+    np.testing.assert_array_equal(np.asarray(four["feasible"]), np.asarray(grid.feasible).ravel())
+    np.testing.assert_allclose(four["best"], [float(grid.plan.total_dv), float(grid.plan.max_fov_deg)], rtol=1e-12)
 
 
 @pytest.fixture(scope="module")
