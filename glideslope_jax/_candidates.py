@@ -8,8 +8,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from ._fov import arc_fov_max, reported_arc_maxima
-from ._fov_reported import arc_fov_classes
+from ._fov import arc_fov_max
+from ._fov_reported import arc_fov_classes, refinement_rounds
 from ._plan import _Arcs, _assemble, _evaluate_parts
 from ._profile_table import ProfileTable
 from ._results import RESULTS
@@ -110,7 +110,7 @@ def settled_best(scn: Scenario, table: ProfileTable, result, parts, classes, *, 
     ``result``: the Plans' result codes (C,); ``parts``, ``classes``: at least C candidates'
     parts and arc classes (the first C are read). ``choose(result) -> k`` picks the best
     candidate from result codes (C,). Each arc that ``classes`` marks as undecided is refined
-    (:func:`glideslope_jax._fov.reported_arc_maxima`), VERDICT_BATCH arcs a round, and a Plan
+    (:func:`glideslope_jax._fov_reported.refinement_rounds`), VERDICT_BATCH arcs a round, and a Plan
     with an arc outside the cone is ``infeasible_constraints`` where it was ``ok``
     (``feasible`` is ``result == ok``, as in a Plan). One more round refines the best
     candidate's arcs (its last arc repeated to fill the round; an arc's numbers do not
@@ -123,30 +123,15 @@ def settled_best(scn: Scenario, table: ProfileTable, result, parts, classes, *, 
     A = ok.shape[1]
     # The parts are read where they are (a padded grid's slice of them was a copy of all).
     frozen = lax.stop_gradient(parts)  # the refinement is not differentiated; the Plan's fuel is
-    dyn, axis, limit = lax.stop_gradient((dynamics(scn), scn.axis, 0.5 * scn.fov))
-    M, B = C * A, VERDICT_BATCH
-    order = jnp.nonzero(need.reshape(-1), size=M, fill_value=M - 1)[0]
-    order = jnp.concatenate([order, jnp.full(-(-M // B) * B - M, M - 1, order.dtype)])
-    count = jnp.sum(need)
-    rounds = (count + B - 1) // B
-    fill = jnp.minimum(jnp.arange(B, dtype=order.dtype), A - 1)
+    fill = jnp.minimum(jnp.arange(VERDICT_BATCH), A - 1)
 
-    def one_round(j, carry):
-        done, _ = carry
-        last = j == rounds
-        # The choice only in the last round (a cond, not a select: the others skip it).
-        k = lax.cond(
-            last, lambda d: choose(_codes(result, d.reshape(C, A))).astype(order.dtype), lambda d: order[0], done
-        )
-        start = jnp.minimum(j, jnp.maximum(rounds - 1, 0)) * B
-        idx = jnp.where(last, k * A + fill, lax.dynamic_slice_in_dim(order, start, B))
-        ang = reported_arc_maxima(dyn, _gathered_arcs(frozen, idx, A), axis, fov_samples)
-        # Only the round's real entries are written (its fillers read the grid's last arc).
-        real = start + jnp.arange(B, dtype=order.dtype) < count
-        where = jnp.where(real & ~last, idx, M)
-        return done.at[where].set(ang <= limit, mode="drop"), ang
+    def best_arcs(done):
+        return choose(_codes(result, done.reshape(C, A))) * A + fill
 
-    done, ang = lax.fori_loop(0, rounds + 1, one_round, (ok.reshape(-1), jnp.zeros(B, limit.dtype)))
+    done, ang = refinement_rounds(
+        dynamics(scn), lambda idx: _gathered_arcs(frozen, idx, A), scn.axis, ok.reshape(-1), need.reshape(-1),
+        limit=0.5 * scn.fov, samples=fov_samples, batch=VERDICT_BATCH, last_round=best_arcs,
+    )  # fmt: skip
     codes = _codes(result, done.reshape(C, A))
     k = choose(codes)
     best = jax.tree_util.tree_map(lambda x: x[k], parts)

@@ -105,7 +105,7 @@ def pool_inputs(scns: Scenario, pre: _Prefix, real, counts=None) -> PoolInputs:
     """A block of rows' :class:`PoolInputs` from :func:`_plan_prefix`'s (vmapped) results:
     ``real`` (rows,) bool, False on a chunk's padding rows; ``counts`` a bucket's impulse
     counts. The rows are padded to POOL_ROWS with copies of the first (not real: their
-    starts are not run), as :func:`glideslope_jax._lane_pool.pooled_starts` pads them."""
+    starts are not run)."""
     R = real.shape[0]
     pad = lambda a: jnp.concatenate([a, jnp.repeat(a[:1], POOL_ROWS - R, axis=0)])  # noqa: E731
     rows = jax.tree_util.tree_map(pad, (scns, pre.table, pre.starts, pre.start, counts))

@@ -26,7 +26,7 @@ def arc_fov_verdicts(dyn, arcs, axis, *, limit, samples, batch):
     between get the refinement of :func:`glideslope_jax._fov.reported_arc_maxima` (the search
     of :func:`glideslope_jax.arc_fov_max`, compact, without derivatives), gathered ``batch``
     at a time (static, a multiple of ROW_GROUP), as many rounds as there are such arcs
-    (:func:`refined_verdicts`). With ``limit`` infinite every arc meets it. Not
+    (:func:`refinement_rounds`). With ``limit`` infinite every arc meets it. Not
     differentiated.
 
     Args:
@@ -40,7 +40,13 @@ def arc_fov_verdicts(dyn, arcs, axis, *, limit, samples, batch):
         (M,) bool, the arc meets the limit (False where its maximum is not finite).
     """
     ok, need = arc_fov_classes(dyn, arcs, axis, limit=limit, samples=samples)
-    return refined_verdicts(dyn, arcs, axis, ok, need, limit=limit, samples=samples, batch=batch)
+    fields = lax.stop_gradient((arcs.t_start, arcs.dts, *arcs.start, *arcs.v_plus, *arcs.end))
+
+    def arcs_at(idx):
+        g = [jnp.take(f, idx) for f in fields]
+        return _Arcs(g[0], g[1], g[2:5], g[5:8], g[8:11])
+
+    return refinement_rounds(dyn, arcs_at, axis, ok, need, limit=limit, samples=samples, batch=batch)[0]
 
 
 def arc_fov_classes(dyn, arcs, axis, *, limit, samples):
@@ -64,25 +70,38 @@ def arc_fov_classes(dyn, arcs, axis, *, limit, samples):
     return ~has | (finite & sure), need
 
 
-def refined_verdicts(dyn, arcs, axis, ok, need, *, limit, samples, batch):
-    """The refined half of :func:`arc_fov_verdicts`: ``ok`` (M,) with each arc that ``need``
-    marks decided by its refined maximum (:func:`glideslope_jax._fov.reported_arc_maxima`),
-    ``batch`` arcs a round."""
-    fields = (arcs.t_start, arcs.dts, *arcs.start, *arcs.v_plus, *arcs.end)
-    dyn, fields, axis = lax.stop_gradient((dyn, fields, axis))
+def refinement_rounds(dyn, arcs_at, axis, ok, need, *, limit, samples, batch, last_round=None):
+    """``ok`` (M,) with each arc that ``need`` marks decided by its refined maximum
+    (:func:`glideslope_jax._fov.reported_arc_maxima`, ``batch`` arcs a round): (verdicts (M,),
+    the last round's maxima (batch,) [rad], or None).
+
+    ``arcs_at(idx)``: the arcs (:class:`_Arcs`) of flat indices idx (batch,) < M; a round's
+    fillers read arc M - 1 and are not written. ``last_round(done) -> idx``: optional, one
+    more round after them over arcs chosen from the settled verdicts (a grid's best
+    candidate's), whose maxima are returned. Not differentiated."""
+    dyn, axis = lax.stop_gradient((dyn, axis))
     M = need.shape[0]
-    order = jnp.nonzero(need, size=M, fill_value=M)[0]
-    rounds = (jnp.sum(need) + batch - 1) // batch
-    pad = -(-M // batch) * batch - M
-    order = jnp.concatenate([order, jnp.full(pad, M, order.dtype)])
+    order = jnp.nonzero(need, size=M, fill_value=M - 1)[0]
+    order = jnp.concatenate([order, jnp.full(-(-M // batch) * batch - M, M - 1, order.dtype)])
+    count = jnp.sum(need)
+    rounds = (count + batch - 1) // batch
+    steps = jnp.arange(batch, dtype=order.dtype)
 
-    def one_round(j, ok):
-        idx = lax.dynamic_slice_in_dim(order, j * batch, batch)
-        g = [jnp.take(f, idx, mode="clip") for f in fields]  # fillers repeat the last arc; dropped
-        ang = reported_arc_maxima(dyn, _Arcs(g[0], g[1], g[2:5], g[5:8], g[8:11]), axis, samples)
-        return ok.at[idx].set(ang <= limit, mode="drop")
+    def one_round(j, carry):
+        done, _ = carry
+        last = j == rounds  # reached only with last_round
+        start = jnp.minimum(j, jnp.maximum(rounds - 1, 0)) * batch
+        idx = lax.dynamic_slice_in_dim(order, start, batch)
+        if last_round is not None:
+            # A cond, not a select: the refinement rounds skip the choice.
+            idx = lax.cond(last, lambda d: last_round(d).astype(idx.dtype), lambda d: idx, done)
+        ang = reported_arc_maxima(dyn, arcs_at(idx), axis, samples)
+        where = jnp.where((start + steps < count) & ~last, idx, M)
+        return done.at[where].set(ang <= limit, mode="drop"), ang
 
-    return lax.fori_loop(0, rounds, one_round, ok)
+    blank = jnp.zeros(batch, arcs_at(order[:batch]).dts.dtype)
+    done, ang = lax.fori_loop(0, rounds + int(last_round is not None), one_round, (ok, blank))
+    return done, ang if last_round is not None else None
 
 
 def finished_plan(scn: Scenario, plan: Plan, fov_samples, count=None) -> Plan:

@@ -37,14 +37,11 @@ gather, not the pool's."""
 
 def pooled_starts(solver_of, data, x0s, nrows=None, *, lanes=POOL_LANES, refill=REFILL):
     """Flat pool of ``lanes`` lanes over the starts of the first ``nrows`` rows (default all;
-    a traced int: the rows after it are a chunk's padding, whose results are left zero);
-    rows padded to POOL_ROWS."""
-    R, K, n = x0s.shape
-    S = max(R, POOL_ROWS)
-    if S > R:
-        pad = lambda a: jnp.concatenate([a, jnp.repeat(a[:1], S - R, axis=0)])  # noqa: E731
-        data, x0s = jax.tree_util.tree_map(pad, data), pad(x0s)
-    nrows = jnp.asarray(R if nrows is None else nrows, jnp.int32)
+    a traced int: the rows after it are a chunk's padding, whose results are left zero). The
+    batch planners hand it POOL_ROWS rows per device
+    (:func:`glideslope_jax._executor.pool_inputs` pads them), so its program has one shape."""
+    S, K, n = x0s.shape
+    nrows = jnp.asarray(S if nrows is None else nrows, jnp.int32)
     data, x0s, nrows = lax.optimization_barrier((data, x0s, nrows))
     Q = S * K
     nq = nrows * K
@@ -91,7 +88,7 @@ def pooled_starts(solver_of, data, x0s, nrows=None, *, lanes=POOL_LANES, refill=
     job0 = jnp.where(jobs0 < nq, jobs0, Q)
     carry = (s0, job0, d0, results, jnp.minimum(B, nq).astype(jnp.int32))
     out = lax.while_loop(running, step, carry)[3]
-    return jax.tree_util.tree_map(lambda a: a.reshape((S, K) + a.shape[1:])[:R], out)
+    return jax.tree_util.tree_map(lambda a: a.reshape((S, K) + a.shape[1:]), out)
 
 
 def _rows(mask, like):
