@@ -17,6 +17,9 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
+from ._jit import jit
+from ._plots import coasting_path
+
 FIGURES = (
     "fig3_trajectories.png",
     "fig4_rhodot.png",
@@ -63,15 +66,8 @@ def trajectory(scn, plan, samples_per_arc=200):
     Returns:
         t (M * samples_per_arc,) [s] and r (M * samples_per_arc, 3) [m], M = N - 1 arcs.
     """
-    from ._scenario import dynamics
-
-    times = jnp.asarray(plan.times)
-    dts = jnp.diff(times)
-    frac = jnp.linspace(0.0, 1.0, samples_per_arc, dtype=dts.dtype)
-    tau = dts[:, None] * frac[None, :]  # (M, K)
-    r = dynamics(scn).state(times[:-1, None], tau, plan.positions[:-1, None, :], plan.v_plus[:-1, None, :])[0]
-    t = times[:-1, None] + tau
-    return np.asarray(t).ravel(), np.asarray(r).reshape(-1, 3)
+    t, r = coasting_path(scn, plan, samples_per_arc)
+    return t.ravel(), r.reshape(-1, 3)
 
 
 def _fig3_plans():
@@ -128,25 +124,36 @@ def fig_trajectories():
     return fig
 
 
+@jit
+def _rate_curve(scn, beta, sigma, positions):
+    # The profile of a line in one program (eagerly, each operation compiled apart): rho [m]
+    # and rhodot [m/s] at sigma (S,), the same at impulse points (N, 3), and b.
+    from ._profile import rhodot
+    from ._scenario import line
+
+    _, rho_T, rd0, rdT = line(scn)
+    rho_m = jnp.linalg.norm(positions - scn.r0[None, :], axis=-1)
+    rates = lambda x: rhodot(x, beta, rd0, rdT)  # noqa: E731
+    return sigma * rho_T, rates(sigma), rho_m, rates(rho_m / rho_T), jnp.exp(beta / rho_T)
+
+
+_SIGMA = np.linspace(0.0, 1.0, 400)
+
+
 def fig_rhodot():
     """The paper's Fig. 4: range rate against range along the line for three transfer times."""
     from ._cases import paper_approach
     from ._plan import scenario_beta
-    from ._profile import rhodot
-    from ._scenario import line
 
     fig = _figure()
     ax = fig.add_subplot()
-    sigma = jnp.linspace(0.0, 1.0, 400)
     for T, c in zip(FIG4_DURATIONS, _COLORS):
         scn = paper_approach(duration=T, constrained=False)
-        _, rho_T, rd0, rdT = line(scn)
         beta = scenario_beta(scn)
-        rd = rhodot(sigma, beta, rd0, rdT)
-        b = float(jnp.exp(beta / rho_T))
+        rho, rd, _, _, b = _rate_curve(scn, beta, _SIGMA, scn.r0[None, :])
         note = ", linear profile" if abs(float(beta)) < 1e-6 else ""
-        ax.plot(np.asarray(sigma * rho_T), np.asarray(rd), color=c, lw=1.8,
-                label=f"T = {T:g} s (beta = rho_T ln b = {float(beta):.3f}, b = {b:.7f}{note})")  # fmt: skip
+        ax.plot(np.asarray(rho), np.asarray(rd), color=c, lw=1.8,
+                label=f"T = {T:g} s (beta = rho_T ln b = {float(beta):.3f}, b = {float(b):.7f}{note})")  # fmt: skip
     ax.set_title("Fig. 4: range-rate profile of the approach (10 km to 150 m)")
     ax.set_xlabel("rho, distance travelled along the ideal line [m]")
     ax.set_ylabel("range rate rhodot [m/s]")
@@ -175,18 +182,13 @@ def fig_departure_trajectory():
 
 def fig_departure_rhodot():
     """The paper's Fig. 6: range-rate profile of the departure, with the impulse points."""
-    from ._profile import rhodot
-    from ._scenario import line
-
     scn, p = _departure_plan()
-    _, rho_T, rd0, rdT = line(scn)
-    sigma = jnp.linspace(0.0, 1.0, 400)
+    rho, rd, rho_m, rd_m, _ = _rate_curve(scn, p.beta, _SIGMA, p.positions)
     fig = _figure()
     ax = fig.add_subplot()
-    ax.plot(np.asarray(sigma * rho_T), np.asarray(rhodot(sigma, p.beta, rd0, rdT)), color=_COLORS[0], lw=1.8,
+    ax.plot(np.asarray(rho), np.asarray(rd), color=_COLORS[0], lw=1.8,
             label=f"T = 6000 s (beta = rho_T ln b = {float(p.beta):.3f}, b = {float(p.b):.7f})")  # fmt: skip
-    rho_m = np.asarray(jnp.linalg.norm(p.positions - scn.r0[None, :], axis=-1))
-    ax.plot(rho_m, np.asarray(rhodot(rho_m / rho_T, p.beta, rd0, rdT)), "o", color=_COLORS[1], ms=6,
+    ax.plot(np.asarray(rho_m), np.asarray(rd_m), "o", color=_COLORS[1], ms=6,
             label=f"impulse points (log map a = {DEPARTURE_LOGMAP[0]:g}, n = {DEPARTURE_LOGMAP[1]:g})")  # fmt: skip
     ax.set_title("Fig. 6: range-rate profile of the departure (150 m to 10 km)")
     ax.set_xlabel("rho, distance travelled along the ideal line [m]")
@@ -210,17 +212,24 @@ def _methods(res):
     )
 
 
+@jit
+def _los_deg(r, axis):
+    # One program for the angles of a whole trajectory (eagerly, each operation compiled apart).
+    from ._fov import los_angle
+
+    return jnp.degrees(los_angle(r, axis))
+
+
 def fig_fov(res, scn=None):
     """Field-of-view angle along the whole trajectory of each Table 1 method, with the limit."""
     from ._cases import paper_approach
-    from ._fov import los_angle
 
     scn = paper_approach() if scn is None else scn
     fig = _figure((8.5, 5.0))
     ax = fig.add_subplot()
     for (name, col, p), c, ls in zip(_methods(res), _COLORS, ("-", "-", "--")):
         t, r = trajectory(scn, p, 400)
-        ang = np.degrees(np.asarray(los_angle(jnp.asarray(r), scn.axis)))
+        ang = np.asarray(_los_deg(jnp.asarray(r), scn.axis))
         ax.plot(t, ang, color=c, ls=ls, lw=1.6, label=f"{name}{_HOW[col][0]}: max {float(p.max_fov_deg):.4f} deg")
         ax.plot(np.asarray(p.times), np.zeros(len(p.times)), "|", color=c, ms=12, mew=2)
     lim = float(np.degrees(0.5 * scn.fov))

@@ -16,6 +16,7 @@ import os
 import jax.numpy as jnp
 import numpy as np
 
+from ._jit import jit
 from ._scenario import dynamics
 
 
@@ -34,14 +35,40 @@ def error_ellipse(cov2, k=3.0, points=181):
     return (V @ (k * np.sqrt(np.maximum(w, 0.0))[:, None] * circle)).T
 
 
+def _coast(scn, times, positions, v_plus, samples):
+    # Each arc's coasting positions at `samples` equal steps, both ends included: one
+    # program, where eager operations compiled one by one (about 125 small compiles, 3.4 s
+    # of XLA, in write_figures' first call).
+    dts = jnp.diff(times)
+    tau = dts[:, None] * jnp.linspace(0.0, 1.0, samples, dtype=dts.dtype)[None, :]
+    r = dynamics(scn).state(times[:-1, None], tau, positions[:-1, None, :], v_plus[:-1, None, :])[0]
+    return times[:-1, None] + tau, r
+
+
+_coast_jit = jit(_coast, fast_compile=True, static_argnums=(4,), cache_key=())
+
+
+def coasting_path(scn, plan, samples):
+    """The coasting trajectory of a plan, by closed-form propagation along each arc (CW, or
+    Yamanaka-Ankersen for an eccentric target), as NumPy arrays.
+
+    Args:
+        scn: the scenario (its dynamics). plan: an evaluated :class:`glideslope_jax.Plan`
+            (N impulses). samples: static points per arc, both ends included.
+
+    Returns:
+        t (M, samples) [s] and r (M, samples, 3) [m], M = N - 1 arcs.
+    """
+    times = jnp.asarray(plan.times)
+    t, r = _coast_jit(
+        scn, times, jnp.asarray(plan.positions, times.dtype), jnp.asarray(plan.v_plus, times.dtype), samples
+    )
+    return np.asarray(t), np.asarray(r)
+
+
 def _nominal_path(scn, plan, samples):
     """(M * samples, 3) positions along the nominal trajectory of the planner's model (numpy)."""
-    dts = np.diff(np.asarray(plan.times))
-    frac = np.linspace(0.0, 1.0, samples)
-    t0 = jnp.asarray(plan.times)[:-1, None]
-    tau = jnp.asarray(dts[:, None] * frac)
-    pos = dynamics(scn).state(t0, tau, plan.positions[:-1, None, :], plan.v_plus[:-1, None, :])[0]
-    return np.asarray(pos).reshape(-1, 3)
+    return coasting_path(scn, plan, samples)[1].reshape(-1, 3)
 
 
 def plot_monte_carlo(result, out_dir, *, max_trajectories=50, prefix="montecarlo"):

@@ -139,3 +139,21 @@ def test_target_flags_singular_arcs(n_orbit):
     _, _, sing = target(n_orbit, dts, rs, re)
     # Whole period: in-plane singular. Half period: singular only with out-of-plane motion.
     assert np.asarray(sing).tolist() == [True, False, True, False]
+
+
+def test_trajectory_is_the_expm_coast_of_each_arc(n_orbit, table_plans):
+    """trajectory() (the figures' coasting path, one program): each arc's samples are the
+    matrix exponential's propagation of the arc's start state, and the arc ends at the next
+    impulse point (the targeting's end condition)."""
+    scn, p = g.paper_approach(), table_plans["logmap"]
+    K = 17
+    t, r = g.trajectory(scn, p, K)
+    times, pos, vp = (np.asarray(x) for x in (p.times, p.positions, p.v_plus))
+    M = len(times) - 1
+    assert t.shape == (M * K,) and r.shape == (M * K, 3)
+    t, r = t.reshape(M, K), r.reshape(M, K, 3)
+    for m in range(M):
+        np.testing.assert_allclose(t[m], np.linspace(times[m], times[m + 1], K), rtol=1e-14)
+        ref = [(expm(cw_matrix(n_orbit) * (tk - times[m])) @ np.concatenate([pos[m], vp[m]]))[:3] for tk in t[m]]
+        np.testing.assert_allclose(r[m], ref, rtol=0, atol=1e-8 * 1e4)
+        np.testing.assert_allclose(r[m, -1], pos[m + 1], rtol=0, atol=1e-6)
