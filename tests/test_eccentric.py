@@ -314,10 +314,11 @@ def test_monte_carlo_on_eccentric_target():
 @pytest.fixture(scope="module")
 def planned():
     """plan_batch (grid, refinement, Newton) over an eccentric and a circular row, N = 4,
-    field of view 60 deg: the one compile of the YA planner in the suite (about a minute)."""
+    field of view 60 deg: the one compile of the YA planner in the suite (about a minute).
+    In chunks of 8, as trade_study plans, whose test then runs these programs again."""
     kw = dict(fov_deg=60.0, min_gap=100.0, max_dv=15.0)
     rows = [_ecc(0.3, **kw), gs.Scenario.create(**APPROACH, duration=gs.PAPER_T, **kw)]
-    return rows, gs.plan_batch(gs.stack_scenarios(rows), 4, chunk=2)
+    return rows, gs.plan_batch(gs.stack_scenarios(rows), 4, chunk=8)
 
 
 def test_ya_plan_is_exact_and_optimal_against_brute_force(planned):
@@ -413,12 +414,18 @@ def test_cli_plan_on_an_eccentric_target(tmp_path, capsys):
     assert out["total_dv"] == float(gs.evaluate(scn, gs.equal_times(gs.PAPER_T, 6)).total_dv)
 
 
-def test_trade_study_on_an_eccentric_target():
-    """trade_study on YA: its point at the scenario's own duration and N is what plan()
-    returns for that scenario (same method), and the fuel changes with the duration."""
-    scn = _ecc(0.3)
-    tr = gs.trade_study(scn, 5, n_durations=2, impulses=(5,), method="search", progress=False)
-    one = gs.plan(scn, 5, method="search", throw=False)
-    assert int(tr.status_N[0]) == 0 == int(one.result)
-    assert _rel(tr.fuel_vs_N[0], one.best.total_dv) < 1e-9
-    assert np.all(np.isfinite(tr.fuel_vs_T[tr.status_T == 0]))
+def test_trade_study_on_an_eccentric_target(planned):
+    """trade_study on YA runs the batch planner's programs (``planned``'s, compiled once):
+    its point at the scenario's own duration and N is that row of ``planned`` bit for bit
+    (a row does not depend on its neighbours), and plan(method="search") of that scenario
+    reaches the batch row's refined stage to 1e-9."""
+    rows, b = planned
+    scn = rows[0]
+    tr = gs.trade_study(scn, 4, n_durations=2, impulses=(4,), progress=False)
+    assert int(tr.status_N[0]) == 0
+    assert float(tr.fuel_vs_N[0]) == float(b.best.total_dv[0])
+    ok = tr.status_T == 0
+    assert ok.any() and np.all(np.isfinite(tr.fuel_vs_T[ok]))
+    one = gs.plan(scn, 4, method="search", throw=False)
+    assert int(one.result) == 0
+    assert _rel(one.refined.plan.total_dv, b.stage_dv[0, gs.STAGES.index("refined")]) < 1e-9
