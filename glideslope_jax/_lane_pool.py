@@ -9,10 +9,13 @@ start stops takes the next start from the queue, so the pool's iterations follow
 starts' total work, not the slowest lane's.
 
 A start's iterations do not depend on the lane it runs in, its neighbours in the pool or
-the pool's queue: the batch planners run the pool as a program of its own
+the pool's queue, up to rounding: the batch planners run the pool as a program of its own
 (:func:`glideslope_jax._executor.newton_pool`) whose inputs are padded to POOL_ROWS rows
-per device, so one compiled pool serves every chunk size, and a row's result is the same
-bit for bit in any chunk (``tests/test_batch.py``).
+per device, so one compiled pool serves every chunk size, and ``tests/test_batch.py``'s 32
+sampled rows come out bit for bit the same in chunks of 32 and of 4. It is not bit for bit
+by construction: XLA's CPU code can round a step by the lane it runs in (the README's
+"Batches, GPUs and several hosts"; ``benchmarks/chunk_independence.py`` finds some N = 7
+rows apart).
 """
 
 from __future__ import annotations
