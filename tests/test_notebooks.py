@@ -14,7 +14,7 @@ import pytest
 
 import glideslope_jax as gs
 from glideslope_jax._figures import FIGURES, write_figures
-from glideslope_jax._pipeline import SolverConfig, plan
+from glideslope_jax._pipeline import plan
 
 ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
@@ -64,13 +64,14 @@ def test_notebook_runs(path):
 
 
 @pytest.fixture(scope="module")
-def cheap_result():
-    # method="search" with a short refinement: one compile, a fraction of the full planner's.
-    return plan(gs.paper_approach(), 6, method="search", config=SolverConfig(refine_steps=20))
+def planned():
+    # The PlanResult write_figures documents, plan(paper_approach(), 6): test_solver's planner
+    # too, so one of the two loads it (the executable cache) instead of compiling its own.
+    return plan(gs.paper_approach(), 6)
 
 
-def test_write_figures_writes_every_png(tmp_path, cheap_result):
-    written = write_figures(tmp_path / "figs", cheap_result)
+def test_write_figures_writes_every_png(tmp_path, planned):
+    written = write_figures(tmp_path / "figs", planned)
     assert written == list(FIGURES)
     for name in written:
         data = (tmp_path / "figs" / name).read_bytes()
