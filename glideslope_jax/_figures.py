@@ -125,16 +125,19 @@ def fig_trajectories():
 
 
 @jit
-def _rate_curve(scn, beta, sigma, positions):
+def _rate_curve(scn, beta, sigma, positions=None):
     # The profile of a line in one program (eagerly, each operation compiled apart): rho [m]
-    # and rhodot [m/s] at sigma (S,), the same at impulse points (N, 3), and b.
+    # and rhodot [m/s] at sigma (S,), b, and, given impulse points (N, 3), rho and rhodot there.
     from ._profile import rhodot
     from ._scenario import line
 
     _, rho_T, rd0, rdT = line(scn)
-    rho_m = jnp.linalg.norm(positions - scn.r0[None, :], axis=-1)
     rates = lambda x: rhodot(x, beta, rd0, rdT)  # noqa: E731
-    return sigma * rho_T, rates(sigma), rho_m, rates(rho_m / rho_T), jnp.exp(beta / rho_T)
+    curve = (sigma * rho_T, rates(sigma), jnp.exp(beta / rho_T))
+    if positions is None:
+        return curve
+    rho_m = jnp.linalg.norm(positions - scn.r0[None, :], axis=-1)
+    return curve + (rho_m, rates(rho_m / rho_T))
 
 
 _SIGMA = np.linspace(0.0, 1.0, 400)
@@ -150,7 +153,7 @@ def fig_rhodot():
     for T, c in zip(FIG4_DURATIONS, _COLORS):
         scn = paper_approach(duration=T, constrained=False)
         beta = scenario_beta(scn)
-        rho, rd, _, _, b = _rate_curve(scn, beta, _SIGMA, scn.r0[None, :])
+        rho, rd, b = _rate_curve(scn, beta, _SIGMA)
         note = ", linear profile" if abs(float(beta)) < 1e-6 else ""
         ax.plot(np.asarray(rho), np.asarray(rd), color=c, lw=1.8,
                 label=f"T = {T:g} s (beta = rho_T ln b = {float(beta):.3f}, b = {float(b):.7f}{note})")  # fmt: skip
@@ -183,7 +186,7 @@ def fig_departure_trajectory():
 def fig_departure_rhodot():
     """The paper's Fig. 6: range-rate profile of the departure, with the impulse points."""
     scn, p = _departure_plan()
-    rho, rd, rho_m, rd_m, _ = _rate_curve(scn, p.beta, _SIGMA, p.positions)
+    rho, rd, _, rho_m, rd_m = _rate_curve(scn, p.beta, _SIGMA, p.positions)
     fig = _figure()
     ax = fig.add_subplot()
     ax.plot(np.asarray(rho), np.asarray(rd), color=_COLORS[0], lw=1.8,
