@@ -37,6 +37,9 @@ import numpy as np
 _ENV = os.environ.get("GLIDESLOPE_EXECUTABLE_CACHE", "")
 _STATE = {"dir": None if _ENV.lower() in ("", "off") else _ENV, "source": None}
 _LOADED: dict = {}
+# Programs that can be moved to another device (:func:`moved`), by id: each one beside its
+# serialised form, or the name of the file it was loaded from.
+_MOVABLE: dict = {}
 # JAX settings that change what a trace produces (dtypes, promotion, random bits, precision).
 _CONFIGS = (
     "jax_enable_x64",
@@ -123,7 +126,10 @@ def _leaf_signature(x):
     if isinstance(x, (bool, int, float, complex)):
         return ("py", type(x).__name__)
     aval = jax.typeof(x)
-    return (str(aval), getattr(aval, "weak_type", None), type(x).__name__, repr(sharding), committed)
+    # A sharding's text names its mesh's shape, not its devices: the same program on another
+    # device is another program (it is loaded onto the devices it was compiled for).
+    devices = sorted(d.id for d in getattr(sharding, "device_set", ()))
+    return (str(aval), getattr(aval, "weak_type", None), type(x).__name__, repr(sharding), devices, committed)
 
 
 def cache_key(program: str, statics, args, kwargs) -> str | None:
@@ -170,6 +176,8 @@ def load(text):
         except Exception:  # missing, truncated, or from another build
             return None
         _LOADED[text] = compiled
+        # A loaded program serialises without its kernels: it is moved from the file's bytes.
+        _MOVABLE[id(compiled)] = (compiled, text)
     return compiled
 
 
@@ -183,7 +191,10 @@ def store(text, compiled):
     try:
         path = _file(text)
         path.parent.mkdir(parents=True, exist_ok=True)
-        blob = pickle.dumps((*se.serialize(compiled), _device_ids(compiled)))
+        entry = _MOVABLE.get(id(compiled))
+        kept = entry is not None and entry[0] is compiled and isinstance(entry[1], tuple)
+        serialized = entry[1] if kept else se.serialize(compiled)
+        blob = pickle.dumps((*serialized, _device_ids(compiled)))
         # Written aside and renamed, so a reader in another process never sees half.
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
         try:
@@ -195,6 +206,60 @@ def store(text, compiled):
                 os.unlink(tmp)
     except Exception:  # a read-only or full disk
         pass
+
+
+def keep_movable(compiled):
+    """Keep ``compiled``, compiled here (not loaded by JAX's persistent cache, whose CPU
+    programs serialise without their kernels), serialised for :func:`moved`: now, before it
+    runs (a CPU program with a float64 sort, the Newton starts' top-k, no longer serialises
+    once it has run)."""
+    from jax.experimental import serialize_executable as se
+
+    if id(compiled) not in _MOVABLE:
+        try:
+            _MOVABLE[id(compiled)] = (compiled, se.serialize(compiled))
+        except Exception:  # then it is compiled again for each device
+            pass
+
+
+def moved(compiled, device):
+    """``compiled`` (a one-device program) loaded to run on ``device`` instead: its machine
+    code unchanged, so it gives the same numbers bit for bit, without a compile. A batch
+    planner runs its one program on every device this way (:func:`glideslope_jax._jit.chained`);
+    one program split over several devices was compiled otherwise and rounded some steps
+    differently. Only a program compiled here (:func:`keep_movable`) or kept in the folder can
+    be moved (ValueError otherwise: a program loaded by JAX's persistent cache serialises
+    without its kernels, and would fail when run)."""
+    import io
+
+    from jax._src.lib import xla_client as xc
+    from jax.experimental import serialize_executable as se
+
+    entry = _MOVABLE.get(id(compiled))
+    if entry is None or entry[0] is not compiled:
+        raise ValueError("a program that was not compiled or loaded here cannot be moved")
+    serialized = entry[1]
+    if isinstance(serialized, str):  # loaded from the folder: its file's bytes, read again
+        serialized = pickle.loads(_file(serialized).read_bytes())[:3]
+    payload, in_tree, out_tree = serialized
+    backend = device.client
+
+    class _Unpickler(se._JaxPjrtUnpickler):
+        # Every device the program names becomes ``device``, and the executable is loaded
+        # with ``device`` as its one device (its own assignment names the old one).
+        def __init__(self, file):
+            super().__init__(file, backend, [device])
+            self.devices_by_id = {d.id: device for d in backend.devices()}
+
+        def persistent_load(self, pid):
+            if pid[0] != "exec":
+                return super().persistent_load(pid)
+            options = xc.CompileOptions()
+            options.device_assignment = xc.DeviceAssignment.create(np.array([[device.id]]))
+            return backend.deserialize_executable(pid[1], self.execution_devices, options)
+
+    unloaded, args_info, no_kwargs = _Unpickler(io.BytesIO(payload)).load()
+    return jax.stages.Compiled(unloaded.load(), [], in_tree.unflatten(args_info), out_tree, no_kwargs=no_kwargs)
 
 
 @contextlib.contextmanager

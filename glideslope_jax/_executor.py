@@ -24,7 +24,7 @@ from ._pipeline import _plan_prefix, _plan_stages, _plan_suffix, _Prefix, finish
 from ._plan import FOV_SAMPLES, Plan
 from ._results import RESULTS
 from ._scenario import Scenario
-from ._sharding import ROW_GROUP, rows_program
+from ._sharding import ROW_GROUP, device_mesh, rows_program
 
 
 class BatchResult(NamedTuple):
@@ -129,9 +129,9 @@ def newton_pool(inp: PoolInputs, N: int, newton: NewtonConfig, fov_samples):
 
 @functools.cache
 def chunk_planner(N, cfg, optimize, mesh, bucket=False):
-    """The compiled planner of one chunk: vmap(_plan_core), each device planning its own rows
-    of it (:func:`glideslope_jax._sharding.rows_program`), as programs run one after the
-    other: the stages (with the Newton stage's starts run by a pool of lanes in a program of
+    """The compiled planner of one chunk: vmap(_plan_core) on ``mesh``'s rows
+    (:func:`glideslope_jax._sharding.rows_program`; :func:`plan_group` builds it for a
+    one-device mesh and runs it on every device), as programs run one after the other: the stages (with the Newton stage's starts run by a pool of lanes in a program of
     their own between the stages before and after it, :func:`glideslope_jax._executor.newton_pool`),
     then the finish of the Plans they report (see
     :func:`glideslope_jax._pipeline.finish_result`).
@@ -255,19 +255,34 @@ def _progress(total, desc, progress, unit="scenario"):
 def plan_group(scenarios, counts, N, config, optimize, mesh, *, chunk, key, bar):
     """One compiled planner over every row of ``scenarios`` in chunks on this process's
     ``mesh``; ``counts`` (rows,) int32 impulse counts for a bucket's planner (ghost slots up
-    to N), or None. (A Dask worker runs this for its chunk: :mod:`glideslope_jax._dask`.)"""
+    to N), or None. (A Dask worker runs this for its chunk: :mod:`glideslope_jax._dask`.)
+
+    Each device plans its share of a chunk's rows with the one-device planner, compiled once
+    and moved onto the other devices unchanged (``chained(...).on``): a row's numbers are
+    then those of a one-device run bit for bit, whatever the devices (one program split over
+    several devices was compiled otherwise, and rounded some Newton steps differently)."""
     B = int(np.shape(scenarios.r0)[0])
-    ndev = mesh.devices.size
+    devices = list(mesh.devices.flat)
+    ndev = len(devices)
     chunk, spans = _chunks(B, chunk_rows(int(N), config, optimize, chunk, ndev), ndev)
-    fn, shard = chunk_planner(int(N), config, optimize, mesh, counts is not None)
+    sub = chunk // ndev
+    bucket = counts is not None
+    planners, shards = [], []
+    for d in devices:
+        fn, shard = chunk_planner(int(N), config, optimize, device_mesh([d]), bucket)
+        planners.append(fn if not planners else planners[0].on(d, fn))
+        shards.append(shard)
 
     def run(lo, hi):
         # The chunk's padding rows (after its hi - lo real ones) skip the Newton stage's pool.
-        real = jax.device_put(np.arange(chunk) < hi - lo, shard)
-        if counts is None:
-            return fn(jax.device_put(_pad(scenarios, lo, hi, chunk), shard), key, real)
-        part, c = jax.device_put(_pad((scenarios, counts), lo, hi, chunk), shard)
-        return fn(part, key, real, c)
+        rows = (_pad(scenarios, lo, hi, chunk), np.arange(chunk) < hi - lo)
+        if bucket:
+            rows = (*rows, _pad(counts, lo, hi, chunk))
+        outs = []
+        for k, d in enumerate(devices):  # every device's share dispatched before any is read
+            part = jax.device_put(jax.tree_util.tree_map(lambda a, k=k: a[k * sub : (k + 1) * sub], rows), shards[k])
+            outs.append(planners[k](part[0], jax.device_put(key, d), *part[1:]))
+        return jax.tree_util.tree_map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *outs)
 
     outs = []
     for (lo, hi), res in zip(spans, _run_chunks(run, spans, bar)):

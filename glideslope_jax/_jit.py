@@ -116,7 +116,7 @@ def _spec(info):
     return jax.ShapeDtypeStruct(info.shape, info.dtype, weak_type=getattr(info, "weak_type", False))
 
 
-def compile_chain(steps, workers=None, load=True):
+def compile_chain(steps, workers=None, load=True, movable=False):
     """Compile programs that take one another's outputs, each XLA compile in a background
     thread while this one traces the next: a list of compiled programs, in order.
 
@@ -132,7 +132,9 @@ def compile_chain(steps, workers=None, load=True):
     built from ``infos``: the output shapes, as ``ShapeDtypeStruct`` pytrees, of the steps
     before it). Each compiled program is called with arrays of its arguments' shapes.
     ``load=False``: compile every program, none loaded from the executable cache (whose
-    files are then replaced).
+    files are then replaced). ``movable``: programs that can be moved to another device
+    (:func:`glideslope_jax._executable_cache.moved`): none is taken from JAX's persistent
+    cache.
 
     >>> import jax, jax.numpy as jnp
     >>> f, g = jit(lambda x: 2 * x), jit(lambda y: y + 1)
@@ -141,8 +143,9 @@ def compile_chain(steps, workers=None, load=True):
     [3.0, 3.0, 3.0]
     """
     keyed = _executable_cache.executable_cache_dir() is not None
-    stop = _executable_cache.no_persistent_cache() if keyed else contextlib.nullcontext(True)
+    stop = _executable_cache.no_persistent_cache() if keyed or movable else contextlib.nullcontext(True)
     with stop as storable, ThreadPoolExecutor(workers or min(2, os.cpu_count() or 1)) as pool:
+        movable = movable and storable
         infos, jobs = [], []
         for program, make_args in steps:
             args = make_args(infos)
@@ -159,16 +162,18 @@ def compile_chain(steps, workers=None, load=True):
             try:
                 traced = program._outer.trace(*args)
                 infos.append(jax.tree_util.tree_map(_spec, traced.out_info))
-                jobs.append(pool.submit(_compile, traced.lower(), key, lock))
+                jobs.append(pool.submit(_compile, traced.lower(), key, lock, movable))
             except BaseException:
                 _executable_cache.release(lock)
                 raise
         return [job.result() for job in jobs]
 
 
-def _compile(lowered, key, lock=None):
+def _compile(lowered, key, lock=None, movable=False):
     try:
         compiled = lowered.compile()
+        if movable:
+            _executable_cache.keep_movable(compiled)
         if key is not None:
             _executable_cache.store(key, compiled)
         return compiled
@@ -187,8 +192,16 @@ def chained(steps):
     arguments from the planner's arguments x and the outputs of the programs before it), one
     after the other. Its first call for each argument signature compiles every program at
     once (:func:`compile_chain`: traces back to back, XLA compiles beside
-    them), not each on its first call."""
+    them), not each on its first call.
+
+    ``planner.on(device, fallback)``: the same planner on ``device``, for arguments of the
+    shapes of a call already made on another device: its compiled programs moved there
+    unchanged (:func:`glideslope_jax._executable_cache.moved`), so each device runs the same
+    machine code; ``fallback`` (a planner built for ``device``) where they cannot be moved."""
     compiled = {}
+    by_shape = {}
+    moved = {}
+    movable = []  # set once on() is asked for: then no program comes from JAX's cache
 
     def planner(*x):
         if jax.process_count() > 1:  # a multi-controller job: every process compiles in step
@@ -198,17 +211,53 @@ def chained(steps):
             sig = (tree, tuple((jax.typeof(a), getattr(a, "sharding", None)) for a in leaves))
             if sig not in compiled:
                 chain = [(p, functools.partial(_with_infos, f, x)) for p, f in steps]
-                compiled[sig] = compile_chain(chain)
+                compiled[sig] = compile_chain(chain, movable=bool(movable))
+                by_shape[_shapes(leaves, tree)] = compiled[sig]
                 try:
                     return _run(compiled[sig], steps, x)
                 except jax.errors.JaxRuntimeError:  # a cached file that loads but cannot run
                     if _executable_cache.executable_cache_dir() is None:
                         raise
-                    compiled[sig] = compile_chain(chain, load=False)
+                    compiled[sig] = by_shape[_shapes(leaves, tree)] = compile_chain(
+                        chain, load=False, movable=bool(movable)
+                    )
             progs = compiled[sig]
         return _run(progs, steps, x)
 
+    def move_all(shape):
+        # Every device asked for gets this shape's programs at once, a thread each (loading a
+        # program releases the GIL: 12 moves took 3.4 s in 3 threads, 5.4 s in one).
+        base, todo = by_shape.get(shape), [d for d in movable if (shape, d.id) not in moved]
+
+        def one(device):
+            try:
+                return None if base is None else [_executable_cache.moved(p, device) for p in base]
+            except Exception:  # e.g. a program JAX's persistent cache loaded
+                return None
+
+        with ThreadPoolExecutor(min(len(todo), os.cpu_count() or 1)) as pool:
+            for device, progs in zip(todo, pool.map(one, todo)):
+                moved[(shape, device.id)] = progs
+
+    def on(device, fallback):
+        movable.append(device)
+
+        def run(*x):
+            leaves, tree = jax.tree_util.tree_flatten(x)
+            key = (_shapes(leaves, tree), device.id)
+            if key not in moved:
+                move_all(key[0])
+            progs = moved[key]
+            return fallback(*x) if progs is None else _run(progs, steps, x)
+
+        return run
+
+    planner.on = on
     return planner
+
+
+def _shapes(leaves, tree):
+    return tree, tuple(jax.typeof(a) for a in leaves)
 
 
 def _run(progs, steps, x):

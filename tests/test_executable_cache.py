@@ -144,7 +144,9 @@ def test_a_chain_is_written_then_loaded_whole(cache, monkeypatch):
     compiled = []
     real = _jit._compile
     monkeypatch.setattr(
-        _jit, "_compile", lambda lowered, key, lock=None: compiled.append(key) or real(lowered, key, lock)
+        _jit,
+        "_compile",
+        lambda lowered, key, lock=None, movable=False: compiled.append(key) or real(lowered, key, lock, movable),
     )
     cf3, cg3 = _jit.compile_chain(steps, load=False)
     assert len(compiled) == 2 and np.array_equal(np.asarray(cg3(*cf3(x))), np.asarray(cg(*cf(x))))
