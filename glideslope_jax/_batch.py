@@ -1,4 +1,4 @@
-"""Batch planning of many scenarios: vmapped chunks, sharded over every JAX device.
+"""Batch planning of many scenarios: vmapped chunks, split over every JAX device.
 
 Every input row gets exactly one output row, in order. A row's failure (NaN input, an
 unreachable duration, a singular arc, no feasible plan) is its status, never an exception,

@@ -235,12 +235,13 @@ def chained(steps):
             except Exception:  # e.g. a program JAX's persistent cache loaded
                 return None
 
-        with ThreadPoolExecutor(min(len(todo), os.cpu_count() or 1)) as pool:
+        with ThreadPoolExecutor(max(1, min(len(todo), os.cpu_count() or 1))) as pool:
             for device, progs in zip(todo, pool.map(one, todo)):
                 moved[(shape, device.id)] = progs
 
     def on(device, fallback):
-        movable.append(device)
+        if all(d.id != device.id for d in movable):  # a cached planner is asked again per batch
+            movable.append(device)
 
         def run(*x):
             leaves, tree = jax.tree_util.tree_flatten(x)
