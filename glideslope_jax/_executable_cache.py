@@ -6,8 +6,9 @@ for ``glideslope plan`` about 13 of its 18 s with a filled XLA cache, for a mixe
 about 25 s. This cache stores the compiled executable itself
 (``jax.experimental.serialize_executable``) under a key made of everything the program is
 built from: the package's own source, the versions of Python, jax, jaxlib, numpy and optax,
-the backend, devices and ``XLA_FLAGS``, the JAX settings that change a trace, the program's
-name and static settings, and each argument's shape, dtype, weak type and sharding. Any
+the backend, the kinds of device and ``XLA_FLAGS`` (less the host device count), the JAX
+settings that change a trace, the program's name and static settings, and each argument's
+shape, dtype, weak type, sharding and devices. Any
 change gives another key, never a stale program; a program whose static settings have no
 stable text (an object printed with its address) is not cached.
 
@@ -26,6 +27,7 @@ import contextlib
 import hashlib
 import os
 import pickle
+import re
 import sys
 import tempfile
 import time
@@ -98,7 +100,10 @@ def _environment() -> str:
         optax_version = "-"
     d0 = jax.devices()[0]
     platform = (d0.platform, getattr(d0.client, "platform_version", None))
-    devices = [(d.id, d.process_index, d.device_kind) for d in jax.devices()]
+    # The kinds of device, not how many: a program's own devices are in its arguments'
+    # names (_leaf_signature), so the batch planner compiled for device 0 of a one-device
+    # process is the one a process with 2 or 4 host devices runs (and moves to the others).
+    devices = sorted({(d.platform, d.device_kind) for d in jax.devices()})
     configs = [(name, getattr(jax.config, name, None)) for name in _CONFIGS]
     return repr(
         (
@@ -116,7 +121,9 @@ def _xla_flags() -> str:
     # must not rename every program: that process would compile again what the others
     # (and it, before) had stored.
     if "xla_flags" not in _STATE:
-        _STATE["xla_flags"] = os.environ.get("XLA_FLAGS", "")
+        # Less the host device count, which changes no compiled code (see _environment).
+        flags = re.sub(r"--xla_force_host_platform_device_count=\S*", "", os.environ.get("XLA_FLAGS", ""))
+        _STATE["xla_flags"] = " ".join(flags.split())
     return _STATE["xla_flags"]
 
 

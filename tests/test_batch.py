@@ -155,6 +155,10 @@ def test_four_devices_equal_one_device(planned):
         """
         import json, sys, numpy as np, jax
         jax.config.update("jax_enable_x64", True)
+        # The workers' settings (conftest.py): then the planner the planned fixture compiled
+        # for one device is the executable cache's program here, loaded, not compiled again.
+        jax.config.update("jax_numpy_dtype_promotion", "strict")
+        jax.config.update("jax_numpy_rank_promotion", "raise")
         import glideslope_jax as gs
         from glideslope_jax import _executable_cache as ec
         assert len(jax.devices()) == 4, jax.devices()

@@ -198,3 +198,23 @@ def test_names_do_not_follow_xla_flags_set_after_the_backend_started(cache, monk
     before = ec._file("a program")
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
     assert ec._file("a program") == before
+
+
+def test_a_one_device_program_has_one_name_whatever_the_host_device_count(tmp_path):
+    """The batch planner compiled in a one-device process is found by a process with four
+    host devices (its device 0 runs it, and its other devices get it moved), and the
+    arguments' devices are in the name: the same program on device 1 is another file."""
+    code = (
+        "import sys, jax, numpy as np; from glideslope_jax import _executable_cache as ec\n"
+        "x = [jax.device_put(np.ones(3), d) for d in jax.devices()[:2]]\n"
+        "print(*(ec._file(ec.cache_key('p', ([], []), (a,), {})).name for a in x))\n"
+    )
+    names = []
+    for n in (1, 4):
+        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={n}",
+                   GLIDESLOPE_EXECUTABLE_CACHE=str(tmp_path))  # fmt: skip
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+        names.append(out.stdout.split())
+    assert names[0][0] == names[1][0]  # device 0: the same file in both processes
+    assert names[1][1] != names[1][0]  # device 1: another
