@@ -4,7 +4,7 @@ Each layout runs in a fresh process (``XLA_FLAGS=--xla_force_host_platform_devic
 ``evaluate_batch`` of 64 paper approaches (T = 3000 + 5 i s, equal spacing) in chunks of 32,
 and ``plan_batch`` of the first 16 sampled N = 6 rows of ``sample_scenarios(300, seed=2)`` in
 chunks of 8, the default configuration (its first call's time, compile included, and the time
-spent moving the one-device planner's compiled programs to the other devices). Prints, per
+spent loading the one-device planner's compiled programs for every device). Prints, per
 quantity, how many rows differ between the layouts and by how much (relative), and, in this
 process, how often a jitted a*b + c
 (100,000 uniform random triples) differs from NumPy's two roundings under the library's
@@ -37,15 +37,18 @@ CHILD = """
 import sys, time, numpy as np, jax
 jax.config.update("jax_enable_x64", True)
 import glideslope_jax as gs
-from glideslope_jax import _executable_cache as ec
-moves, move = [], getattr(ec, "moved", None)  # None: a revision before 2026-12-25's
-def timed_move(c, d):
+try:
+    from glideslope_jax import _replicas as ec
+except ImportError:  # a revision before 2026-12-25's
+    ec = None
+loads, load = [], getattr(ec, "replicated", None)
+def timed_load(blob, devices):
     t = time.perf_counter()
-    out = move(c, d)
-    moves.append(time.perf_counter() - t)
+    out = load(blob, devices)
+    loads.append(time.perf_counter() - t)
     return out
-if move is not None:
-    ec.moved = timed_move
+if load is not None:
+    ec.replicated = timed_load
 scns = [gs.paper_approach(3000.0 + 5.0 * i) for i in range(64)]
 times = np.stack([np.asarray(gs.equal_times(s.duration, 6)) for s in scns])
 p = gs.evaluate_batch(gs.stack_scenarios(scns), times, chunk=32, progress=False)
@@ -54,7 +57,7 @@ batch = gs.stack_scenarios([gs.scenario_from_dict(r, validate=False, host=True)[
 t = time.perf_counter()
 b = gs.plan_batch(batch, 6, chunk=8, progress=False)
 print(f"  {len(jax.devices())} host devices: plan_batch's first call {time.perf_counter() - t:.1f} s, "
-      f"{len(moves)} compiled programs moved to other devices ({sum(moves):.2f} s, summed over the threads)")
+      f"{len(loads)} compiled programs loaded for every device in {sum(loads):.2f} s")
 np.savez(sys.argv[1], evaluated_fuel=p.total_dv, evaluated_max_fov=p.max_fov_deg,
          planned_fuel=b.best.total_dv, planned_times=b.best.times, stage_fuel=b.stage_dv)
 """

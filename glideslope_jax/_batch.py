@@ -148,8 +148,8 @@ def plan_batch(
     have the same N runs that N's own program. Rows run in jitted,
     vmapped chunks of ``chunk`` (memory stays bounded whatever the batch size), each chunk's
     rows split over ``devices`` (default: all JAX devices), so a multi-GPU machine is used
-    whole; every device runs the one-device planner's compiled programs (moved to it, not
-    compiled again), so a row's numbers do not depend on the number of devices. In a multi-controller job (``jax.distributed``; every
+    whole; every device runs the one-device planner's compiled programs (loaded once for all
+    of them, not compiled again), so a row's numbers do not depend on the number of devices. In a multi-controller job (``jax.distributed``; every
     process calls with the same batch) each process plans its share of the chunks on its own
     devices and every process gets every row, bit for bit as one process would plan it. Every row uses the same random key, so with one N a
     row's answer equals :func:`glideslope_jax.plan` of that scenario with the same seed and

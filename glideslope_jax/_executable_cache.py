@@ -39,7 +39,7 @@ import numpy as np
 _ENV = os.environ.get("GLIDESLOPE_EXECUTABLE_CACHE", "")
 _STATE = {"dir": None if _ENV.lower() in ("", "off") else _ENV, "source": None}
 _LOADED: dict = {}
-# Programs that can be moved to another device (:func:`moved`), by id: each one beside its
+# Programs that can be loaded for several devices (:func:`replicated`), by id: each one beside its
 # serialised form, or the name of the file it was loaded from.
 _MOVABLE: dict = {}
 # JAX settings that change what a trace produces (dtypes, promotion, random bits, precision).
@@ -183,7 +183,7 @@ def load(text):
         except Exception:  # missing, truncated, or from another build
             return None
         _LOADED[text] = compiled
-        # A loaded program serialises without its kernels: it is moved from the file's bytes.
+        # A loaded program serialises without its kernels: it is replicated from the file's bytes.
         _MOVABLE[id(compiled)] = (compiled, text)
     return compiled
 
@@ -217,7 +217,7 @@ def store(text, compiled):
 
 def keep_movable(compiled):
     """Keep ``compiled``, compiled here (not loaded by JAX's persistent cache, whose CPU
-    programs serialise without their kernels), serialised for :func:`moved`: now, before it
+    programs serialise without their kernels), serialised for :func:`serialized`: now, before it
     runs (a CPU program with a float64 sort, the Newton starts' top-k, no longer serialises
     once it has run)."""
     from jax.experimental import serialize_executable as se
@@ -229,44 +229,24 @@ def keep_movable(compiled):
             pass
 
 
-def moved(compiled, device):
-    """``compiled`` (a one-device program) loaded to run on ``device`` instead: its machine
-    code unchanged, so it gives the same numbers bit for bit, without a compile. A batch
-    planner runs its one program on every device this way (:func:`glideslope_jax._jit.chained`);
-    one program split over several devices was compiled otherwise and rounded some steps
-    differently. Only a program compiled here (:func:`keep_movable`) or kept in the folder can
-    be moved (ValueError otherwise: a program loaded by JAX's persistent cache serialises
-    without its kernels, and would fail when run)."""
-    import io
-
-    from jax._src.lib import xla_client as xc
-    from jax.experimental import serialize_executable as se
-
+def serialized(compiled):
+    """``compiled``'s serialised form, as :func:`replicated` loads it: kept from its compile
+    (:func:`keep_movable`) or read again from its file. ValueError for any other program (one
+    loaded by JAX's persistent cache serialises without its kernels, and would fail when run)."""
     entry = _MOVABLE.get(id(compiled))
     if entry is None or entry[0] is not compiled:
-        raise ValueError("a program that was not compiled or loaded here cannot be moved")
-    serialized = entry[1]
-    if isinstance(serialized, str):  # loaded from the folder: its file's bytes, read again
-        serialized = pickle.loads(_file(serialized).read_bytes())[:3]
-    payload, in_tree, out_tree = serialized
-    backend = device.client
+        raise ValueError("a program that was not compiled or loaded here cannot be replicated")
+    if isinstance(entry[1], str):  # loaded from the folder: its file's bytes, read again
+        return pickle.loads(_file(entry[1]).read_bytes())[:3]
+    return entry[1]
 
-    class _Unpickler(se._JaxPjrtUnpickler):
-        # Every device the program names becomes ``device``, and the executable is loaded
-        # with ``device`` as its one device (its own assignment names the old one).
-        def __init__(self, file):
-            super().__init__(file, backend, [device])
-            self.devices_by_id = {d.id: device for d in backend.devices()}
 
-        def persistent_load(self, pid):
-            if pid[0] != "exec":
-                return super().persistent_load(pid)
-            options = xc.CompileOptions()
-            options.device_assignment = xc.DeviceAssignment.create(np.array([[device.id]]))
-            return backend.deserialize_executable(pid[1], self.execution_devices, options)
-
-    unloaded, args_info, no_kwargs = _Unpickler(io.BytesIO(payload)).load()
-    return jax.stages.Compiled(unloaded.load(), [], in_tree.unflatten(args_info), out_tree, no_kwargs=no_kwargs)
+def forget(compiled):
+    """Drop this process's references to ``compiled`` (kept programs; its file stays): a
+    one-device program that :func:`replicated` loads again for every device."""
+    for text in [t for t, c in _LOADED.items() if c is compiled]:
+        del _LOADED[text]
+    _MOVABLE.pop(id(compiled), None)
 
 
 @contextlib.contextmanager

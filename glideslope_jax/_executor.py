@@ -16,6 +16,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import NamedSharding, PartitionSpec
 
 from ._jit import chained
 from ._lane_pool import POOL_ROWS, pooled_starts
@@ -257,32 +258,28 @@ def plan_group(scenarios, counts, N, config, optimize, mesh, *, chunk, key, bar)
     ``mesh``; ``counts`` (rows,) int32 impulse counts for a bucket's planner (ghost slots up
     to N), or None. (A Dask worker runs this for its chunk: :mod:`glideslope_jax._dask`.)
 
-    Each device plans its share of a chunk's rows with the one-device planner, compiled once
-    and moved onto the other devices unchanged (``chained(...).on``): a row's numbers are
-    then those of a one-device run bit for bit, whatever the devices (one program split over
-    several devices was compiled otherwise, and rounded some Newton steps differently)."""
+    On several devices each runs its share of a chunk's rows with the one-device planner's
+    programs, compiled once and loaded once for all of them (``chained(...).over``): a row's
+    numbers are then those of a one-device run bit for bit, whatever the devices (the planner
+    split over the devices by XLA's partitioner, the fallback, was compiled otherwise and
+    rounded some Newton steps differently)."""
     B = int(np.shape(scenarios.r0)[0])
     devices = list(mesh.devices.flat)
     ndev = len(devices)
     chunk, spans = _chunks(B, chunk_rows(int(N), config, optimize, chunk, ndev), ndev)
-    sub = chunk // ndev
     bucket = counts is not None
-    planners, shards = [], []
-    for d in devices:
-        fn, shard = chunk_planner(int(N), config, optimize, device_mesh([d]), bucket)
-        planners.append(fn if not planners else planners[0].on(d, fn))
-        shards.append(shard)
+    fn, shard = chunk_planner(int(N), config, optimize, mesh, bucket)
+    if ndev > 1:
+        fn = chunk_planner(int(N), config, optimize, device_mesh(devices[:1]), bucket)[0].over(devices, fn)
+    whole = jax.device_put(key, NamedSharding(mesh, PartitionSpec()))
 
     def run(lo, hi):
         # The chunk's padding rows (after its hi - lo real ones) skip the Newton stage's pool.
-        rows = (_pad(scenarios, lo, hi, chunk), np.arange(chunk) < hi - lo)
-        if bucket:
-            rows = (*rows, _pad(counts, lo, hi, chunk))
-        outs = []
-        for k, d in enumerate(devices):  # every device's share dispatched before any is read
-            part = jax.device_put(jax.tree_util.tree_map(lambda a, k=k: a[k * sub : (k + 1) * sub], rows), shards[k])
-            outs.append(planners[k](part[0], jax.device_put(key, d), *part[1:]))
-        return jax.tree_util.tree_map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *outs)
+        real = jax.device_put(np.arange(chunk) < hi - lo, shard)
+        if counts is None:
+            return fn(jax.device_put(_pad(scenarios, lo, hi, chunk), shard), whole, real)
+        part, c = jax.device_put(_pad((scenarios, counts), lo, hi, chunk), shard)
+        return fn(part, whole, real, c)
 
     outs = []
     for (lo, hi), res in zip(spans, _run_chunks(run, spans, bar)):

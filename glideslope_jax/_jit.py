@@ -10,9 +10,11 @@ import os
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import jax
+import numpy as np
 from jax._src import core as _core
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from . import _executable_cache
+from . import _executable_cache, _replicas
 
 COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False, "xla_cpu_experimental_ynn_fusion_type": ""}
 """XLA options of every jitted program of the library, set per program (nothing global is
@@ -132,9 +134,9 @@ def compile_chain(steps, workers=None, load=True, movable=False):
     built from ``infos``: the output shapes, as ``ShapeDtypeStruct`` pytrees, of the steps
     before it). Each compiled program is called with arrays of its arguments' shapes.
     ``load=False``: compile every program, none loaded from the executable cache (whose
-    files are then replaced). ``movable``: programs that can be moved to another device
-    (:func:`glideslope_jax._executable_cache.moved`): none is taken from JAX's persistent
-    cache.
+    files are then replaced). ``movable``: programs that can be loaded for several devices
+    (:func:`glideslope_jax._replicas.replicated`): none is taken from JAX's
+    persistent cache.
 
     >>> import jax, jax.numpy as jnp
     >>> f, g = jit(lambda x: 2 * x), jit(lambda y: y + 1)
@@ -194,71 +196,79 @@ def chained(steps):
     once (:func:`compile_chain`: traces back to back, XLA compiles beside
     them), not each on its first call.
 
-    ``planner.on(device, fallback)``: the same planner on ``device``, for arguments of the
-    shapes of a call already made on another device: its compiled programs moved there
-    unchanged (:func:`glideslope_jax._executable_cache.moved`), so each device runs the same
-    machine code; ``fallback`` (a planner built for ``device``) where they cannot be moved."""
+    ``planner.over(devices, fallback)``: the planner for arguments split over a ``"batch"``
+    mesh of ``devices``: the programs compiled for the first device's share, each loaded once
+    as one program of a replica per device (:func:`glideslope_jax._replicas.replicated`;
+    the one-device copies are dropped),
+    so every device runs the same machine code; ``fallback`` (the planner split over the
+    devices) where that cannot be done."""
     compiled = {}
-    by_shape = {}
-    moved = {}
-    movable = []  # set once on() is asked for: then no program comes from JAX's cache
+    replicas = {}
+    movable = []  # set once over() is asked for: then no program comes from JAX's cache
 
     def planner(*x):
         if jax.process_count() > 1:  # a multi-controller job: every process compiles in step
             progs = [p for p, _ in steps]
         else:
-            leaves, tree = jax.tree_util.tree_flatten(x)
-            sig = (tree, tuple((jax.typeof(a), getattr(a, "sharding", None)) for a in leaves))
+            sig = _signature(x)
             if sig not in compiled:
                 chain = [(p, functools.partial(_with_infos, f, x)) for p, f in steps]
                 compiled[sig] = compile_chain(chain, movable=bool(movable))
-                by_shape[_shapes(leaves, tree)] = compiled[sig]
                 try:
                     return _run(compiled[sig], steps, x)
                 except jax.errors.JaxRuntimeError:  # a cached file that loads but cannot run
                     if _executable_cache.executable_cache_dir() is None:
                         raise
-                    compiled[sig] = by_shape[_shapes(leaves, tree)] = compile_chain(
-                        chain, load=False, movable=bool(movable)
-                    )
+                    compiled[sig] = compile_chain(chain, load=False, movable=bool(movable))
             progs = compiled[sig]
         return _run(progs, steps, x)
 
-    def move_all(shape):
-        # Every device asked for gets this shape's programs at once, a thread each (loading a
-        # program releases the GIL: 12 moves took 3.4 s in 3 threads, 5.4 s in one).
-        base, todo = by_shape.get(shape), [d for d in movable if (shape, d.id) not in moved]
+    def replicate(x, devices):
+        # The programs for the first device's shard of every argument, compiled (or loaded)
+        # but not run, then loaded once for every device; the one-device copies are dropped.
+        mesh0 = Mesh(np.array(devices[:1]), ("batch",))
 
-        def one(device):
-            try:
-                return None if base is None else [_executable_cache.moved(p, device) for p in base]
-            except Exception:  # e.g. a program JAX's persistent cache loaded
-                return None
+        def shard0(a):
+            data = next(s.data for s in a.addressable_shards if s.device == devices[0])
+            return jax.device_put(data, NamedSharding(mesh0, getattr(a.sharding, "spec", PartitionSpec())))
 
-        with ThreadPoolExecutor(max(1, min(len(todo), os.cpu_count() or 1))) as pool:
-            for device, progs in zip(todo, pool.map(one, todo)):
-                moved[(shape, device.id)] = progs
+        x0 = jax.tree_util.tree_map(shard0, x)
+        try:
+            progs = compile_chain([(p, functools.partial(_with_infos, f, x0)) for p, f in steps], movable=True)
+            blobs = [_executable_cache.serialized(p) for p in progs]
+            # The one-device copies go before the replicas load (each about as large).
+            for p in progs:
+                _executable_cache.forget(p)
+            del progs
+            _replicas.trim_memory()
+            out = [_replicas.replicated(b, devices) for b in blobs]
+            _replicas.trim_memory()  # the loads' own scratch
+            return out
+        except Exception:  # e.g. a program JAX's persistent cache loaded, or a jax without the API
+            return None
 
-    def on(device, fallback):
-        if all(d.id != device.id for d in movable):  # a cached planner is asked again per batch
-            movable.append(device)
+    def over(devices, fallback):
+        devices = list(devices)
+        movable.append(True)
 
         def run(*x):
-            leaves, tree = jax.tree_util.tree_flatten(x)
-            key = (_shapes(leaves, tree), device.id)
-            if key not in moved:
-                move_all(key[0])
-            progs = moved[key]
+            if jax.process_count() > 1:
+                return fallback(*x)
+            sig = _signature(x)
+            if sig not in replicas:
+                replicas[sig] = replicate(x, devices)
+            progs = replicas[sig]
             return fallback(*x) if progs is None else _run(progs, steps, x)
 
         return run
 
-    planner.on = on
+    planner.over = over
     return planner
 
 
-def _shapes(leaves, tree):
-    return tree, tuple(jax.typeof(a) for a in leaves)
+def _signature(x):
+    leaves, tree = jax.tree_util.tree_flatten(x)
+    return tree, tuple((jax.typeof(a), getattr(a, "sharding", None)) for a in leaves)
 
 
 def _run(progs, steps, x):

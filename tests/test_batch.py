@@ -160,10 +160,10 @@ def test_four_devices_equal_one_device(planned):
         jax.config.update("jax_numpy_dtype_promotion", "strict")
         jax.config.update("jax_numpy_rank_promotion", "raise")
         import glideslope_jax as gs
-        from glideslope_jax import _executable_cache as ec
+        from glideslope_jax import _replicas
         assert len(jax.devices()) == 4, jax.devices()
-        moves, move = [], ec.moved
-        ec.moved = lambda c, d: moves.append(d.id) or move(c, d)
+        loads, load = [], _replicas.replicated
+        _replicas.replicated = lambda c, d: loads.append(len(d)) or load(c, d)
         scns = [gs.paper_approach(3000.0 + 5.0 * i) for i in range(64)]
         times = np.stack([np.asarray(gs.equal_times(s.duration, 6)) for s in scns])
         p = gs.evaluate_batch(gs.stack_scenarios(scns), times, chunk=32)
@@ -172,7 +172,7 @@ def test_four_devices_equal_one_device(planned):
         b = gs.plan_batch(gs.stack_scenarios(scns[:8]), 6, config=cfg, chunk=8, progress=False)
         grid = gs.grid_search(gs.paper_approach(), 6, devices=jax.devices())  # split over the 4 devices
         print(json.dumps({"dv": p.total_dv.tolist(), "fov": p.max_fov_deg.tolist(), "plan": b.best.total_dv.tolist(),
-                          "moves": sorted(moves),
+                          "loads": loads,
                           "grid": np.asarray(grid.fuel).ravel().tolist(),
                           "feasible": np.asarray(grid.feasible).ravel().tolist(),
                           "best": [float(grid.plan.total_dv), float(grid.plan.max_fov_deg)]}))
@@ -191,10 +191,10 @@ def test_four_devices_equal_one_device(planned):
     np.testing.assert_array_equal(four["dv"], one.total_dv)
     np.testing.assert_array_equal(four["fov"], one.max_fov_deg)
     # The planned rows: bit for bit the clean planned batch's first 8 rows (one device, in
-    # chunks of 2): each device runs the one-device planner's programs, moved to it.
+    # chunks of 2): each device runs the one-device planner's programs...
     np.testing.assert_array_equal(four["plan"], b_clean.best.total_dv[:8])
-    # ... the planner's four programs moved (not compiled again) to devices 1, 2 and 3.
-    assert four["moves"] == [1] * 4 + [2] * 4 + [3] * 4
+    # ... its four programs, each loaded once for the four devices (not compiled again).
+    assert four["loads"] == [4] * 4
     # A grid's candidates are independent: split over 4 devices they come out bit for bit.
     grid = gs.grid_search(gs.paper_approach(), 6)
     np.testing.assert_array_equal(np.asarray(four["grid"]), np.asarray(grid.fuel).ravel())
