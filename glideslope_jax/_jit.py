@@ -249,7 +249,7 @@ def chained(steps):
 
     def over(devices, fallback):
         devices = list(devices)
-        movable.append(True)
+        movable[:] = [True]  # a cached planner is asked again for each batch
 
         def run(*x):
             if jax.process_count() > 1:

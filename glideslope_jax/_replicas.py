@@ -9,11 +9,11 @@ import numpy as np
 
 
 def replicated(serialized, devices):
-    """A one-device program (:func:`serialized`) loaded once to run on every one of
-    ``devices``, as one program of as many replicas: its machine code unchanged, so each
-    device's rows get the numbers the one-device program gives them, bit for bit, without a
-    compile (a program split over the devices by XLA's partitioner was compiled otherwise, and
-    rounded some steps differently). Called with arrays split over a ``"batch"`` mesh of
+    """A one-device program (its :func:`glideslope_jax._executable_cache.serialized` form)
+    loaded once to run on every one of ``devices``, as one program of as many replicas: its
+    machine code unchanged, so each device's rows get the numbers the one-device program gives
+    them, bit for bit, without a compile (a program split over the devices by XLA's
+    partitioner was compiled otherwise, and rounded some steps differently). Called with arrays split over a ``"batch"`` mesh of
     ``devices`` (each device's shard as the one-device program takes it); returns its outputs
     so split."""
     return _Replicated(serialized, list(devices))
