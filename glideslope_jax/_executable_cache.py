@@ -39,8 +39,8 @@ import numpy as np
 _ENV = os.environ.get("GLIDESLOPE_EXECUTABLE_CACHE", "")
 _STATE = {"dir": None if _ENV.lower() in ("", "off") else _ENV, "source": None}
 _LOADED: dict = {}
-# Programs that can be loaded for several devices (:func:`replicated`), by id: each one beside its
-# serialised form, or the name of the file it was loaded from.
+# Programs that can be loaded for several devices (glideslope_jax._replicas), by id: each one
+# beside its serialised form, or the name of the file it was stored in or loaded from.
 _MOVABLE: dict = {}
 # JAX settings that change what a trace produces (dtypes, promotion, random bits, precision).
 _CONFIGS = (
@@ -102,7 +102,7 @@ def _environment() -> str:
     platform = (d0.platform, getattr(d0.client, "platform_version", None))
     # The kinds of device, not how many: a program's own devices are in its arguments'
     # names (_leaf_signature), so the batch planner compiled for device 0 of a one-device
-    # process is the one a process with 2 or 4 host devices runs (and moves to the others).
+    # process is the one a process with 2 or 4 host devices loads for all of them.
     devices = sorted({(d.platform, d.device_kind) for d in jax.devices()})
     configs = [(name, getattr(jax.config, name, None)) for name in _CONFIGS]
     return repr(
@@ -211,6 +211,9 @@ def store(text, compiled):
         finally:
             if os.path.exists(tmp):
                 os.unlink(tmp)
+        # Serialised before it ran: it can be replicated from its file later, even after it
+        # has run (a planner used on one device first, then on several).
+        _MOVABLE[id(compiled)] = (compiled, text)
     except Exception:  # a read-only or full disk
         pass
 
@@ -225,13 +228,13 @@ def keep_movable(compiled):
     if id(compiled) not in _MOVABLE:
         try:
             _MOVABLE[id(compiled)] = (compiled, se.serialize(compiled))
-        except Exception:  # then it is compiled again for each device
+        except Exception:  # then the planner split over the devices runs instead
             pass
 
 
 def serialized(compiled):
-    """``compiled``'s serialised form, as :func:`replicated` loads it: kept from its compile
-    (:func:`keep_movable`) or read again from its file. ValueError for any other program (one
+    """``compiled``'s serialised form, as :func:`glideslope_jax._replicas.replicated` loads it:
+    kept from its compile (:func:`keep_movable`) or read again from its file. ValueError for any other program (one
     loaded by JAX's persistent cache serialises without its kernels, and would fail when run)."""
     entry = _MOVABLE.get(id(compiled))
     if entry is None or entry[0] is not compiled:
@@ -243,7 +246,8 @@ def serialized(compiled):
 
 def forget(compiled):
     """Drop this process's references to ``compiled`` (kept programs; its file stays): a
-    one-device program that :func:`replicated` loads again for every device."""
+    one-device program that :func:`glideslope_jax._replicas.replicated` loads again for every
+    device."""
     for text in [t for t, c in _LOADED.items() if c is compiled]:
         del _LOADED[text]
     _MOVABLE.pop(id(compiled), None)

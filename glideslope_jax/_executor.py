@@ -132,8 +132,9 @@ def newton_pool(inp: PoolInputs, N: int, newton: NewtonConfig, fov_samples):
 def chunk_planner(N, cfg, optimize, mesh, bucket=False):
     """The compiled planner of one chunk: vmap(_plan_core) on ``mesh``'s rows
     (:func:`glideslope_jax._sharding.rows_program`; :func:`plan_group` builds it for a
-    one-device mesh and runs it on every device), as programs run one after the other: the stages (with the Newton stage's starts run by a pool of lanes in a program of
-    their own between the stages before and after it, :func:`glideslope_jax._executor.newton_pool`),
+    one-device mesh and runs it on every device), as programs run one after the other: the
+    stages (with the Newton stage's starts run by a pool of lanes in a program of their own
+    between the stages before and after it, :func:`glideslope_jax._executor.newton_pool`),
     then the finish of the Plans they report (see
     :func:`glideslope_jax._pipeline.finish_result`).
 

@@ -63,8 +63,8 @@ class _Replicated:
 
 
 def trim_memory():
-    """Give the memory freed by dropped programs back to the system (glibc keeps it
-    otherwise: about 250 MB for the N = 6 batch planner's four programs); nothing elsewhere."""
+    """Give the memory freed by dropped programs back to the system (glibc keeps it otherwise:
+    hundreds of MB for a batch planner's programs); nothing where there is no glibc."""
     try:
         import ctypes
 

@@ -218,3 +218,20 @@ def test_a_one_device_program_has_one_name_whatever_the_host_device_count(tmp_pa
         names.append(out.stdout.split())
     assert names[0][0] == names[1][0]  # device 0: the same file in both processes
     assert names[1][1] != names[1][0]  # device 1: another
+
+
+def test_a_stored_program_that_has_run_can_still_be_replicated(cache):
+    """A program stored in the folder and then run (the batch planner used on one device
+    first) is replicated from its file: a float64 top-k, as the Newton starts', no longer
+    serialises once it has run, and the program then gives the same numbers bit for bit."""
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    from glideslope_jax import _jit, _replicas
+
+    split = NamedSharding(Mesh(np.array(jax.devices()[:1]), ("batch",)), PartitionSpec("batch"))
+    f = jax.jit(lambda x: jax.lax.top_k(-x, 3)[1].astype(x.dtype) + x[:3], out_shardings=split)
+    x = jax.device_put(np.linspace(0.0, 1.0, 40)[::-1].copy(), split)
+    compiled = _jit._compile(f.lower(x), ec.cache_key("top_k", ([], []), (x,), {}))
+    want = np.asarray(compiled(x))
+    again = _replicas.replicated(ec.serialized(compiled), jax.devices()[:1])
+    np.testing.assert_array_equal(np.asarray(again(x)), want)
