@@ -15,6 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from ._profile import transfer_time
+
 PROFILE_NODES = 2048
 """RK4 steps (table intervals) of :func:`profile_table`. With the graded grid this holds
 sigma(t) to about 1e-11 on profiles from a departure near its time limit to an approach 20x
@@ -71,8 +73,10 @@ def profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes=PROFILE_NODES):
 
     The independent variable is s with ds/dt = g/T + (1 - g) |d ln rhodot/dt| / V (V the
     total variation of ln rhodot, g = 1/2): steps are short in time where the profile bends
-    and never longer than 2T/K. RK4 advances (sigma, t) in s with equal steps; s = 1 ends at
-    t = T up to the integration error, which the interpolation absorbs.
+    and never longer than 2T/K. RK4 advances (sigma, t) in s with equal steps, from the start
+    (0, 0) forward and from the end (1, T(beta)) backward (T(beta) the profile's transfer
+    time, eq. 7: T for the beta root), the two halves meeting at the middle node: the same
+    solution, its nodes to the same order, and the last node sigma = 1 at T(beta) itself.
 
     Args:
         beta: () profile parameter. rhodot_0, rhodot_T: () boundary range rates [m/s], > 0.
@@ -93,27 +97,46 @@ def profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes=PROFILE_NODES):
     V = _log_rate_variation(beta, rhodot_0, rhodot_T)
     Vn = V + 1e-3
     g = _GRADE
+    d = rhodot_T - rhodot_0
+    # Reciprocals once: a step is a chain of dependent operations (its time is their
+    # latency), and a multiply is a few cycles where a divide is tens.
+    inv_rho, bend_w, g_T = 1.0 / rho_T, (1.0 - g) / Vn, g / T
 
     def rhs(y):
-        f, fp = _rate_and_bend(y[0], beta, rhodot_0, rhodot_T, rho_T)
-        inv_w = 1.0 / (g / T + (1.0 - g) * jnp.abs(fp) / Vn)
-        return jnp.stack([f * inv_w, inv_w])
+        # (chains, 2) states (sigma, t) -> their d/ds; one exponential each.
+        sig = y[:, 0]
+        e = jnp.exp(beta * (sig - 1.0))
+        f, fp = (rhodot_0 + d * sig * e) * inv_rho, d * e * (1.0 + beta * sig) * inv_rho
+        inv_w = 1.0 / (g_T + jnp.abs(fp) * bend_w)
+        return jnp.stack([f * inv_w, inv_w], axis=-1)
 
-    h = (g + (1.0 - g) * V / Vn) / nodes
+    # The profile reaches sigma = 1 at its transfer time T(beta) (eq. 7, by quadrature: T
+    # itself for the beta root), where s = g T(beta) / T + (1 - g) V / Vn exactly.
+    T_end = transfer_time(beta, rhodot_0, rhodot_T, rho_T)
+    T_end = jnp.where(jnp.isfinite(T_end), T_end, T)  # a profile that stops: no end to start from
+    h = (g * T_end / T + (1.0 - g) * V / Vn) / nodes
+    # Two chains in one loop, both on the solution from (sigma, t) = (0, 0): forward from
+    # there, and backward from its end (1, T(beta)), meeting at the middle node. A step is
+    # latency-bound, so the second chain's operations fill the first one's stalls: half the
+    # loop's trips at about the same time a trip (the table in half the time).
+    hs = jnp.stack([h, -h])[:, None]
 
     def step(y, _):
         k1 = rhs(y)
-        k2 = rhs(y + 0.5 * h * k1)
-        k3 = rhs(y + 0.5 * h * k2)
-        k4 = rhs(y + h * k3)
-        y = y + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        k2 = rhs(y + 0.5 * hs * k1)
+        k3 = rhs(y + 0.5 * hs * k2)
+        k4 = rhs(y + hs * k3)
+        y = y + hs / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         return y, y
 
-    y0 = jnp.zeros(2, beta.dtype)
-    # Not unrolled: as fast as unroll=8 (0.50 against 0.64 ms, interleaved runs) and half the
-    # program (0.19 against 0.35 s of XLA compile), with the same nodes bit for bit.
-    _, ys = lax.scan(step, y0, None, length=nodes)
-    ys = jnp.concatenate([y0[None], ys])
+    zero, one = jnp.zeros((), beta.dtype), jnp.ones((), beta.dtype)
+    y0 = jnp.stack([jnp.stack([zero, zero]), jnp.stack([one, T_end])])
+    half = (nodes + 1) // 2
+    # Not unrolled: half the program for the same speed (compile 0.19 against 0.35 s at
+    # unroll=8, with the same nodes bit for bit).
+    _, ys = lax.scan(step, y0, None, length=half)
+    # Nodes 1..half forward, then nodes half+1..K-1 from the backward chain, then its start.
+    ys = jnp.concatenate([y0[:1], ys[: min(half, nodes - 1), 0], ys[: nodes - 1 - half, 1][::-1], y0[1:]])
     sig, t = ys[:, 0], ys[:, 1]
     rate, _ = _rate_and_bend(sig, beta, rhodot_0, rhodot_T, rho_T)
     return ProfileTable(t, sig, rate, beta, rhodot_0, rhodot_T, rho_T, T)

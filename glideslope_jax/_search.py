@@ -118,17 +118,16 @@ def _candidates(scn, table, times, chunk, fov_samples, *, compact=False, count=N
 
 def _grid_times(T, N, a_grid, n_grid, count=None):
     """(A * B, N) log-mapping firing times of every (a, n) of a grid, a major [s]."""
-    aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
-    return jax.vmap(lambda a, n: logmap_times(T, N, a, n, count))(aa.ravel(), nn.ravel())
+    return logmap_times(T, N, a_grid[:, None], n_grid[None, :], count).reshape(-1, N)
 
 
 def _grid_scores(a_grid, n_grid, cands: _Candidates, N, *, rd0, rdT, enforce_bounds, converged, count=None):
     """Each candidate's (C,) fuel [m/s] (inf where it could not be evaluated), eq. 10/11
     bound, feasibility and score (its fuel where feasible, else inf)."""
-    aa, nn = jnp.meshgrid(a_grid, n_grid, indexing="ij")
     ok_code = (cands.result == RESULTS.ok) | (cands.result == RESULTS.infeasible_constraints)
     fuel = jnp.where(ok_code & jnp.isfinite(cands.total_dv), cands.total_dv, jnp.inf)
-    bound_ok = logmap_valid(aa.ravel(), nn.ravel(), N, is_approach(rd0, rdT), count)
+    # The bound on n depends on a alone: computed per a, not per candidate.
+    bound_ok = logmap_valid(a_grid[:, None], n_grid[None, :], N, is_approach(rd0, rdT), count).reshape(-1)
     feas = cands.feasible & converged
     if enforce_bounds:
         feas = feas & bound_ok

@@ -154,9 +154,12 @@ def logmap_times(T, N, a, n, count=None):
 
 
 def _logmap_times(T, N, a, n, count):
-    a, n = jnp.broadcast_arrays(jnp.asarray(a, jnp.result_type(a, float)), jnp.asarray(n, jnp.result_type(n, float)))
-    a, n = a[..., None], n[..., None]
-    s = last_axis(_unit_grid(N, count, jnp.result_type(T, a, n)), a.ndim)
+    a, n = jnp.asarray(a, jnp.result_type(a, float)), jnp.asarray(n, jnp.result_type(n, float))
+    # Both at one rank, not broadcast to each other: a grid's a (A, 1) and n (1, B) then
+    # take s^n once per n and log a once per a, not once per pair.
+    rank = max(a.ndim, n.ndim) + 1
+    a, n = (x.reshape((1,) * (rank - 1 - x.ndim) + x.shape + (1,)) for x in (a, n))
+    s = last_axis(_unit_grid(N, count, jnp.result_type(T, a, n)), rank)
     t = T * logmap_fraction(s, a, n)
     t = t.at[..., 0].set(0.0).at[..., -1].set(T)
     return t if count is None else jnp.where(last_axis(slot_index(N, count) >= count - 1, t.ndim), T, t)
