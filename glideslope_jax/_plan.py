@@ -14,7 +14,7 @@ from ._failures import describe_singular
 from ._fov import arc_fov_max, norm3, reported_arc_maxima
 from ._jit import chained, jit
 from ._numerics import fsum
-from ._profile import beta_residual, profile_base, reachable, solve_beta
+from ._profile import profile_base, reachable, solve_beta
 from ._profile_table import ProfileTable, profile_table, sigma_at_times
 from ._results import RESULTS, GlideslopeError, code_from_flags
 from ._scenario import Scenario, brief, check_reachable, dynamics, line, scenario_geometry
@@ -261,10 +261,11 @@ def _plan_of_parts(scn, table, parts, arcs, check_root, fov_samples, *, compact,
 def root_converged(scn: Scenario, table: ProfileTable, T):
     """() bool: the table's beta gives transfer time T (relative residual 1e-8 in float64,
     1e-4 in float32). One check serves every plan of that duration."""
-    _, rho_T, rd0, rdT = line(scn)
-    rho_safe = jnp.where(rho_T > 0, rho_T, 1.0)
+    _, _, rd0, rdT = line(scn)
     tol = 1e-8 if table.beta.dtype == jnp.float64 else 1e-4
-    return beta_residual(table.beta, T, rd0, rdT, rho_safe) <= tol
+    # The table's own T(beta) (:func:`glideslope_jax.beta_residual`'s quadrature, made once
+    # for the table); rates that are not positive have no root (the table stands in others).
+    return (jnp.abs(table.T_beta - T) / T <= tol) & (rd0 > 0) & (rdT > 0)
 
 
 def root_checked(plan: Plan, scn: Scenario, table: ProfileTable, converged=None) -> Plan:

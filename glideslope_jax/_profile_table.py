@@ -39,7 +39,9 @@ class ProfileTable(NamedTuple):
         t: (K+1,) node times [s], 0 first, about T last. sigma: (K+1,) sigma at the nodes.
         sigma_dot: (K+1,) d sigma / dt = rhodot(sigma) / rho_T at the nodes [1/s].
         beta: () profile parameter. rhodot_0, rhodot_T: () boundary range rates [m/s].
-        rho_T: () line length [m]. T: () transfer time [s].
+        rho_T: () line length [m]. T: () transfer time [s] the table was built for.
+        T_beta: () the profile's own transfer time (eq. 7, by quadrature) [s], inf where it
+            does not stay positive: T for the beta root (:func:`glideslope_jax.root_converged`).
     """
 
     t: jnp.ndarray
@@ -50,6 +52,7 @@ class ProfileTable(NamedTuple):
     rhodot_T: jnp.ndarray
     rho_T: jnp.ndarray
     T: jnp.ndarray
+    T_beta: jnp.ndarray
 
 
 def _rate_and_bend(sigma, beta, rhodot_0, rhodot_T, rho_T):
@@ -112,8 +115,8 @@ def profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes=PROFILE_NODES):
 
     # The profile reaches sigma = 1 at its transfer time T(beta) (eq. 7, by quadrature: T
     # itself for the beta root), where s = g T(beta) / T + (1 - g) V / Vn exactly.
-    T_end = transfer_time(beta, rhodot_0, rhodot_T, rho_T)
-    T_end = jnp.where(jnp.isfinite(T_end), T_end, T)  # a profile that stops: no end to start from
+    T_beta = transfer_time(beta, rhodot_0, rhodot_T, rho_T)
+    T_end = jnp.where(jnp.isfinite(T_beta), T_beta, T)  # a profile that stops: no end to start from
     h = (g * T_end / T + (1.0 - g) * V / Vn) / nodes
     # Two chains in one loop, both on the solution from (sigma, t) = (0, 0): forward from
     # there, and backward from its end (1, T(beta)), meeting at the middle node. A step is
@@ -139,7 +142,7 @@ def profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes=PROFILE_NODES):
     ys = jnp.concatenate([y0[:1], ys[: min(half, nodes - 1), 0], ys[: nodes - 1 - half, 1][::-1], y0[1:]])
     sig, t = ys[:, 0], ys[:, 1]
     rate, _ = _rate_and_bend(sig, beta, rhodot_0, rhodot_T, rho_T)
-    return ProfileTable(t, sig, rate, beta, rhodot_0, rhodot_T, rho_T, T)
+    return ProfileTable(t, sig, rate, beta, rhodot_0, rhodot_T, rho_T, T, T_beta)
 
 
 def _interval(t, q):
