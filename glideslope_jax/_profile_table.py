@@ -36,7 +36,8 @@ class ProfileTable(NamedTuple):
     under vmap, and derivatives in beta, T, the rates and rho_T flow through the nodes.
 
     Attributes:
-        t: (K+1,) node times [s], 0 first, about T last. sigma: (K+1,) sigma at the nodes.
+        t: (K+1,) node times [s], 0 first, T_beta last (T where that is inf). sigma: (K+1,)
+            sigma at the nodes, 0 and 1 at the ends.
         sigma_dot: (K+1,) d sigma / dt = rhodot(sigma) / rho_T at the nodes [1/s].
         beta: () profile parameter. rhodot_0, rhodot_T: () boundary range rates [m/s].
         rho_T: () line length [m]. T: () transfer time [s] the table was built for.
