@@ -1,7 +1,7 @@
 """``grid_search``'s three programs one by one: what each costs to compile, and to run with
 warm caches and right after the NumPy baseline.
 
-``grid_search`` on one device runs three programs (``glideslope_jax._search.grid_program``):
+``grid_search`` on one device runs three programs (``glideslope_jax.grid_program``):
 the beta root and profile table (``head``), every candidate's sampled verdicts
 (``candidates``) and the refinement, choice and best plan (``select``). For the paper's
 approach and 90 x 30 grid, N = 6, this prints for each
@@ -38,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy_model as nm  # noqa: E402
 
 import glideslope_jax as gs  # noqa: E402
-from glideslope_jax import _search  # noqa: E402
+from glideslope_jax import programs as gs_programs  # noqa: E402
 
 N_IMPULSES = 6
 
@@ -50,9 +50,8 @@ def main(argv=None):
     args = p.parse_args(argv)
 
     scn = gs.paper_approach()
-    a, n = jnp.asarray(_search.PAPER_A), jnp.asarray(_search.PAPER_N)
-    mesh = _search.local_mesh(_search.grid_devices())
-    steps = _search._grid_steps(N_IMPULSES, True, 16384, gs.FOV_SAMPLES, mesh)
+    a, n = jnp.asarray(gs.PAPER_A), jnp.asarray(gs.PAPER_N)
+    steps = gs_programs.grid_steps(N_IMPULSES, True, 16384, gs.FOV_SAMPLES, gs.device_mesh(gs.grid_devices()))
 
     # Each program's arguments after (scn, a, n), from the outputs before it, as grid_program
     # chains them: none; the head's table; the head's outputs and the candidates.
@@ -73,7 +72,7 @@ def main(argv=None):
         rows[f.__name__] = {"trace_s": t1 - t0, "lower_s": t2 - t1, "compile_s": t3 - t2, "cpu_s": c3 - c0}
 
     sc = nm.paper_approach()
-    aa, nn = np.meshgrid(_search.PAPER_A, _search.PAPER_N, indexing="ij")
+    aa, nn = np.meshgrid(gs.PAPER_A, gs.PAPER_N, indexing="ij")
     times_np = nm.logmap_times(aa.ravel(), nn.ravel(), float(scn.duration), N_IMPULSES)
     beta_np = nm.scenario_beta(sc)
 

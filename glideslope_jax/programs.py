@@ -8,7 +8,8 @@ arithmetic as two programs compiled together), ``solve_beta_jit`` :func:`glidesl
 ``refine_logmap_jit`` and ``optimize_jit`` the (a, n) refinement and the Adam times,
 ``grid_jit(N, enforce_bounds, chunk, fov_samples, mesh)`` :func:`glideslope_jax.grid_search`'s
 search as one program (on one device it runs as three compiled together,
-:func:`glideslope_jax.grid_program`),
+:func:`glideslope_jax.grid_program`), ``grid_steps(N, enforce_bounds, chunk, fov_samples,
+mesh)`` those three traceable steps (head, candidates, select; ``benchmarks/grid_programs.py``),
 ``single_planner(N, config, optimize)`` the stages :func:`glideslope_jax.plan` runs, as one
 one-row program (``plan()`` itself runs them as two, before and from the Newton stage,
 compiled together with the third: ``glideslope_jax._jit.compile_chain``),
@@ -26,11 +27,13 @@ from ._pipeline import _single_planner as single_planner
 from ._plan import _evaluate_jit as evaluate_jit
 from ._profile import _solve_beta_jit as solve_beta_jit
 from ._refine import _refine_logmap_jit as refine_logmap_jit
+from ._search import _grid_steps as grid_steps
 from ._search import grid_jit as grid_jit
 
 __all__ = [
     "evaluate_jit",
     "grid_jit",
+    "grid_steps",
     "optimize_jit",
     "plan_core",
     "refine_logmap_jit",
