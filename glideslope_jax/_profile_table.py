@@ -136,8 +136,8 @@ def profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes=PROFILE_NODES):
     zero, one = jnp.zeros((), beta.dtype), jnp.ones((), beta.dtype)
     y0 = jnp.stack([jnp.stack([zero, zero]), jnp.stack([one, T_end])])
     half = (nodes + 1) // 2
-    # Not unrolled: half the program for the same speed (compile 0.19 against 0.35 s at
-    # unroll=8, with the same nodes bit for bit).
+    # Not unrolled: with one chain, unroll=8 was no faster and twice the program (0.35
+    # against 0.19 s of XLA compile), with the same nodes bit for bit.
     _, ys = lax.scan(step, y0, None, length=half)
     # Nodes 1..half forward, then nodes half+1..K-1 from the backward chain, then its start.
     ys = jnp.concatenate([y0[:1], ys[: min(half, nodes - 1), 0], ys[: nodes - 1 - half, 1][::-1], y0[1:]])
