@@ -58,9 +58,12 @@ class ProfileTable(NamedTuple):
 
 def _rate_and_bend(sigma, beta, rhodot_0, rhodot_T, rho_T):
     # d sigma/dt and its derivative in sigma (= d ln rhodot / dt), one exponential for both.
+    # By 1/rho_T's multiplies, not divides: in the RK4 steps 1/rho_T is computed once, and a
+    # step's time is the latency of its chain of operations (a divide is tens of cycles).
     d = rhodot_T - rhodot_0
     e = jnp.exp(beta * (sigma - 1.0))
-    return (rhodot_0 + d * sigma * e) / rho_T, d * e * (1.0 + beta * sigma) / rho_T
+    inv_rho = 1.0 / rho_T
+    return (rhodot_0 + d * sigma * e) * inv_rho, d * e * (1.0 + beta * sigma) * inv_rho
 
 
 def _log_rate_variation(beta, rhodot_0, rhodot_T):
@@ -101,16 +104,12 @@ def profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes=PROFILE_NODES):
     V = _log_rate_variation(beta, rhodot_0, rhodot_T)
     Vn = V + 1e-3
     g = _GRADE
-    d = rhodot_T - rhodot_0
-    # Reciprocals once: a step is a chain of dependent operations (its time is their
-    # latency), and a multiply is a few cycles where a divide is tens.
-    inv_rho, bend_w, g_T = 1.0 / rho_T, (1.0 - g) / Vn, g / T
+    # The grading's constants once, as multipliers (see _rate_and_bend).
+    bend_w, g_T = (1.0 - g) / Vn, g / T
 
     def rhs(y):
-        # (chains, 2) states (sigma, t) -> their d/ds; one exponential each.
-        sig = y[:, 0]
-        e = jnp.exp(beta * (sig - 1.0))
-        f, fp = (rhodot_0 + d * sig * e) * inv_rho, d * e * (1.0 + beta * sig) * inv_rho
+        # (chains, 2) states (sigma, t) -> their d/ds.
+        f, fp = _rate_and_bend(y[:, 0], beta, rhodot_0, rhodot_T, rho_T)
         inv_w = 1.0 / (g_T + jnp.abs(fp) * bend_w)
         return jnp.stack([f * inv_w, inv_w], axis=-1)
 
