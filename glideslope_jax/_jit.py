@@ -10,6 +10,7 @@ import os
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax._src import core as _core
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
@@ -45,6 +46,30 @@ chunks) keep :data:`COMPILER_OPTIONS`.
 """
 
 
+def _strong_leaf(x):
+    if isinstance(x, float) or (isinstance(x, jax.Array) and x.weak_type and jnp.issubdtype(x.dtype, jnp.floating)):
+        return jnp.asarray(x, dtype=jnp.result_type(x))
+    return x
+
+
+def strong(tree):
+    """``tree`` with its weakly typed floating leaves (a Python float, ``jnp.asarray`` of
+    one) made arrays of the same dtype that are not weak; every other leaf as it is.
+
+    A program's signature holds each argument's weak type, so ``scn._replace(duration=5000.0)``
+    would compile every program again that the same scenario with an array had compiled
+    (about a second for ``evaluate``, ten for ``plan``). The library's programs compute in
+    the default float dtype, where a weak and a strong scalar of it give the same operations:
+    one compiled program serves both, with the same numbers.
+
+    >>> import jax.numpy as jnp
+    >>> x = strong({"T": 5000.0, "n": 3})
+    >>> x["T"].dtype == jnp.result_type(float), x["T"].weak_type, x["n"]
+    (True, False, 3)
+    """
+    return jax.tree_util.tree_map(_strong_leaf, tree)
+
+
 class _Jitted:
     # jax.jit accepts compiler options only on an outermost program: called inside another
     # trace, the plain jit runs (the outer program's options then apply).
@@ -73,8 +98,10 @@ class _Jitted:
     def __call__(self, *args, **kwargs):
         if not _core.trace_state_clean():
             return self._inner(*args, **kwargs)
+        nums, names = self._static
+        args = tuple(a if i in nums else strong(a) for i, a in enumerate(args))
+        kwargs = {k: v if k in names else strong(v) for k, v in kwargs.items()}
         if self._program is not None and _executable_cache.executable_cache_dir() is not None:
-            nums, names = self._static
             statics = (
                 [(i, args[i]) for i in sorted(nums) if i < len(args)],
                 sorted((k, kwargs[k]) for k in names if k in kwargs),
@@ -207,6 +234,7 @@ def chained(steps):
     movable = []  # set once over() is asked for: then no program comes from JAX's cache
 
     def planner(*x):
+        x = strong(x)  # one program whether a number came as a Python float or an array
         if jax.process_count() > 1:  # a multi-controller job: every process compiles in step
             progs = [p for p, _ in steps]
         else:

@@ -205,6 +205,27 @@ def test_jit_equals_eager(scn):
     _plans_close(jitted, eager)
 
 
+def test_a_python_float_does_not_compile_again(scn):
+    """A scenario field or beta given as a Python float (weakly typed to JAX) runs the program
+    an array compiled, with the same numbers: no trace and no compile on the second call."""
+    times = jnp.asarray(g.TABLE1["logmap"]["times"])
+    beta = g.scenario_beta(scn)
+    first = g.evaluate(scn, times, beta)
+    events = []
+
+    def listen(event, seconds, **kw):
+        if event.startswith("/jax/core/compile/"):
+            events.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        again = g.evaluate(scn._replace(duration=float(scn.duration), min_gap=float(scn.min_gap)), times, float(beta))
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert events == []
+    _plans_close(again, first, rtol=0.0)
+
+
 AN = np.array([[8.6, 1.3], [2.0, 1.0], [1.1, 0.9], [4.0, 1.2], [10.0, 1.6]])
 
 
