@@ -53,12 +53,13 @@ def main(argv=None):
     a, n = jnp.asarray(gs.PAPER_A), jnp.asarray(gs.PAPER_N)
     steps = gs_programs.grid_steps(N_IMPULSES, True, 16384, gs.FOV_SAMPLES, gs.device_mesh(gs.grid_devices()))
 
-    # Each program's arguments after (scn, a, n), from the outputs before it, as grid_program
-    # chains them: none; the head's table; the head's outputs and the candidates.
-    more = (lambda o: (), lambda o: (o[0][0],), lambda o: (o[0], o[1]))
+    # Each program's arguments after scn, from the grids and the outputs before it, as
+    # grid_program chains them: none; a, n and the head's table; a, n, the head's outputs
+    # and the candidates.
+    more = (lambda o: (), lambda o: (a, n, o[0][0]), lambda o: (a, n, o[0], o[1]))
     programs, outs, rows = {}, [], {}
     for f, extra in zip(steps, more):
-        x = (scn, a, n) + extra(outs)
+        x = (scn,) + extra(outs)
         jitted = jax.jit(f, compiler_options=gs.COMPILER_OPTIONS)
         t0, c0 = time.perf_counter(), time.process_time()
         traced = jitted.trace(*x)
@@ -68,8 +69,9 @@ def main(argv=None):
         compiled = lowered.compile()
         t3, c3 = time.perf_counter(), time.process_time()
         outs.append(jax.block_until_ready(compiled(*x)))
-        programs[f.__name__] = (compiled, x)
-        rows[f.__name__] = {"trace_s": t1 - t0, "lower_s": t2 - t1, "compile_s": t3 - t2, "cpu_s": c3 - c0}
+        name = f.__name__.removeprefix("_grid_")
+        programs[name] = (compiled, x)
+        rows[name] = {"trace_s": t1 - t0, "lower_s": t2 - t1, "compile_s": t3 - t2, "cpu_s": c3 - c0}
 
     sc = nm.paper_approach()
     aa, nn = np.meshgrid(gs.PAPER_A, gs.PAPER_N, indexing="ij")

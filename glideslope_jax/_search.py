@@ -217,20 +217,28 @@ def _grid_core(
     return grid, jax.vmap(lambda p: root_checked(p, scn, table, converged))(rows(0, E).plans)
 
 
+def _grid_head(scn):
+    """The beta root, the profile table every candidate shares, the root's check, and the
+    scenario's input flags (2,) (grid_search reads them with the verdicts in one transfer,
+    not a dispatch and a wait of their own). The scenario's alone: one compiled head serves
+    every grid, whatever its N, size or settings."""
+    beta = scenario_beta(scn)
+    table = plan_table(scn, jnp.where(jnp.isfinite(beta), beta, 0.0), scn.duration)
+    return table, root_converged(scn, table, scn.duration), jnp.stack(input_flags(scn))
+
+
+@functools.cache
+def _grid_head_jit():
+    return jit(_grid_head, cache_key=("grid_head",))
+
+
 def _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh):
-    """The three traceable steps of one scenario's grid search (:func:`grid_program`)."""
+    """The three traceable steps of one scenario's grid search (:func:`grid_program`):
+    head(scn), candidates(scn, a_grid, n_grid, table) and select(scn, a_grid, n_grid,
+    head's outputs, candidates' outputs)."""
     ndev = mesh.devices.size
     spec = PartitionSpec("batch")
-
-    def head(scn, a_grid, n_grid):
-        # The beta root, the profile table every candidate shares, the root's check, and the
-        # input checks (grid_search reads them with the verdicts in one transfer, not a
-        # dispatch and a wait of their own).
-        beta = scenario_beta(scn)
-        table = plan_table(scn, jnp.where(jnp.isfinite(beta), beta, 0.0), scn.duration)
-        bad = lambda v: ~jnp.all(jnp.isfinite(v) & (v > 0))  # noqa: E731
-        flags = jnp.stack([bad(a_grid), bad(n_grid), *input_flags(scn)])
-        return table, root_converged(scn, table, scn.duration), flags
+    head = _grid_head
 
     def candidates(scn, a_grid, n_grid, table):
         # Every candidate's sampled verdicts and rows (the verdicts are settled, and the best
@@ -247,12 +255,13 @@ def _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh):
         return cands.first(C)
 
     def select(scn, a_grid, n_grid, head_out, cands):
-        table, converged, flags = head_out
+        table, converged, scn_flags = head_out
         grid = _grid_select(
             scn, table, a_grid, n_grid, cands, N, enforce_bounds=enforce_bounds, converged=converged,
             fov_samples=fov_samples,
         )  # fmt: skip
-        return grid, flags
+        bad = lambda v: ~jnp.all(jnp.isfinite(v) & (v > 0))  # noqa: E731
+        return grid, jnp.concatenate([jnp.stack([bad(a_grid), bad(n_grid)]), scn_flags])
 
     return head, candidates, select
 
@@ -280,13 +289,13 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
     """
     if mesh.devices.size > 1:
         return grid_jit(N, enforce_bounds, chunk, fov_samples, mesh)
-    head, candidates, select = (
+    _, candidates, select = (
         jit(f, cache_key=(f"grid_{f.__name__}", N, enforce_bounds, chunk, fov_samples, mesh))
         for f in _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh)
     )
     # x: the program's arguments (scn, a_grid, n_grid); o: the outputs of the steps before.
     return chained([
-        (head, lambda x, o: x),
+        (_grid_head_jit(), lambda x, o: x[:1]),
         (candidates, lambda x, o: (*x, o[0][0])),
         (select, lambda x, o: (*x, o[0], o[1])),
     ])  # fmt: skip
@@ -298,7 +307,7 @@ def grid_jit(N, enforce_bounds, chunk, fov_samples, mesh):
     head, candidates, select = _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh)
 
     def run(scn, a_grid, n_grid):
-        out = head(scn, a_grid, n_grid)
+        out = head(scn)
         cands = candidates(scn, a_grid, n_grid, out[0])
         if mesh.devices.size > 1:
             # Gathered once onto every device: the settling loop's gathers from candidates
