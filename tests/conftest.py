@@ -17,13 +17,19 @@ os.environ.setdefault(
     "GLIDESLOPE_EXECUTABLE_CACHE", os.environ["JAX_COMPILATION_CACHE_DIR"].rstrip("/") + "-executables"
 )
 
+# Silent promotions fail loudly: no implicit dtype mixing (a float32 array meeting a float64
+# one), and no implicit rank broadcasting ((M, 1) against (S,) must be written out). Set in the
+# environment, so the subprocesses (notebook kernels, CLI runs, multi-process and Dask
+# workers) trace under the same settings: the executable cache's key holds them, and with
+# them the same the subprocesses load the planners the workers compiled (and the reverse).
+os.environ.setdefault("JAX_NUMPY_DTYPE_PROMOTION", "strict")
+os.environ.setdefault("JAX_NUMPY_RANK_PROMOTION", "raise")
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
-# Silent promotions fail loudly: no implicit dtype mixing (a float32 array meeting a float64
-# one), and no implicit rank broadcasting ((M, 1) against (S,) must be written out).
-jax.config.update("jax_numpy_dtype_promotion", "strict")
-jax.config.update("jax_numpy_rank_promotion", "raise")
+jax.config.update("jax_numpy_dtype_promotion", os.environ["JAX_NUMPY_DTYPE_PROMOTION"])
+jax.config.update("jax_numpy_rank_promotion", os.environ["JAX_NUMPY_RANK_PROMOTION"])
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

@@ -58,9 +58,10 @@ def pytest_configure(config):
     store = _executable_cache.store
 
     def recorded_store(text, compiled):
-        # The executable cache's name of a program: which planner was compiled.
+        # The executable cache's name of a program, whole: which planner was compiled, with
+        # its static settings and argument shapes (near-duplicates tell which tests could share).
         _write({"test": _state["test"], "kind": "store", "key": hashlib.sha1(text.encode()).hexdigest(),
-                "program": text[:200]})  # fmt: skip
+                "program": text})  # fmt: skip
         return store(text, compiled)
 
     _executable_cache.store = recorded_store

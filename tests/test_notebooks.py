@@ -7,6 +7,7 @@ glideslope_jax. A first test checks exactly that, so a misconfigured kernel fail
 instead of running the notebooks against another Python.
 """
 
+import os
 import sys
 from pathlib import Path
 
@@ -24,11 +25,20 @@ nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
 
+# The kernel runs as a user's would: with JAX's standard promotion rules (conftest sets strict
+# ones for this process and its subprocesses; a notebook's own optax steps need standard).
+_STRICT = ("JAX_NUMPY_DTYPE_PROMOTION", "JAX_NUMPY_RANK_PROMOTION")
+
+
 def _run(nb, cwd):
     client = nbclient.NotebookClient(
         nb, timeout=TIMEOUT, kernel_name="python3", resources={"metadata": {"path": str(cwd)}}
     )
-    client.execute()
+    saved = {k: os.environ.pop(k) for k in _STRICT if k in os.environ}
+    try:
+        client.execute()  # the kernel starts with the environment of this moment
+    finally:
+        os.environ.update(saved)
     return nb
 
 
