@@ -105,7 +105,7 @@ def _optimize_core(scn, table0, times0, key, N, starts, *, steps, lr, spread, t_
 
 
 @functools.partial(
-    jit, fast_compile=True, static_argnums=(4, 5), static_argnames=("steps", "t_bounds", "fov_samples"), cache_key=()
+    jit, fast_compile=True, static_argnums=(4, 5), static_argnames=("steps", "fov_samples"), cache_key=()
 )
 def _optimize_jit(scn, beta0, times0, key, N, starts, *, steps, lr, spread, t_bounds, time_weight, fov_samples):
     table = plan_table(scn, beta0, scn.duration)
@@ -140,8 +140,9 @@ def optimize_times(
         scn: scenario. times0: (N,) starting times [s] ending at scn.duration.
         starts, steps: static counts. learning_rate: Adam step in slack fractions (1 = all of T's slack).
         spread: log-normal spread of the random starts' perturbations.
-        duration_bounds: optional (T_min, T_max) [s] (static floats): let T move within them,
-            minimising fuel + time_weight * T [m/s, with time_weight in m/s per s].
+        duration_bounds: optional (T_min, T_max) [s]: let T move within them, minimising
+            fuel + time_weight * T [m/s, with time_weight in m/s per s]. Traced: new bounds
+            run the program that other bounds compiled.
 
     >>> import jax; jax.config.update("jax_enable_x64", True)
     >>> from glideslope_jax import paper_approach, logmap_times
@@ -159,9 +160,10 @@ def optimize_times(
                 f"min_gap: {float(scn.min_gap)} s times {N - 1} gaps does not fit in T = {float(scn.duration)} s"
             )
     if duration_bounds is not None:
-        duration_bounds = (float(duration_bounds[0]), float(duration_bounds[1]))
-        if throw and not duration_bounds[0] < duration_bounds[1]:
+        lo, hi = (float(duration_bounds[0]), float(duration_bounds[1]))
+        if throw and not lo < hi:
             raise ValueError("duration_bounds: need T_min < T_max")
+        duration_bounds = (jnp.asarray(lo, times0.dtype), jnp.asarray(hi, times0.dtype))
     beta = scenario_beta(scn)
     res = _optimize_jit(
         scn, beta, times0, jax.random.PRNGKey(seed), N, starts, steps=steps, lr=jnp.asarray(learning_rate, times0.dtype),

@@ -1,5 +1,6 @@
 """Shared fixtures. float64 is switched on here, at import, before any test builds an array."""
 
+import contextlib
 import os
 
 # One persistent compilation cache for the whole run: the pytest workers, the notebook kernels
@@ -47,6 +48,23 @@ def fast_jit(fun, **kwargs):
     jit is what they check (jit against eager). Not for programs compared bit for bit with
     the library's throughput programs (COMPILER_OPTIONS), which round some steps otherwise."""
     return jax.jit(fun, compiler_options=g.FAST_COMPILE_OPTIONS, **kwargs)
+
+
+@contextlib.contextmanager
+def compile_events():
+    """The JAX compile events (tracing, lowering, XLA compile) of the calls inside the block,
+    as a list that fills while it runs: empty when they ran programs compiled before."""
+    events = []
+
+    def listen(event, seconds, **kw):
+        if event.startswith("/jax/core/compile/"):
+            events.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        yield events
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
 
 
 def cw_matrix(n):

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import column_times, cw_matrix, fast_jit
+from conftest import column_times, compile_events, cw_matrix, fast_jit
 from scipy.linalg import expm
 from scipy.optimize import minimize_scalar
 
@@ -211,17 +211,8 @@ def test_a_python_float_does_not_compile_again(scn):
     times = jnp.asarray(g.TABLE1["logmap"]["times"])
     beta = g.scenario_beta(scn)
     first = g.evaluate(scn, times, beta)
-    events = []
-
-    def listen(event, seconds, **kw):
-        if event.startswith("/jax/core/compile/"):
-            events.append(event)
-
-    jax.monitoring.register_event_duration_secs_listener(listen)
-    try:
+    with compile_events() as events:
         again = g.evaluate(scn._replace(duration=float(scn.duration), min_gap=float(scn.min_gap)), times, float(beta))
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listen)
     assert events == []
     _plans_close(again, first, rtol=0.0)
 

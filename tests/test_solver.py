@@ -16,6 +16,7 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from conftest import compile_events  # noqa: E402
 
 import glideslope_jax as g  # noqa: E402
 from glideslope_jax._optimize import optimize_times  # noqa: E402
@@ -326,6 +327,11 @@ def test_free_duration_not_worse_than_fixed():
     again = g.evaluate(scn_T, free.plan.times)
     assert float(again.total_dv) == pytest.approx(float(free.plan.total_dv), rel=1e-9)
     assert isinstance(free.stop_reason, str)
+    # The bounds are traced: other bounds run the program these compiled, T within them.
+    with compile_events() as events:
+        other = optimize_times(scn, fixed.times, starts=4, steps=300, duration_bounds=(4200.0, 5000.0))
+    assert events == []
+    assert int(other.result) == RESULTS.ok and 4200.0 <= float(other.params[-1]) <= 5000.0
 
 
 def test_plan_says_when_it_compiles(impossible, monkeypatch, capsys):
