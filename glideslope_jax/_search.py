@@ -289,9 +289,10 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
     """
     if mesh.devices.size > 1:
         return grid_jit(N, enforce_bounds, chunk, fov_samples, mesh)
-    _, candidates, select = (
+    # The head is the scenario's alone (_grid_head_jit); the other two follow the grid's settings.
+    candidates, select = (
         jit(f, cache_key=(f"grid_{f.__name__}", N, enforce_bounds, chunk, fov_samples, mesh))
-        for f in _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh)
+        for f in _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh)[1:]
     )
     # x: the program's arguments (scn, a_grid, n_grid); o: the outputs of the steps before.
     return chained([

@@ -11,7 +11,8 @@ then ``python tests/suite_profile.py report [--dir DIR]`` prints the seconds in 
 XLA compile, tracing and lowering (worker processes only: the tests' own subprocesses,
 notebooks, CLI runs and multi-process runs, are in their tests' time but not in the
 events), the slowest test files and tests with their compile share, and the planner programs
-the executable cache stored more than once (compiled twice, by both workers or again).
+the executable cache stored more than once (compiled twice, by both workers or again), and
+those it stored under names that differ only by an argument's weak type.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import collections
 import hashlib
 import json
 import os
+import re
 import threading
 import time
 from pathlib import Path
@@ -107,6 +109,15 @@ def report(directory):
           f" stored more than once: {len(again)}")  # fmt: skip
     for tests in again.values():
         print(f"  {len(tests)} x  {tests}")
+    # Programs whose names differ only in an argument's weak type (a Python float where
+    # another call passed an array): one program compiled twice.
+    weak = collections.defaultdict(set)
+    for r in rows:
+        if r["kind"] == "store":
+            weak[re.sub(r"'~(\w+\[[0-9,]*\])', True", r"'\1', False", r["program"])].add(r["key"])
+    near = [k for k, v in weak.items() if len(v) > 1]
+    extra = sum(len(weak[k]) for k in near) - len(near)
+    print(f"distinct only by weak types: {len(near)} programs compiled {extra} more times")
 
 
 def main():
