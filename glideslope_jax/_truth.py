@@ -25,6 +25,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from ._cw import MU_EARTH, cw_position, cw_propagate
+from ._jit import jit
 
 TRUTH_MODELS = ("nonlinear", "cw")
 """Names accepted by ``truth=``: exact two-body relative motion (RK4), or the planner's closed-form
@@ -246,9 +247,19 @@ def propagate_truth(n, t, r0, v0, *, truth="nonlinear", steps=512, radius=None, 
     >>> round(float(r[2]), 6)  # a V-bar point is off the circular orbit and rises (z < 0)
     -0.001415
     """
-    r0, v0 = jnp.asarray(r0), jnp.asarray(v0)
+    _check_truth(truth)
+    return _propagate_jit(n, t, jnp.asarray(r0), jnp.asarray(v0), radius, orbit, t0, truth, steps)
+
+
+def _propagate(n, t, r0, v0, radius, orbit, t0, truth, steps):
     r, v, _ = truth_arc(n, t, r0, v0, truth=truth, steps=steps, samples=1, radius=radius, orbit=orbit, t0=t0)
     return r, v
+
+
+# On concrete values one program (inside a trace, inline): run eagerly, its RK4 loops were
+# each compiled on first use with XLA's default options (12 s of compile for an eccentric
+# truth's four calls in tests/test_eccentric.py).
+_propagate_jit = jit(_propagate, fast_compile=True, static_argnums=(7, 8), cache_key=())
 
 
 def _check_truth(truth):
