@@ -11,6 +11,8 @@ import jax
 import jax.numpy as jnp
 
 from ._cw import MU_EARTH, sincos
+from ._jit import jit
+from ._timing import _traced
 
 KEPLER_ITERATIONS = 4
 """Danby steps of the Kepler solve (fourth order: from Danby's starter, residuals at
@@ -66,8 +68,12 @@ def true_anomaly(t, e, a, theta0, mu=MU_EARTH):
     d theta / da = -1.5 n t rho^2 / (a q^(3/2)) and
     d theta / de = [sin theta (2 + e cos theta) - (rho / rho0)^2 sin theta0 (2 + e cos theta0)] / q,
     so second derivatives (the Newton stage's) do not run through the solve's arithmetic.
+    On concrete values one compiled program (eagerly, Kepler's loop compiled on each first
+    use: 0.8 s, then 80 ms a call); inside a trace inline.
     """
-    return _true_anomaly(t, e, a, theta0, mu)
+    if _traced(t, e, a, theta0, mu):
+        return _true_anomaly(t, e, a, theta0, mu)
+    return _true_anomaly_host(t, e, a, theta0, mu)
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(4,))
@@ -101,3 +107,6 @@ def _true_anomaly_jvp(mu, primals, tangents):
     d = rate * (dt - 1.5 * t * da / a) + ratio * dth0
     d = d + (sn * (2.0 + e * cs) - ratio * sn0 * (2.0 + e * cs0)) / q * de
     return theta, jnp.broadcast_to(d, theta.shape)
+
+
+_true_anomaly_host = jit(_true_anomaly, fast_compile=True)

@@ -15,7 +15,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from ._jit import jit
 from ._profile import transfer_time
+from ._timing import _traced
 
 PROFILE_NODES = 2048
 """RK4 steps (table intervals) of :func:`profile_table`. With the graded grid this holds
@@ -98,6 +100,12 @@ def profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes=PROFILE_NODES):
     >>> round(float(sigma_at(tab, tab.T)), 9)
     1.0
     """
+    if _traced(beta, rhodot_0, rhodot_T, rho_T, T):
+        return _profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes)
+    return _profile_table_host(beta, rhodot_0, rhodot_T, rho_T, T, nodes)
+
+
+def _profile_table(beta, rhodot_0, rhodot_T, rho_T, T, nodes):
     beta, rhodot_0, rhodot_T, rho_T, T = (
         jnp.asarray(x, jnp.result_type(float)) for x in (beta, rhodot_0, rhodot_T, rho_T, T)
     )
@@ -240,5 +248,18 @@ def rho_at_times(times, beta, rhodot_0, rhodot_T, rho_T):
         (N,) rho(t_m) [m], exactly 0 and rho_T at the ends.
     """
     times = jnp.asarray(times, jnp.result_type(float))
-    table = profile_table(beta, rhodot_0, rhodot_T, rho_T, times[-1])
+    if _traced(times, beta, rhodot_0, rhodot_T, rho_T):
+        return _rho_at_times(times, beta, rhodot_0, rhodot_T, rho_T)
+    return _rho_at_times_host(times, beta, rhodot_0, rhodot_T, rho_T)
+
+
+def _rho_at_times(times, beta, rhodot_0, rhodot_T, rho_T):
+    table = _profile_table(beta, rhodot_0, rhodot_T, rho_T, times[-1], PROFILE_NODES)
     return sigma_at_times(table, times) * rho_T
+
+
+# On concrete values (a user's script, a notebook) one program each; run eagerly, the RK4
+# loop and the reads compiled operation by operation with XLA's defaults (profile_table's
+# first call 4.2 s, rho_at_times' 1.0 s). Inside a trace the functions run inline.
+_profile_table_host = jit(_profile_table, fast_compile=True, static_argnums=(5,))
+_rho_at_times_host = jit(_rho_at_times, fast_compile=True)

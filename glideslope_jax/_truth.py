@@ -248,10 +248,10 @@ def propagate_truth(n, t, r0, v0, *, truth="nonlinear", steps=512, radius=None, 
     -0.001415
     """
     _check_truth(truth)
-    return _propagate_jit(n, t, jnp.asarray(r0), jnp.asarray(v0), radius, orbit, t0, truth, steps)
+    return _propagate_jit(n, t, jnp.asarray(r0), jnp.asarray(v0), radius, orbit, t0=t0, truth=truth, steps=steps)
 
 
-def _propagate(n, t, r0, v0, radius, orbit, t0, truth, steps):
+def _propagate(n, t, r0, v0, radius, orbit, *, t0, truth, steps):
     r, v, _ = truth_arc(n, t, r0, v0, truth=truth, steps=steps, samples=1, radius=radius, orbit=orbit, t0=t0)
     return r, v
 
@@ -259,7 +259,7 @@ def _propagate(n, t, r0, v0, radius, orbit, t0, truth, steps):
 # On concrete values one program (inside a trace, inline): run eagerly, its RK4 loops were
 # each compiled on first use with XLA's default options (12 s of compile for an eccentric
 # truth's four calls in tests/test_eccentric.py).
-_propagate_jit = jit(_propagate, fast_compile=True, static_argnums=(7, 8), cache_key=())
+_propagate_jit = jit(_propagate, fast_compile=True, static_argnames=("truth", "steps"), cache_key=())
 
 
 def _check_truth(truth):
