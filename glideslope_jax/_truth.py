@@ -26,6 +26,7 @@ from jax import lax
 
 from ._cw import MU_EARTH, cw_position, cw_propagate
 from ._jit import jit
+from ._timing import _traced
 
 TRUTH_MODELS = ("nonlinear", "cw")
 """Names accepted by ``truth=``: exact two-body relative motion (RK4), or the planner's closed-form
@@ -247,8 +248,9 @@ def propagate_truth(n, t, r0, v0, *, truth="nonlinear", steps=512, radius=None, 
     >>> round(float(r[2]), 6)  # a V-bar point is off the circular orbit and rises (z < 0)
     -0.001415
     """
-    _check_truth(truth)
-    return _propagate_jit(n, t, jnp.asarray(r0), jnp.asarray(v0), radius, orbit, t0=t0, truth=truth, steps=steps)
+    r0, v0 = jnp.asarray(r0), jnp.asarray(v0)
+    run = _propagate if _traced(n, t, r0, v0, radius, orbit, t0) else _propagate_jit
+    return run(n, t, r0, v0, radius, orbit, t0=t0, truth=truth, steps=steps)
 
 
 def _propagate(n, t, r0, v0, radius, orbit, *, t0, truth, steps):
@@ -256,9 +258,9 @@ def _propagate(n, t, r0, v0, radius, orbit, *, t0, truth, steps):
     return r, v
 
 
-# On concrete values one program (inside a trace, inline): run eagerly, its RK4 loops were
-# each compiled on first use with XLA's default options (12 s of compile for an eccentric
-# truth's four calls in tests/test_eccentric.py).
+# On concrete values one program (inside a trace, inline, as profile_table): run eagerly, its
+# RK4 loops were each compiled on first use with XLA's default options (12 s of compile for
+# an eccentric truth's four calls in tests/test_eccentric.py).
 _propagate_jit = jit(_propagate, fast_compile=True, static_argnames=("truth", "steps"), cache_key=())
 
 
