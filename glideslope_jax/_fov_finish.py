@@ -75,6 +75,54 @@ def _finish_humps(slopes, slopes_at, t, lo, hi, h, *, end, need, floor):
     return lax.fori_loop(0, rounds, one_round, T).reshape(shape)
 
 
+def newton_step(t, f1, f2, lo, hi):
+    """One Newton step on f' = 0 (f = cos(angle)) where f is convex (near a maximum of the
+    angle), else none, clipped to the bracket [lo, hi]: (the new times, the step, whether it
+    was clipped)."""
+    step = jnp.where(f2 > 0, f1 / jnp.where(f2 > 0, f2, 1.0), 0.0)
+    t_new = jnp.clip(t - step, lo, hi)
+    return t_new, step, t_new != t - step
+
+
+def needs_finish(t, s_prev, s_last, f2_last, clipped, *, h, end):
+    """The humps that fixed Newton steps (:func:`newton_step`) left unconverged: not convex,
+    clipped inside the arc, or with more left after the last step (quadratic convergence:
+    about |s_last|^3 / s_prev^2) than :data:`FINISH_TOL` of cos. Clipped at the arc's end,
+    a hump is that end's (its own candidate)."""
+    e3 = jnp.where(s_last == 0, 0.0, jnp.abs(s_last) ** 3 / jnp.where(s_prev != 0, s_prev * s_prev, 0.0))
+    conv = (f2_last > 0) & ~clipped & (0.5 * f2_last * e3 * e3 <= FINISH_TOL)
+    at_end = clipped & ((t >= end - 1e-9 * h) | (t <= 1e-9 * h))
+    return ~conv & ~at_end & jnp.isfinite(t)
+
+
+def _finish_update(c, f, first, *, h, end, floor):
+    """One safeguarded step of :func:`_finish_loop` from its state ``c`` = (t, a, b, stop,
+    t_best, f_best) and (f, f', f'') at t: the next state."""
+    t, a, b, stop, t_best, f_best = c
+    f0, f1, f2 = f
+    edge, tiny = 1e-9 * h, 1e-14 * h
+    better = f0 < f_best
+    t_best, f_best = jnp.where(better, t, t_best), jnp.where(better, f0, f_best)
+    flat = (f2 > 0) & (f1 * f1 <= 2.0 * FINISH_TOL * f2)
+    at_end = ((t >= end - edge) & (f1 <= 0)) | ((t <= edge) & (f1 >= 0))
+    # Where f is not convex: nothing left to gain within the bracket, to second order.
+    width = b - a
+    level = jnp.abs(f1) * width + 0.5 * jnp.abs(f2) * width * width <= FINISH_TOL
+    done = flat | at_end | level | (f1 == 0) | ~jnp.isfinite(t)
+    stop = stop | done | (width <= tiny) | (first & (f0 > floor + FINISH_MARGIN))
+    # The minimum of f lies to the right of t where f falls (f' < 0), else to the left.
+    a = jnp.where(f1 < 0, jnp.maximum(a, t), a)
+    b = jnp.where(f1 > 0, jnp.minimum(b, t), b)
+    t_n = t - f1 / jnp.where(f2 > 0, f2, 1.0)
+    inside = (f2 > 0) & (t_n > a) & (t_n < b)
+    # Where f falls toward an end of the arc within the bracket, that end itself: if f
+    # still falls there, the end (its own candidate) is the maximum; else it bounds the
+    # bisection that follows.
+    to_end = jnp.where((f1 > 0) & (a <= edge), 0.0, jnp.where((f1 < 0) & (b >= end - edge), end, jnp.nan))
+    t_new = jnp.where(inside, t_n, jnp.where(jnp.isnan(to_end), 0.5 * (a + b), to_end))
+    return jnp.where(stop, t, t_new), a, b, stop, t_best, f_best
+
+
 def _finish_loop(slopes, t0, a, b, *, h, end, floor, active):
     """Safeguarded Newton steps on f' = 0 (f = cos(angle)) from the times t0 within their
     brackets [a, b], for the ``active`` humps (all arrays one shape): Newton inside the
@@ -86,38 +134,51 @@ def _finish_loop(slopes, t0, a, b, *, h, end, floor, active):
     arc's ends' by :data:`FINISH_MARGIN` (only an arc's maximum must be exact). The best
     point it visited is returned: never a worse one than t0. One evaluation of ``slopes`` an
     iteration, at the top (one copy in the program)."""
-    edge, tiny = 1e-9 * h, 1e-14 * h
-
-    def finished(t, f1, f2, width):
-        flat = (f2 > 0) & (f1 * f1 <= 2.0 * FINISH_TOL * f2)
-        at_end = ((t >= end - edge) & (f1 <= 0)) | ((t <= edge) & (f1 >= 0))
-        # Where f is not convex: nothing left to gain within the bracket, to second order.
-        level = jnp.abs(f1) * width + 0.5 * jnp.abs(f2) * width * width <= FINISH_TOL
-        return flat | at_end | level | (f1 == 0) | ~jnp.isfinite(t)
 
     def cond(c):
-        return (c[4] <= FINISH_STEPS) & ~jnp.all(c[3])
+        return (c[-1] <= FINISH_STEPS) & ~jnp.all(c[3])
 
     def body(c):
-        t, a, b, stop, k, t_best, f_best = c
-        f0, f1, f2 = slopes(t)
-        better = f0 < f_best
-        t_best, f_best = jnp.where(better, t, t_best), jnp.where(better, f0, f_best)
-        first = k == 0
-        stop = stop | finished(t, f1, f2, b - a) | (b - a <= tiny) | (first & (f0 > floor + FINISH_MARGIN))
-        # The minimum of f lies to the right of t where f falls (f' < 0), else to the left.
-        a = jnp.where(f1 < 0, jnp.maximum(a, t), a)
-        b = jnp.where(f1 > 0, jnp.minimum(b, t), b)
-        t_n = t - f1 / jnp.where(f2 > 0, f2, 1.0)
-        inside = (f2 > 0) & (t_n > a) & (t_n < b)
-        # Where f falls toward an end of the arc within the bracket, that end itself: if f
-        # still falls there, the end (its own candidate) is the maximum; else it bounds the
-        # bisection that follows.
-        to_end = jnp.where((f1 > 0) & (a <= edge), 0.0, jnp.where((f1 < 0) & (b >= end - edge), end, jnp.nan))
-        t_new = jnp.where(inside, t_n, jnp.where(jnp.isnan(to_end), 0.5 * (a + b), to_end))
-        return jnp.where(stop, t, t_new), a, b, stop, k + 1, t_best, f_best
+        *state, k = c
+        return *_finish_update(state, slopes(state[0]), k == 0, h=h, end=end, floor=floor), k + 1
 
     zero = jnp.zeros((), jnp.int32)
-    inf = jnp.full_like(t0, jnp.inf)
-    out = lax.while_loop(cond, body, (t0, a, b, ~active, zero, t0, inf))
-    return out[5]
+    out = lax.while_loop(cond, body, (t0, a, b, ~active, t0, jnp.full_like(t0, jnp.inf), zero))
+    return out[4]
+
+
+def newton_then_finish(slopes, x1, lo, hi, *, h, end, floor, newton_steps):
+    """``newton_steps`` Newton steps (:func:`newton_step`) from the times x1 within their
+    brackets [lo, hi], then :func:`_finish_loop` for the humps they leave unconverged
+    (:func:`needs_finish`), all in one loop: the same steps and numbers as the two loops in
+    turn, with one evaluation of ``slopes`` an iteration and so one copy of it in the
+    program (for a few humps, all of them masked: a plan's arcs, a round of a grid's
+    verdicts; the two loops compiled about twice as long). All arrays one shape; the
+    finished times."""
+    steps = newton_steps
+
+    def cond(c):
+        k, fin = c[0], c[1]
+        return (k < steps) | ((k - steps <= FINISH_STEPS) & ~jnp.all(fin[3]))
+
+    def body(c):
+        # The slopes at fin's times are carried in from the iteration before (iteration -1
+        # only computes them): a loop's carry is a buffer of its own, so the updates below
+        # read them rather than each recomputing them in a fusion of its own (XLA's CPU
+        # fusion duplicates a producer into every consumer).
+        k, fin, s_prev, s_last, f2_last, clipped, f = c
+        # Newton's steps, and after the last one the finish's start: the humps it needs.
+        t_nw, step, clip_nw = newton_step(fin[0], f[1], f[2], lo, hi)
+        need = needs_finish(t_nw, s_last, step, f[2], clip_nw, h=h, end=end)
+        start = (t_nw, lo, hi, jnp.where(k == steps - 1, ~need, fin[3]), t_nw, fin[5])
+        later = _finish_update(fin, f, k == steps, h=h, end=end, floor=floor)
+        pick = lambda a, b, c: jnp.where(k < 0, a, jnp.where(k < steps, b, c))  # noqa: E731
+        fin = tuple(pick(*x) for x in zip(fin, start, later))
+        s_prev, s_last, f2_last, clipped = (pick(*x) for x in zip((s_prev, s_last, f2_last, clipped),
+                                                                 (s_last, step, f[2], clip_nw), (s_prev, s_last, f2_last, clipped)))  # fmt: skip
+        return k + 1, fin, s_prev, s_last, f2_last, clipped, slopes(fin[0])
+
+    zero = jnp.zeros_like(x1)
+    fin = (x1, lo, hi, jnp.zeros(x1.shape, bool), x1, jnp.full_like(x1, jnp.inf))
+    c = (jnp.full((), -1, jnp.int32), fin, zero, zero, zero, zero != 0, (zero, zero, zero))
+    return lax.while_loop(cond, body, c)[1][4]

@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from ._fov_finish import FINISH_TOL, _finish_humps
+from ._fov_finish import FINISH_GATHER_ABOVE, _finish_humps, needs_finish, newton_step, newton_then_finish
 
 
 def _dot(a, b):
@@ -58,50 +58,26 @@ def _polish_times(arcs, x1, h, floor, *, samples, newton_steps, compact, mode):
     def slopes(t):
         return _cos_and_slopes(*dyn.motion_near(t0c2, t, x1, ref, rs2, vs2), e)
 
-    check = floor is not None and newton_steps >= 2
+    def slopes_at(j, t):
+        # The humps of flat indices j (K,) into the (M, 2) layout, at times t (K,).
+        arc = j // 2
+        # Per-hump values, and per-arc ones of any layout that broadcasts to (M, 2) (the
+        # dynamics' phase: CW's is per hump, YA's per arc).
+        pick = lambda a: jnp.broadcast_to(a, x1.shape).reshape(-1)[j]  # noqa: E731
+        motion = dyn.motion_near(
+            t0c[arc], t, pick(x1), jax.tree_util.tree_map(pick, ref), tuple(c[arc] for c in rs),
+            tuple(c[arc] for c in vs),
+        )  # fmt: skip
+        return _cos_and_slopes(*motion, e)
 
-    def newton(_, c):
-        t = c[0]
-        _, f1, f2 = slopes(t)
-        # Newton on f' = 0 where f is convex (near a maximum of the angle); else stay put.
-        step = jnp.where(f2 > 0, f1 / jnp.where(f2 > 0, f2, 1.0), 0.0)
-        t_new = jnp.clip(t - step, lo, hi)
-        # For the finish, the last two steps, f'' and whether the step was clipped: whether
-        # it converged (carried only then: the other polishes keep their small loop).
-        return (t_new, c[2], step, f2, t_new != t - step) if check else (t_new,)
-
-    zero = jnp.zeros_like(x1)
-    c = (x1, zero, zero, zero, zero != 0) if check else (x1,)
-    if compact:
-        c = lax.fori_loop(0, newton_steps, newton, c)
+    end = h2 * (samples - 1)
+    if floor is not None and newton_steps >= 2 and compact and x1.size <= FINISH_GATHER_ABOVE:
+        # The Newton steps and the finish in one loop: one copy of the slopes in the program.
+        t = newton_then_finish(slopes, x1, lo, hi, h=h2, end=end, floor=floor[:, None], newton_steps=newton_steps)
     else:
-        for i in range(newton_steps):
-            c = newton(i, c)
-    t = c[0]
-    if check:
-        _, s_prev, s_last, f2_last, clipped = c
-        # Converged: convex, not clipped, and the error left after the last step (quadratic
-        # convergence: about |s_last|^3 / s_prev^2) promises less than FINISH_TOL of cos.
-        # Clipped at the arc's end, the hump is that end's (its own candidate).
-        e3 = jnp.where(s_last == 0, 0.0, jnp.abs(s_last) ** 3 / jnp.where(s_prev != 0, s_prev * s_prev, 0.0))
-        conv = (f2_last > 0) & ~clipped & (0.5 * f2_last * e3 * e3 <= FINISH_TOL)
-        end = h2 * (samples - 1)
-        at_end = clipped & ((t >= end - 1e-9 * h2) | (t <= 1e-9 * h2))
-        need = ~conv & ~at_end & jnp.isfinite(t)
-
-        def slopes_at(j, t):
-            # The humps of flat indices j (K,) into the (M, 2) layout, at times t (K,).
-            arc = j // 2
-            # Per-hump values, and per-arc ones of any layout that broadcasts to (M, 2) (the
-            # dynamics' phase: CW's is per hump, YA's per arc).
-            pick = lambda a: jnp.broadcast_to(a, x1.shape).reshape(-1)[j]  # noqa: E731
-            motion = dyn.motion_near(
-                t0c[arc], t, pick(x1), jax.tree_util.tree_map(pick, ref), tuple(c[arc] for c in rs),
-                tuple(c[arc] for c in vs),
-            )  # fmt: skip
-            return _cos_and_slopes(*motion, e)
-
-        t = _finish_humps(slopes, slopes_at, t, lo, hi, h2, end=end, need=need, floor=floor[:, None])
+        t = _newton_steps(
+            slopes, slopes_at, x1, lo, hi, h2=h2, floor=floor, end=end, newton_steps=newton_steps, compact=compact
+        )
     # The bracket's sample stands in where the polish went astray (a worse cosine). The
     # choice is made on the search's (undifferentiated) states, so the point itself is
     # computed once.
@@ -114,6 +90,32 @@ def _polish_times(arcs, x1, h, floor, *, samples, newton_steps, compact, mode):
     if mode == "cols":
         return t, _linear_cols(dyn, t0c2, t, x1, ref)
     return t, None
+
+
+def _newton_steps(slopes, slopes_at, x1, lo, hi, *, h2, floor, end, newton_steps, compact):
+    # _polish_times' Newton steps from the times x1 (M, 2), then (``floor`` given) the finish
+    # of the humps they leave short (_finish_humps: gathered for many humps), each a loop
+    # of its own: the refined times.
+    check = floor is not None and newton_steps >= 2
+
+    def newton(_, c):
+        _, f1, f2 = slopes(c[0])
+        t_new, step, clipped = newton_step(c[0], f1, f2, lo, hi)
+        # For the finish, the last two steps, f'' and whether the step was clipped: whether
+        # it converged (carried only then: the other polishes keep their small loop).
+        return (t_new, c[2], step, f2, clipped) if check else (t_new,)
+
+    zero = jnp.zeros_like(x1)
+    c = (x1, zero, zero, zero, zero != 0) if check else (x1,)
+    if compact:
+        c = lax.fori_loop(0, newton_steps, newton, c)
+    else:
+        for i in range(newton_steps):
+            c = newton(i, c)
+    if not check:
+        return c[0]
+    need = needs_finish(*c, h=h2, end=end)
+    return _finish_humps(slopes, slopes_at, c[0], lo, hi, h2, end=end, need=need, floor=floor[:, None])
 
 
 def _linear_cols(dyn, t0, tau, tau_ref, ref):
