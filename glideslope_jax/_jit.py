@@ -145,7 +145,7 @@ def _spec(info):
     return jax.ShapeDtypeStruct(info.shape, info.dtype, weak_type=getattr(info, "weak_type", False))
 
 
-def compile_chain(steps, workers=None, load=True, movable=False):
+def compile_chain(steps, workers=None, load=True, movable=False, later=()):
     """Compile programs that take one another's outputs, each XLA compile in a background
     thread while this one traces the next: a list of compiled programs, in order.
 
@@ -163,7 +163,10 @@ def compile_chain(steps, workers=None, load=True, movable=False):
     ``load=False``: compile every program, none loaded from the executable cache (whose
     files are then replaced). ``movable``: programs that can be loaded for several devices
     (:func:`glideslope_jax._replicas.replicated`): none is taken from JAX's
-    persistent cache.
+    persistent cache. ``later``: indices of steps lowered and handed to XLA only after every
+    step is traced, in that order (the others as soon as they are traced): a long compile
+    traced late (a grid's refinement and choice) then starts before a shorter one traced
+    before it.
 
     >>> import jax, jax.numpy as jnp
     >>> f, g = jit(lambda x: 2 * x), jit(lambda y: y + 1)
@@ -175,26 +178,40 @@ def compile_chain(steps, workers=None, load=True, movable=False):
     stop = _executable_cache.no_persistent_cache() if keyed or movable else contextlib.nullcontext(True)
     with stop as storable, ThreadPoolExecutor(workers or min(2, os.cpu_count() or 1)) as pool:
         movable = movable and storable
-        infos, jobs = [], []
-        for program, make_args in steps:
-            args = make_args(infos)
-            key = program._chain_key(args) if storable else None
-            compiled = None if key is None or not load else _executable_cache.load(key)
-            lock = None
-            if compiled is None and key is not None and load:
-                # Another process compiling this program: wait for it and load it.
-                lock, compiled = _executable_cache.claim(key)
-            if compiled is not None:
-                infos.append(jax.tree_util.tree_map(_spec, compiled.out_info))
-                jobs.append(_done(compiled))
-                continue
-            try:
+        infos, jobs, unsent = [], [], {}  # unsent: step -> (traced, key, lock), not yet compiling
+
+        def send(i):
+            traced, key, lock = unsent[i]
+            jobs[i] = pool.submit(_compile, traced.lower(), key, lock, movable)
+            del unsent[i]  # the compile releases the lock
+
+        try:
+            for i, (program, make_args) in enumerate(steps):
+                args = make_args(infos)
+                key = program._chain_key(args) if storable else None
+                compiled = None if key is None or not load else _executable_cache.load(key)
+                lock = None
+                if compiled is None and key is not None and load:
+                    # Another process compiling this program: wait for it and load it.
+                    lock, compiled = _executable_cache.claim(key)
+                if compiled is not None:
+                    infos.append(jax.tree_util.tree_map(_spec, compiled.out_info))
+                    jobs.append(_done(compiled))
+                    continue
+                unsent[i] = (None, key, lock)
+                jobs.append(None)
                 traced = program._outer.trace(*args)
                 infos.append(jax.tree_util.tree_map(_spec, traced.out_info))
-                jobs.append(pool.submit(_compile, traced.lower(), key, lock, movable))
-            except BaseException:
+                unsent[i] = (traced, key, lock)
+                if i not in later:
+                    send(i)
+            for i in later:
+                if i in unsent:
+                    send(i)
+        except BaseException:
+            for _, _, lock in unsent.values():
                 _executable_cache.release(lock)
-                raise
+            raise
         return [job.result() for job in jobs]
 
 
@@ -216,12 +233,12 @@ def _done(value):
     return f
 
 
-def chained(steps):
+def chained(steps, later=()):
     """The planner that runs ``steps`` ((program, args(x, outs)) pairs: each program's
     arguments from the planner's arguments x and the outputs of the programs before it), one
     after the other. Its first call for each argument signature compiles every program at
     once (:func:`compile_chain`: traces back to back, XLA compiles beside
-    them), not each on its first call.
+    them; ``later`` as there), not each on its first call.
 
     ``planner.over(devices, fallback)``: the planner for arguments split over a ``"batch"``
     mesh of ``devices``: the programs compiled for the first device's share, each loaded once
@@ -241,13 +258,13 @@ def chained(steps):
             sig = _signature(x)
             if sig not in compiled:
                 chain = [(p, functools.partial(_with_infos, f, x)) for p, f in steps]
-                compiled[sig] = compile_chain(chain, movable=bool(movable))
+                compiled[sig] = compile_chain(chain, movable=bool(movable), later=later)
                 try:
                     return _run(compiled[sig], steps, x)
                 except jax.errors.JaxRuntimeError:  # a cached file that loads but cannot run
                     if _executable_cache.executable_cache_dir() is None:
                         raise
-                    compiled[sig] = compile_chain(chain, load=False, movable=bool(movable))
+                    compiled[sig] = compile_chain(chain, load=False, movable=bool(movable), later=later)
             progs = compiled[sig]
         return _run(progs, steps, x)
 
