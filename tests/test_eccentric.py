@@ -77,16 +77,24 @@ def test_circular_ya_methods_equal_cw_methods():
     r0, v0, r1 = comp(1000.0), comp(1.0), comp(300.0)
     t0, tau = jnp.asarray(rng.uniform(0, 5000, 40)), jnp.asarray(rng.uniform(20, 3000, 40))
     scale_r, scale_v = 1000.0, 1.0
-    for a, b in zip(ya.state_components(t0, tau, r0, v0), cw.state_components(t0, tau, r0, v0)):
+
+    # Every method of both models in one compiled program, as the kernel calls them (eagerly
+    # the Kepler loop compiled operation by operation: about 4 s).
+    @fast_jit
+    def methods(dyn):
+        return (dyn.state_components(t0, tau, r0, v0), dyn.target(t0, tau, r0, r1),
+                dyn.sample_positions(t0, tau, r0, v0, 9), dyn.acceleration(t0, r0, v0))  # fmt: skip
+
+    (st_ya, tg_ya, smp_ya, acc_ya), (st_cw, tg_cw, smp_cw, acc_cw) = methods(ya), methods(cw)
+    for a, b in zip(st_ya, st_cw):
         for x, y in zip(a, b):
             assert np.max(np.abs(np.asarray(x) - np.asarray(y))) < 1e-12 * max(scale_r, float(jnp.max(jnp.abs(y))))
-    (vp, vm, s1), (vp2, vm2, s2) = ya.target(t0, tau, r0, r1), cw.target(t0, tau, r0, r1)
+    (vp, vm, s1), (vp2, vm2, s2) = tg_ya, tg_cw
     for x, y in zip(vp + vm, vp2 + vm2):
         assert np.max(np.abs(np.asarray(x) - np.asarray(y))) < 1e-12 * max(scale_v, float(jnp.max(jnp.abs(y))))
     assert np.array_equal(np.asarray(s1), np.asarray(s2))
-    for x, y in zip(ya.sample_positions(t0, tau, r0, v0, 9), cw.sample_positions(t0, tau, r0, v0, 9)):
+    for x, y in zip(smp_ya, smp_cw):
         assert np.max(np.abs(np.asarray(x) - np.asarray(y))) < 1e-12 * 1e4
-    acc_ya, acc_cw = ya.acceleration(t0, r0, v0), cw.acceleration(t0, r0, v0)
     for x, y in zip(acc_ya, acc_cw):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-12, atol=1e-18)
 

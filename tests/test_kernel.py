@@ -443,8 +443,11 @@ def test_sigma_derivatives_through_the_table_vs_finite_differences(wrt):
         return g.sigma_at(g.profile_table(p["beta"], p["rhodot_0"], p["rhodot_T"], p["rho_T"], p["T"]), q)
 
     x0 = base[wrt]
-    jac = np.asarray(jax.jacfwd(sig)(jnp.asarray(x0)))
+    # Compiled, as the library's programs run the table (eagerly its scans compiled
+    # operation by operation: about 7 s).
+    jac = np.asarray(fast_jit(jax.jacfwd(sig))(jnp.asarray(x0)))
     h = 1e-5 * max(abs(x0), 1.0)
+    sig = fast_jit(sig)
     fd = (np.asarray(sig(jnp.asarray(x0 + h))) - np.asarray(sig(jnp.asarray(x0 - h)))) / (2 * h)
     if wrt == "T":
         # sigma(t) does not depend on T at fixed beta: only the grid moves. Both are ~0.

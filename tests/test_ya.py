@@ -17,12 +17,16 @@ from glideslope_jax._ya import ya_fundamental, ya_fundamental_inverse, ya_stm
 jax.config.update("jax_enable_x64", True)
 
 _stm = jax.jit(ya_stm)
+# The Kepler solve as the library runs it, inside a compiled program (eagerly its loop
+# compiled operation by operation, for each shape: about 7 s of the suite).
+_kepler = jax.jit(eccentric_anomaly)
+_kepler_grad = jax.jit(jax.grad(eccentric_anomaly, argnums=(0, 1)))
 
 
 @pytest.mark.parametrize("e", [0.0, 0.1, 0.5, 0.8, 0.95, 0.99])
 def test_kepler_solve_and_its_derivative(e):
     M = np.linspace(-np.pi, np.pi, 1001)
-    E = np.asarray(eccentric_anomaly(M, e))
+    E = np.asarray(_kepler(M, e))
     assert np.max(np.abs(E - e * np.sin(E) - M)) < 4 * np.finfo(float).eps * np.pi
     # Against Newton's iteration in extended precision (long double where the platform has it).
     ref, Ml, el = E.astype(np.longdouble), M.astype(np.longdouble), np.longdouble(e)
@@ -31,11 +35,11 @@ def test_kepler_solve_and_its_derivative(e):
     assert float(np.max(np.abs(E - ref))) < 2.5e-15
     h = 1e-6
     for m in (-2.0, 0.3, 1.7):
-        dM, de = jax.grad(eccentric_anomaly, argnums=(0, 1))(m, e)
-        fd_M = (eccentric_anomaly(m + h, e) - eccentric_anomaly(m - h, e)) / (2 * h)
+        dM, de = _kepler_grad(m, e)
+        fd_M = (_kepler(m + h, e) - _kepler(m - h, e)) / (2 * h)
         assert float(dM) == pytest.approx(float(fd_M), rel=1e-7)
         if e > 0:
-            fd_e = (eccentric_anomaly(m, e + h) - eccentric_anomaly(m, e - h)) / (2 * h)
+            fd_e = (_kepler(m, e + h) - _kepler(m, e - h)) / (2 * h)
             assert float(de) == pytest.approx(float(fd_e), rel=1e-7)
 
 
@@ -49,7 +53,7 @@ def test_kepler_solve_at_the_largest_eccentricity_an_orbit_can_have():
     with pytest.raises(ValueError, match="semi-major axis must be at most"):
         gs.TargetOrbit.create(e_max + 1e-6, perigee_altitude=0.0)
     M = np.concatenate([np.linspace(-np.pi, np.pi, 20001), np.linspace(-1e-3, 1e-3, 2001)])
-    E = np.asarray(eccentric_anomaly(M, e_max))
+    E = np.asarray(_kepler(M, e_max))
     ref, Ml, el = E.astype(np.longdouble), M.astype(np.longdouble), np.longdouble(e_max)
     for _ in range(8):
         ref = ref - (ref - el * np.sin(ref) - Ml) / (1 - el * np.cos(ref))
