@@ -344,7 +344,8 @@ def test_ya_plan_is_exact_and_optimal_against_brute_force(planned):
     t1, t2 = np.meshgrid(g, g, indexing="ij")
     keep = t2 > t1
     times = np.stack([np.zeros(keep.sum()), t1[keep], t2[keep], np.full(keep.sum(), T)], axis=1)
-    brute = jax.jit(jax.vmap(lambda t: gs.evaluate(scn, t)), compiler_options=gs.COMPILER_OPTIONS)(jnp.asarray(times))
+    # FAST_COMPILE_OPTIONS: this program runs once (LLVM's optimiser costs more than it saves).
+    brute = fast_jit(jax.vmap(lambda t: gs.evaluate(scn, t)))(jnp.asarray(times))
     ok = np.asarray(brute.result) == 0
     assert ok.sum() > 100
     grid_best = float(np.min(np.asarray(brute.total_dv)[ok]))
