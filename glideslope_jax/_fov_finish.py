@@ -153,8 +153,8 @@ def newton_then_finish(slopes, x1, lo, hi, *, h, end, floor, newton_steps):
     (:func:`needs_finish`), all in one loop: the same steps and numbers as the two loops in
     turn, with one evaluation of ``slopes`` an iteration and so one copy of it in the
     program (for a few humps, all of them masked: a plan's arcs, a round of a grid's
-    verdicts; the two loops compiled about twice as long). All arrays one shape; the
-    finished times."""
+    verdicts; with the two loops, the maxima of 64 arcs took about 1.4 times as long to
+    compile). All arrays one shape; the finished times."""
     steps = newton_steps
 
     def cond(c):
@@ -172,7 +172,7 @@ def newton_then_finish(slopes, x1, lo, hi, *, h, end, floor, newton_steps):
         need = needs_finish(t_nw, s_last, step, f[2], clip_nw, h=h, end=end)
         start = (t_nw, lo, hi, jnp.where(k == steps - 1, ~need, fin[3]), t_nw, fin[5])
         later = _finish_update(fin, f, k == steps, h=h, end=end, floor=floor)
-        pick = lambda a, b, c: jnp.where(k < 0, a, jnp.where(k < steps, b, c))  # noqa: E731
+        pick = lambda kept, newton, finish: jnp.where(k < 0, kept, jnp.where(k < steps, newton, finish))  # noqa: E731
         fin = tuple(pick(*x) for x in zip(fin, start, later))
         s_prev, s_last, f2_last, clipped = (pick(*x) for x in zip((s_prev, s_last, f2_last, clipped),
                                                                  (s_last, step, f[2], clip_nw), (s_prev, s_last, f2_last, clipped)))  # fmt: skip
