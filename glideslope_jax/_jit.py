@@ -33,7 +33,19 @@ changed). Other backends ignore CPU options.
   device (``tests/test_batch.py``), at no measured cost in speed.
 """
 
-FAST_COMPILE_OPTIONS = {**COMPILER_OPTIONS, "xla_backend_optimization_level": 0}
+ONE_MODULE = {"xla_cpu_parallel_codegen_split_count": 1}
+"""The option of the programs compiled in one LLVM module (:data:`FAST_COMPILE_OPTIONS`,
+``grid_search``'s programs: ``jit(..., one_module=True)``). By default XLA splits a
+program's module into parts compiled on threads of their own, which costs CPU time (about
+a fifth of a grid program's compile) for a shorter wall time only while other cores are
+idle; the library compiles its programs side by side (:func:`compile_chain`), so they are
+not. In one piece ``grid_search``'s first call went 2.62 -> 2.27 s and ``evaluate``'s
+0.93 -> 0.86 s (``benchmarks/first_call_ab.py``, eight fresh processes each), the grid's
+numbers bit for bit the same and its run no slower (``benchmarks/grid_ab.py``). Not for the
+batch planners: in one piece a row planned in a chunk of 32 and of 4 came out an ulp apart
+(``tests/test_batch.py``), where split they are bit for bit the same."""
+
+FAST_COMPILE_OPTIONS = {**COMPILER_OPTIONS, "xla_backend_optimization_level": 0, **ONE_MODULE}
 """XLA options of the programs that plan or evaluate one scenario per call (:func:`plan`,
 :func:`evaluate`, :func:`newton_times`, the beta root, the Adam stages, one simulated run):
 :data:`COMPILER_OPTIONS` without LLVM's optimisation passes. Such a program's first call is
@@ -126,17 +138,19 @@ class _Jitted:
         return self._outer.trace(*args, **kwargs)
 
 
-def jit(fun=None, *, fast_compile=False, cache_key=None, **kwargs):
+def jit(fun=None, *, fast_compile=False, one_module=False, cache_key=None, **kwargs):
     """``jax.jit`` with :data:`COMPILER_OPTIONS` (:data:`FAST_COMPILE_OPTIONS` with
-    ``fast_compile``); usable as ``functools.partial(jit, ...)``.
+    ``fast_compile``, and :data:`ONE_MODULE` with ``one_module``); usable as
+    ``functools.partial(jit, ...)``.
 
     ``cache_key``: a program that may be kept whole on disk when the executable cache is on
     (:func:`glideslope_jax.enable_executable_cache`): the settings a closure was built with
     (any value with a stable repr), or ``()`` for a module-level function, whose static
     arguments are read from each call."""
     if fun is None:
-        return functools.partial(jit, fast_compile=fast_compile, cache_key=cache_key, **kwargs)
-    return _Jitted(fun, kwargs, FAST_COMPILE_OPTIONS if fast_compile else COMPILER_OPTIONS, cache_key)
+        return functools.partial(jit, fast_compile=fast_compile, one_module=one_module, cache_key=cache_key, **kwargs)
+    options = FAST_COMPILE_OPTIONS if fast_compile else COMPILER_OPTIONS
+    return _Jitted(fun, kwargs, {**options, **ONE_MODULE} if one_module else options, cache_key)
 
 
 def _spec(info):

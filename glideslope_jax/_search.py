@@ -229,7 +229,7 @@ def _grid_head(scn):
 
 @functools.cache
 def _grid_head_jit():
-    return jit(_grid_head, cache_key=("grid_head",))
+    return jit(_grid_head, one_module=True, cache_key=("grid_head",))
 
 
 def _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh):
@@ -291,7 +291,7 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
         return grid_jit(N, enforce_bounds, chunk, fov_samples, mesh)
     # The head is the scenario's alone (_grid_head_jit); the other two follow the grid's settings.
     candidates, select = (
-        jit(f, cache_key=(f"grid_{f.__name__}", N, enforce_bounds, chunk, fov_samples, mesh))
+        jit(f, one_module=True, cache_key=(f"grid_{f.__name__}", N, enforce_bounds, chunk, fov_samples, mesh))
         for f in _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh)[1:]
     )
     # x: the program's arguments (scn, a_grid, n_grid); o: the outputs of the steps before.
@@ -318,7 +318,7 @@ def grid_jit(N, enforce_bounds, chunk, fov_samples, mesh):
             cands = lax.with_sharding_constraint(cands, NamedSharding(mesh, PartitionSpec()))
         return select(scn, a_grid, n_grid, out, cands)
 
-    return jit(run, cache_key=("grid_program", N, enforce_bounds, chunk, fov_samples, mesh))
+    return jit(run, one_module=True, cache_key=("grid_program", N, enforce_bounds, chunk, fov_samples, mesh))
 
 
 def grid_search(
