@@ -60,7 +60,8 @@ def main(argv=None):
     programs, outs, rows = {}, [], {}
     for f, extra in zip(steps, more):
         x = (scn,) + extra(outs)
-        jitted = jax.jit(f, compiler_options=gs.COMPILER_OPTIONS)
+        # The options grid_search compiles them with.
+        jitted = jax.jit(f, compiler_options={**gs.COMPILER_OPTIONS, **gs_programs.ONE_MODULE})
         t0, c0 = time.perf_counter(), time.process_time()
         traced = jitted.trace(*x)
         t1 = time.perf_counter()

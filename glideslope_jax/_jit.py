@@ -36,9 +36,9 @@ changed). Other backends ignore CPU options.
 ONE_MODULE = {"xla_cpu_parallel_codegen_split_count": 1}
 """The option of the programs compiled in one LLVM module (:data:`FAST_COMPILE_OPTIONS`,
 ``grid_search``'s programs: ``jit(..., one_module=True)``). By default XLA splits a
-program's module into parts compiled on threads of their own, which costs CPU time (about
-a fifth of a grid program's compile) for a shorter wall time only while other cores are
-idle; the library compiles its programs side by side (:func:`compile_chain`), so they are
+program's module into parts compiled on threads of their own, which costs CPU time (a
+tenth to a fifth of a grid program's compile, three fresh processes each way) for a shorter
+wall time only while other cores are idle; the library compiles its programs side by side (:func:`compile_chain`), so they are
 not. In one piece ``grid_search``'s first call went 2.62 -> 2.27 s and ``evaluate``'s
 0.93 -> 0.86 s (``benchmarks/first_call_ab.py``, eight fresh processes each), the grid's
 numbers bit for bit the same and its run no slower (``benchmarks/grid_ab.py``). Not for the

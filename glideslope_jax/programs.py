@@ -14,12 +14,14 @@ mesh)`` those three traceable steps (head, candidates, select; ``benchmarks/grid
 one-row program (``plan()`` itself runs them as two, before and from the Newton stage,
 compiled together with the third: ``glideslope_jax._jit.compile_chain``),
 ``single_finisher(N, config)`` the program it runs after them (the field-of-view finish of
-the Plans it reports), and ``plan_core`` the traced pipeline of both. Their arguments (some static, some
+the Plans it reports), and ``plan_core`` the traced pipeline of both. ``ONE_MODULE``: the XLA
+option ``grid_search``'s programs add to COMPILER_OPTIONS. Their arguments (some static, some
 keyword-only) may change; call the functions themselves for anything else.
 """
 
 from __future__ import annotations
 
+from ._jit import ONE_MODULE as ONE_MODULE
 from ._optimize import _optimize_jit as optimize_jit
 from ._pipeline import _plan_core as plan_core
 from ._pipeline import _single_finisher as single_finisher
@@ -31,6 +33,7 @@ from ._search import _grid_steps as grid_steps
 from ._search import grid_jit as grid_jit
 
 __all__ = [
+    "ONE_MODULE",
     "evaluate_jit",
     "grid_jit",
     "grid_steps",
