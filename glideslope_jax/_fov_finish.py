@@ -166,19 +166,18 @@ def newton_then_finish(slopes, x1, lo, hi, *, h, end, floor, newton_steps):
         # only computes them): a loop's carry is a buffer of its own, so the updates below
         # read them rather than each recomputing them in a fusion of its own (XLA's CPU
         # fusion duplicates a producer into every consumer).
-        k, fin, s_prev, s_last, f2_last, clipped, f = c
-        # Newton's steps, and after the last one the finish's start: the humps it needs.
+        k, fin, s_last, f = c
+        # Newton's steps, and after the last one the finish's start: the humps it needs
+        # (from the last two steps; s_last is read only from step 1 on).
         t_nw, step, clip_nw = newton_step(fin[0], f[1], f[2], lo, hi)
         need = needs_finish(t_nw, s_last, step, f[2], clip_nw, h=h, end=end)
         start = (t_nw, lo, hi, jnp.where(k == steps - 1, ~need, fin[3]), t_nw, fin[5])
         later = _finish_update(fin, f, k == steps, h=h, end=end, floor=floor)
         pick = lambda kept, newton, finish: jnp.where(k < 0, kept, jnp.where(k < steps, newton, finish))  # noqa: E731
         fin = tuple(pick(*x) for x in zip(fin, start, later))
-        s_prev, s_last, f2_last, clipped = (pick(*x) for x in zip((s_prev, s_last, f2_last, clipped),
-                                                                 (s_last, step, f[2], clip_nw), (s_prev, s_last, f2_last, clipped)))  # fmt: skip
-        return k + 1, fin, s_prev, s_last, f2_last, clipped, slopes(fin[0])
+        return k + 1, fin, step, slopes(fin[0])
 
     zero = jnp.zeros_like(x1)
     fin = (x1, lo, hi, jnp.zeros(x1.shape, bool), x1, jnp.full_like(x1, jnp.inf))
-    c = (jnp.full((), -1, jnp.int32), fin, zero, zero, zero, zero != 0, (zero, zero, zero))
+    c = (jnp.full((), -1, jnp.int32), fin, zero, (zero, zero, zero))
     return lax.while_loop(cond, body, c)[1][4]

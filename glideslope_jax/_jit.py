@@ -39,8 +39,8 @@ ONE_MODULE = {"xla_cpu_parallel_codegen_split_count": 1}
 program's module into parts compiled on threads of their own, which costs CPU time (a
 tenth to a fifth of a grid program's compile, three fresh processes each way) for a shorter
 wall time only while other cores are idle; the library compiles its programs side by side (:func:`compile_chain`), so they are
-not. In one piece ``grid_search``'s first call went 2.62 -> 2.27 s and ``evaluate``'s
-0.93 -> 0.86 s (``benchmarks/first_call_ab.py``, eight fresh processes each), the grid's
+not. In one piece ``grid_search``'s first call went 2.92 -> 2.58 s and ``evaluate``'s
+0.92 -> 0.87 s (``benchmarks/first_call_ab.py --rev 84ad766``, eight fresh processes each), the grid's
 numbers bit for bit the same and its run no slower (``benchmarks/grid_ab.py``). Not for the
 batch planners: in one piece a row planned in a chunk of 32 and of 4 came out an ulp apart
 (``tests/test_batch.py``), where split they are bit for bit the same."""
