@@ -14,16 +14,22 @@ mesh)`` those three traceable steps (head, candidates, select; ``benchmarks/grid
 one-row program (``plan()`` itself runs them as two, before and from the Newton stage,
 compiled together with the third: ``glideslope_jax._jit.compile_chain``),
 ``single_finisher(N, config)`` the program it runs after them (the field-of-view finish of
-the Plans it reports), and ``plan_core`` the traced pipeline of both. ``ONE_MODULE``: the XLA
+the Plans it reports), and ``plan_core`` the traced pipeline of both. ``plan_prefix(scn, key,
+N, config, optimize)`` the stages before the Newton stage, ``pool_inputs(scns, prefix, real)``
+and ``newton_pool(inputs, N, newton, fov_samples)`` the batch planners' Newton stage over a
+block of rows (``benchmarks/pool_lanes.py``). ``ONE_MODULE``: the XLA
 option ``grid_search``'s programs add to COMPILER_OPTIONS. Their arguments (some static, some
 keyword-only) may change; call the functions themselves for anything else.
 """
 
 from __future__ import annotations
 
+from ._executor import newton_pool as newton_pool
+from ._executor import pool_inputs as pool_inputs
 from ._jit import ONE_MODULE as ONE_MODULE
 from ._optimize import _optimize_jit as optimize_jit
 from ._pipeline import _plan_core as plan_core
+from ._pipeline import _plan_prefix as plan_prefix
 from ._pipeline import _single_finisher as single_finisher
 from ._pipeline import _single_planner as single_planner
 from ._plan import _evaluate_jit as evaluate_jit
@@ -37,8 +43,11 @@ __all__ = [
     "evaluate_jit",
     "grid_jit",
     "grid_steps",
+    "newton_pool",
     "optimize_jit",
     "plan_core",
+    "plan_prefix",
+    "pool_inputs",
     "refine_logmap_jit",
     "single_finisher",
     "single_planner",
