@@ -19,7 +19,7 @@ import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
 from ._jit import chained
-from ._lane_pool import POOL_ROWS, pooled_starts
+from ._lane_pool import LANE_PAD, POOL_ROWS, pooled_starts
 from ._newton import NewtonConfig, newton_problem
 from ._pipeline import _plan_prefix, _plan_stages, _plan_suffix, _Prefix, finish_result, pooled_newton
 from ._plan import FOV_SAMPLES, Plan
@@ -113,10 +113,11 @@ def pool_inputs(scns: Scenario, pre: _Prefix, real, counts=None) -> PoolInputs:
     return PoolInputs(*rows[:4], jnp.concatenate([real, jnp.zeros(POOL_ROWS - R, bool)]), rows[4])
 
 
-def newton_pool(inp: PoolInputs, N: int, newton: NewtonConfig, fov_samples):
+def newton_pool(inp: PoolInputs, N: int, newton: NewtonConfig, fov_samples, *, lane_pad=LANE_PAD):
     """A block of rows' Newton starts (:func:`pool_inputs`) through one pool of lanes
-    (:func:`glideslope_jax._lane_pool.pooled_starts`): the final states (POOL_ROWS, K, ...),
-    :func:`_plan_suffix`'s ``runs`` (its first rows). The rows that are not real are not run."""
+    (:func:`glideslope_jax._lane_pool.pooled_starts`, ``lane_pad`` idle lanes after its
+    own): the final states (POOL_ROWS, K, ...), :func:`_plan_suffix`'s ``runs`` (its first
+    rows). The rows that are not real are not run."""
     one = lambda s, t, st, sp, c: newton_inputs(s, t, st, sp, N, newton=newton, fov_samples=fov_samples, count=c)[:2]  # noqa: E731
     rows = (inp.scns, inp.table, inp.starts, inp.start)
     if inp.counts is None:
@@ -125,7 +126,7 @@ def newton_pool(inp: PoolInputs, N: int, newton: NewtonConfig, fov_samples):
         data, x0s = jax.vmap(one)(*rows, inp.counts)
     first = jax.tree_util.tree_map(lambda x: x[0], (*rows, inp.counts))
     solver = newton_inputs(*first[:4], N, newton=newton, fov_samples=fov_samples, count=first[4])[2]
-    return pooled_starts(solver, data, x0s, jnp.sum(inp.real, dtype=jnp.int32))
+    return pooled_starts(solver, data, x0s, jnp.sum(inp.real, dtype=jnp.int32), pad=lane_pad)
 
 
 @functools.cache

@@ -17,7 +17,8 @@ compiled together with the third: ``glideslope_jax._jit.compile_chain``),
 the Plans it reports), and ``plan_core`` the traced pipeline of both. ``plan_prefix(scn, key,
 N, config, optimize)`` the stages before the Newton stage, ``pool_inputs(scns, prefix, real)``
 and ``newton_pool(inputs, N, newton, fov_samples)`` the batch planners' Newton stage over a
-block of rows (``benchmarks/pool_lanes.py``). ``ONE_MODULE``: the XLA
+block of rows (``benchmarks/pool_lanes.py``), with ``LANE_PAD`` idle lanes after its own.
+``ONE_MODULE``: the XLA
 option ``grid_search``'s programs add to COMPILER_OPTIONS. Their arguments (some static, some
 keyword-only) may change; call the functions themselves for anything else.
 """
@@ -27,6 +28,7 @@ from __future__ import annotations
 from ._executor import newton_pool as newton_pool
 from ._executor import pool_inputs as pool_inputs
 from ._jit import ONE_MODULE as ONE_MODULE
+from ._lane_pool import LANE_PAD as LANE_PAD
 from ._optimize import _optimize_jit as optimize_jit
 from ._pipeline import _plan_core as plan_core
 from ._pipeline import _plan_prefix as plan_prefix
@@ -39,6 +41,7 @@ from ._search import _grid_steps as grid_steps
 from ._search import grid_jit as grid_jit
 
 __all__ = [
+    "LANE_PAD",
     "ONE_MODULE",
     "evaluate_jit",
     "grid_jit",
