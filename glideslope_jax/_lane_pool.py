@@ -90,7 +90,8 @@ def pooled_starts(solver_of, data, x0s, nrows=None, *, lanes=POOL_LANES, refill=
         state = jax.tree_util.tree_map(lambda a, b: jnp.where(_rows(active, a), a, b), new, state)
         stopped = (job < Q) & state.done
         where = jnp.where(stopped, job, Q)
-        results = [r.at[where].set(a, mode="drop") for r, a in zip(results, lanes_of.pack(state))]
+        packed_state = lanes_of.pack(state)
+        results = [r.at[where].set(a, mode="drop") for r, a in zip(results, packed_state)]
         job = jnp.where(stopped, Q, job)
         free = jnp.nonzero((job >= Q) & real_lane, size=F, fill_value=B)[0]
         take = nxt + jnp.arange(F, dtype=jnp.int32)
@@ -101,7 +102,7 @@ def pooled_starts(solver_of, data, x0s, nrows=None, *, lanes=POOL_LANES, refill=
         put = lambda a, b: a.at[to].set(b, mode="drop")  # noqa: E731
         d = [put(a, b) for a, b in zip(d, d_new)]
         fresh = lanes_of.pack(starts(take, d_new))
-        state = lanes_of.unpack([put(a, b) for a, b in zip(lanes_of.pack(state), fresh)])
+        state = lanes_of.unpack([put(a, b) for a, b in zip(packed_state, fresh)])
         job = put(job, take)
         return state, job, d, results, nxt + jnp.sum(ok, dtype=jnp.int32)
 

@@ -295,8 +295,8 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
         for f in _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh)[1:]
     )
     # x: the program's arguments (scn, a_grid, n_grid); o: the outputs of the steps before.
-    # The candidates' program is handed to XLA after select's, the longest compile, is:
-    # first calls 3.11 -> 3.00 and 3.26 -> 3.15 s (first_call_ab.py, 8 fresh processes each).
+    # The candidates' program goes to XLA only after select's, the longest compile: first
+    # calls 3.11 -> 3.00 and 3.26 -> 3.15 s (first_call_ab.py, 8 fresh processes each).
     return chained([
         (_grid_head_jit(), lambda x, o: x[:1]),
         (candidates, lambda x, o: (*x, o[0][0])),

@@ -18,9 +18,9 @@ the Plans it reports), and ``plan_core`` the traced pipeline of both. ``plan_pre
 N, config, optimize)`` the stages before the Newton stage, ``pool_inputs(scns, prefix, real)``
 and ``newton_pool(inputs, N, newton, fov_samples)`` the batch planners' Newton stage over a
 block of rows (``benchmarks/pool_lanes.py``), with ``LANE_PAD`` idle lanes after its own.
-``ONE_MODULE``: the XLA
-option ``grid_search``'s programs add to COMPILER_OPTIONS. Their arguments (some static, some
-keyword-only) may change; call the functions themselves for anything else.
+``ONE_MODULE``: the XLA option ``grid_search``'s programs add to COMPILER_OPTIONS. Their
+arguments (some static, some keyword-only) may change; call the functions themselves for
+anything else.
 """
 
 from __future__ import annotations
