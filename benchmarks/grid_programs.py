@@ -60,8 +60,10 @@ def main(argv=None):
     programs, outs, rows = {}, [], {}
     for f, extra in zip(steps, more):
         x = (scn,) + extra(outs)
-        # The options grid_search compiles them with.
-        jitted = jax.jit(f, compiler_options={**gs.COMPILER_OPTIONS, **gs_programs.ONE_MODULE})
+        # The options grid_search compiles them with (LLVM's O1 for the head and the choice).
+        name = f.__name__.removeprefix("_grid_")
+        light = gs_programs.LIGHT_OPTIMISER if name in ("head", "select") else {}
+        jitted = jax.jit(f, compiler_options={**gs.COMPILER_OPTIONS, **gs_programs.ONE_MODULE, **light})
         t0, c0 = time.perf_counter(), time.process_time()
         traced = jitted.trace(*x)
         t1 = time.perf_counter()
@@ -70,7 +72,6 @@ def main(argv=None):
         compiled = lowered.compile()
         t3, c3 = time.perf_counter(), time.process_time()
         outs.append(jax.block_until_ready(compiled(*x)))
-        name = f.__name__.removeprefix("_grid_")
         programs[name] = (compiled, x)
         rows[name] = {"trace_s": t1 - t0, "lower_s": t2 - t1, "compile_s": t3 - t2, "cpu_s": c3 - c0}
 

@@ -45,6 +45,17 @@ numbers bit for bit the same and its run no slower (``benchmarks/grid_ab.py``). 
 batch planners: in one piece a row planned in a chunk of 32 and of 4 came out an ulp apart
 (``tests/test_batch.py``), where split they are bit for bit the same."""
 
+LIGHT_OPTIMISER = {"xla_backend_optimization_level": 1}
+"""The option of the programs compiled with LLVM's O1 pipeline instead of its default
+(``jit(..., light=True)``): ``grid_search``'s head and its refinement and choice, which run
+for well under a millisecond and compile for more than a second. O1 still vectorises their
+elementwise loops: the paper's grid and a 4x finer one came out bit for bit the same and no
+slower (``benchmarks/grid_ab.py``), for about a fifth less XLA time in the longer of the two
+(``benchmarks/grid_programs.py``; the first call: README). Not for the
+candidates' program, most of a grid's run: at O1 the grids ran 11-18 % slower
+(``benchmarks/grid_ab.py``), nor for the batch planners, whose Newton pool rounds some steps
+otherwise at O1."""
+
 FAST_COMPILE_OPTIONS = {**COMPILER_OPTIONS, "xla_backend_optimization_level": 0, **ONE_MODULE}
 """XLA options of the programs that plan or evaluate one scenario per call (:func:`plan`,
 :func:`evaluate`, :func:`newton_times`, the beta root, the Adam stages, one simulated run):
@@ -138,19 +149,22 @@ class _Jitted:
         return self._outer.trace(*args, **kwargs)
 
 
-def jit(fun=None, *, fast_compile=False, one_module=False, cache_key=None, **kwargs):
+def jit(fun=None, *, fast_compile=False, one_module=False, light=False, cache_key=None, **kwargs):
     """``jax.jit`` with :data:`COMPILER_OPTIONS` (:data:`FAST_COMPILE_OPTIONS` with
-    ``fast_compile``, and :data:`ONE_MODULE` with ``one_module``); usable as
-    ``functools.partial(jit, ...)``.
+    ``fast_compile``; :data:`ONE_MODULE` added with ``one_module``, :data:`LIGHT_OPTIMISER`
+    with ``light``); usable as ``functools.partial(jit, ...)``.
 
     ``cache_key``: a program that may be kept whole on disk when the executable cache is on
     (:func:`glideslope_jax.enable_executable_cache`): the settings a closure was built with
     (any value with a stable repr), or ``()`` for a module-level function, whose static
     arguments are read from each call."""
     if fun is None:
-        return functools.partial(jit, fast_compile=fast_compile, one_module=one_module, cache_key=cache_key, **kwargs)
+        return functools.partial(
+            jit, fast_compile=fast_compile, one_module=one_module, light=light, cache_key=cache_key, **kwargs
+        )
     options = FAST_COMPILE_OPTIONS if fast_compile else COMPILER_OPTIONS
-    return _Jitted(fun, kwargs, {**options, **ONE_MODULE} if one_module else options, cache_key)
+    options = {**options, **(ONE_MODULE if one_module else {}), **(LIGHT_OPTIMISER if light else {})}
+    return _Jitted(fun, kwargs, options, cache_key)
 
 
 def _spec(info):

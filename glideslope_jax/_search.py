@@ -229,7 +229,7 @@ def _grid_head(scn):
 
 @functools.cache
 def _grid_head_jit():
-    return jit(_grid_head, one_module=True, cache_key=("grid_head",))
+    return jit(_grid_head, one_module=True, light=True, cache_key=("grid_head",))
 
 
 def _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh):
@@ -290,9 +290,15 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
     if mesh.devices.size > 1:
         return grid_jit(N, enforce_bounds, chunk, fov_samples, mesh)
     # The head is the scenario's alone (_grid_head_jit); the other two follow the grid's settings.
+    # The refinement and choice run for well under a millisecond: LLVM's O1 (LIGHT_OPTIMISER).
     candidates, select = (
-        jit(f, one_module=True, cache_key=(f"grid_{f.__name__}", N, enforce_bounds, chunk, fov_samples, mesh))
-        for f in _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh)[1:]
+        jit(
+            f,
+            one_module=True,
+            light=light,
+            cache_key=(f"grid_{f.__name__}", N, enforce_bounds, chunk, fov_samples, mesh),
+        )
+        for f, light in zip(_grid_steps(N, enforce_bounds, chunk, fov_samples, mesh)[1:], (False, True))
     )
     # x: the program's arguments (scn, a_grid, n_grid); o: the outputs of the steps before.
     # The candidates' program goes to XLA only after select's, the longest compile: first

@@ -18,7 +18,8 @@ the Plans it reports), and ``plan_core`` the traced pipeline of both. ``plan_pre
 N, config, optimize)`` the stages before the Newton stage, ``pool_inputs(scns, prefix, real)``
 and ``newton_pool(inputs, N, newton, fov_samples)`` the batch planners' Newton stage over a
 block of rows (``benchmarks/pool_lanes.py``), with ``LANE_PAD`` idle lanes after its own.
-``ONE_MODULE``: the XLA option ``grid_search``'s programs add to COMPILER_OPTIONS. Their
+``ONE_MODULE``: the XLA option ``grid_search``'s programs add to COMPILER_OPTIONS, and
+``LIGHT_OPTIMISER`` the one its head and its choice add (LLVM's O1 pipeline). Their
 arguments (some static, some keyword-only) may change; call the functions themselves for
 anything else.
 """
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 from ._executor import newton_pool as newton_pool
 from ._executor import pool_inputs as pool_inputs
+from ._jit import LIGHT_OPTIMISER as LIGHT_OPTIMISER
 from ._jit import ONE_MODULE as ONE_MODULE
 from ._lane_pool import LANE_PAD as LANE_PAD
 from ._optimize import _optimize_jit as optimize_jit
@@ -42,6 +44,7 @@ from ._search import grid_jit as grid_jit
 
 __all__ = [
     "LANE_PAD",
+    "LIGHT_OPTIMISER",
     "ONE_MODULE",
     "evaluate_jit",
     "grid_jit",
