@@ -8,6 +8,11 @@ unless ``--old-chunk`` / ``--new-chunk`` say otherwise), alternating old and new
 times after a first call each, and reports the best rows/s of each and how the rows'
 status and fuel compare. Writes benchmarks/results/bench_batch_ab.json.
 
+Its first calls are not a fair comparison: the new package's comes second in the process and
+finds JAX's own caches warm (tracing the same ``jax.numpy`` functions); the same code against
+itself gave 18.7 and 13.8 s. Time first calls in fresh processes:
+``first_call_ab.py --call plan_batch``.
+
 Run: ``python benchmarks/bench_batch_ab.py --rev 8cd0e56 [--rows 1024 --reps 3]``
 """
 

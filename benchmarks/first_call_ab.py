@@ -10,13 +10,19 @@ times one of (``--call``):
 - ``evaluate``: ``evaluate(scn, logmap_times(T, 6, 8.6, 1.3))``, beta solved inside, after
   ``logmap_times`` has run (the README snippet's);
 - ``plan``: ``plan(scn, 6)``, every stage, the default configuration;
-- ``grid_search``: ``grid_search(scn, 6)``, the paper's 90 x 30 grid.
+- ``grid_search``: ``grid_search(scn, 6)``, the paper's 90 x 30 grid;
+- ``plan_batch``: ``plan_batch`` of 64 sampled N = 6 rows (``sample_scenarios(300, seed=1)``),
+  the default configuration, one device (the value printed: the sum of the ok rows' fuel).
 
 No compile cache is on. Prints both means and writes
 benchmarks/results/first_call_ab[_CALL].json (no suffix for ``evaluate``).
 
 Run: ``python benchmarks/first_call_ab.py --rev 0e7f108 [--call plan] [--reps 5]`` (about a
-minute for evaluate, five for plan).
+minute for evaluate, five for plan, three for plan_batch).
+
+Fresh processes matter for a first call: ``bench_batch_ab.py`` times both first calls in one
+process, old first, and the second one finds JAX's own caches warm (tracing the same
+``jax.numpy`` functions), so its first-call numbers favour the new package; this script does not.
 """
 
 from __future__ import annotations
@@ -40,11 +46,19 @@ scn = gs.paper_approach()
 call = sys.argv[2]
 if call == "evaluate":
     times = gs.logmap_times(scn.duration, 6, 8.6, 1.3)
+elif call == "plan_batch":
+    import numpy as np
+    rows = [r for r in gs.sample_scenarios(300, seed=1) if r["impulses"] == 6][:64]
+    scns = gs.stack_scenarios([gs.scenario_from_dict(r, validate=False)[0] for r in rows])
 t0 = time.perf_counter()
 if call == "evaluate":
     out = gs.evaluate(scn, times).total_dv
 elif call == "plan":
     out = gs.plan(scn, 6).best.total_dv
+elif call == "plan_batch":
+    b = gs.plan_batch(scns, 6, progress=False)
+    jax.block_until_ready(b.best.total_dv)
+    out = np.sum(np.where(np.asarray(b.status) == 0, np.asarray(b.best.total_dv), 0.0))
 else:
     out = gs.grid_search(scn, 6).best_fuel
 jax.block_until_ready(out)
@@ -56,7 +70,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rev", required=True, help="the earlier commit")
     ap.add_argument("--reps", type=int, default=5)
-    ap.add_argument("--call", choices=("evaluate", "plan", "grid_search"), default="evaluate")
+    ap.add_argument("--call", choices=("evaluate", "plan", "grid_search", "plan_batch"), default="evaluate")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp())
     old_package(args.rev, tmp)
