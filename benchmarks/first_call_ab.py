@@ -14,6 +14,9 @@ times one of (``--call``):
 - ``plan_batch``: ``plan_batch`` of 64 sampled N = 6 rows (``sample_scenarios(300, seed=1)``),
   the default configuration, one device (the value printed: the sum of the ok rows' fuel).
 
+``--eccentricity E`` (> 0): each scenario about an eccentric target of that e (perigee
+altitude 400 km, the paper's constraints): Yamanaka-Ankersen dynamics.
+
 No compile cache is on. Prints both means and writes
 benchmarks/results/first_call_ab[_CALL].json (no suffix for ``evaluate``).
 
@@ -42,13 +45,17 @@ import sys, time
 import jax
 jax.config.update("jax_enable_x64", True)
 gs = __import__(sys.argv[1])
+call, ecc = sys.argv[2], float(sys.argv[3])
+target = {"eccentricity": ecc, "perigee_altitude": 400e3} if ecc > 0 else None
 scn = gs.paper_approach()
-call = sys.argv[2]
+if target:
+    scn = gs.Scenario.create(scn.r0, scn.v0, scn.rT, scn.vT, scn.duration, fov_deg=40.0, min_gap=100.0, max_dv=15.0,
+                             target=target)
 if call == "evaluate":
     times = gs.logmap_times(scn.duration, 6, 8.6, 1.3)
 elif call == "plan_batch":
     import numpy as np
-    rows = [r for r in gs.sample_scenarios(300, seed=1) if r["impulses"] == 6][:64]
+    rows = [{**r, "target": target} for r in gs.sample_scenarios(300, seed=1) if r["impulses"] == 6][:64]
     scns = gs.stack_scenarios([gs.scenario_from_dict(r, validate=False)[0] for r in rows])
 t0 = time.perf_counter()
 if call == "evaluate":
@@ -71,6 +78,7 @@ def main():
     ap.add_argument("--rev", required=True, help="the earlier commit")
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--call", choices=("evaluate", "plan", "grid_search", "plan_batch"), default="evaluate")
+    ap.add_argument("--eccentricity", type=float, default=0.0, help="target orbit's e (0: CW, no target)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp())
     old_package(args.rev, tmp)
@@ -79,7 +87,8 @@ def main():
     times, values = {"old": [], "new": []}, {}
     for rep in range(args.reps):
         for key, module in (("old", "glideslope_jax_old"), ("new", "glideslope_jax")):
-            out = subprocess.run([sys.executable, "-c", CHILD, module, args.call], env=env, capture_output=True,
+            cmd = [sys.executable, "-c", CHILD, module, args.call, str(args.eccentricity)]
+            out = subprocess.run(cmd, env=env, capture_output=True,
                                  text=True, check=True).stdout  # fmt: skip
             seconds, value = map(float, out.strip().splitlines()[-1].split())
             times[key].append(seconds)
@@ -89,9 +98,12 @@ def main():
     print(
         f"{args.call} first call, mean of {args.reps}: {args.rev} {mean['old']:.2f} s, this checkout {mean['new']:.2f} s"
     )
-    out = {"benchmark": "first_call_ab", "call": args.call, "old": args.rev, "reps": args.reps, "seconds": times,
+    out = {"benchmark": "first_call_ab", "call": args.call, "eccentricity": args.eccentricity, "old": args.rev,
+           "reps": args.reps, "seconds": times,
            "mean_s": mean, "value": values, "cores": os.cpu_count()}  # fmt: skip
-    name = "first_call_ab" + ("" if args.call == "evaluate" else f"_{args.call}")
+    name = (
+        "first_call_ab" + ("" if args.call == "evaluate" else f"_{args.call}") + ("_ecc" if args.eccentricity else "")
+    )
     path = Path(__file__).parent / "results" / f"{name}.json"
     path.write_text(json.dumps(out, indent=2))
     print(f"wrote {path}")

@@ -76,8 +76,8 @@ def true_anomaly(t, e, a, theta0, mu=MU_EARTH):
     return _true_anomaly_host(t, e, a, theta0, mu)
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(4,))
-def _true_anomaly(t, e, a, theta0, mu):
+def _reduced_eccentric_anomaly(t, e, a, theta0, mu):
+    # (E in (-pi, pi], the whole revolutions of the mean anomaly and of theta0) at time t.
     n = jnp.sqrt(mu / a**3)
     # theta0's whole revolutions are kept apart (the half-angle formulas below need it in
     # (-pi, pi]); so are those the mean anomaly gains, so that theta is continuous in t.
@@ -86,7 +86,28 @@ def _true_anomaly(t, e, a, theta0, mu):
     E0 = 2.0 * jnp.arctan2(jnp.sqrt(1.0 - e) * jnp.sin(0.5 * th0), jnp.sqrt(1.0 + e) * jnp.cos(0.5 * th0))
     M = E0 - e * jnp.sin(E0) + n * t
     turns = jnp.floor((M + jnp.pi) / (2 * jnp.pi))
-    E = eccentric_anomaly(M - 2 * jnp.pi * turns, e)
+    return eccentric_anomaly(M - 2 * jnp.pi * turns, e), turns, base
+
+
+def _anomaly_tangent(trig, primals, tangents, mu):
+    # d theta from the closed forms of true_anomaly's docstring; trig = (sin, cos) of theta.
+    t, e, a, theta0 = primals
+    dt, de, da, dth0 = tangents
+    sn, cs = trig
+    n = jnp.sqrt(mu / a**3)
+    q = 1.0 - e * e
+    sn0, cs0 = jnp.sin(theta0), jnp.cos(theta0)
+    rho, rho0 = 1.0 + e * cs, 1.0 + e * cs0
+    ratio = (rho / rho0) ** 2
+    rate = n * rho**2 / (q * jnp.sqrt(q))
+    d = rate * (dt - 1.5 * t * da / a) + ratio * dth0
+    d = d + (sn * (2.0 + e * cs) - ratio * sn0 * (2.0 + e * cs0)) / q * de
+    return jnp.broadcast_to(d, sn.shape)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(4,))
+def _true_anomaly(t, e, a, theta0, mu):
+    E, turns, base = _reduced_eccentric_anomaly(t, e, a, theta0, mu)
     sh, ch = sincos(0.5 * E)
     theta = 2.0 * jnp.arctan2(jnp.sqrt(1.0 + e) * sh, jnp.sqrt(1.0 - e) * ch)
     return theta + 2 * jnp.pi * (turns + base)
@@ -94,19 +115,39 @@ def _true_anomaly(t, e, a, theta0, mu):
 
 @_true_anomaly.defjvp
 def _true_anomaly_jvp(mu, primals, tangents):
-    t, e, a, theta0 = primals
-    dt, de, da, dth0 = tangents
-    theta = _true_anomaly(t, e, a, theta0, mu)
-    n = jnp.sqrt(mu / a**3)
-    q = 1.0 - e * e
-    sn, cs = sincos(theta)
-    sn0, cs0 = jnp.sin(theta0), jnp.cos(theta0)
-    rho, rho0 = 1.0 + e * cs, 1.0 + e * cs0
-    ratio = (rho / rho0) ** 2
-    rate = n * rho**2 / (q * jnp.sqrt(q))
-    d = rate * (dt - 1.5 * t * da / a) + ratio * dth0
-    d = d + (sn * (2.0 + e * cs) - ratio * sn0 * (2.0 + e * cs0)) / q * de
-    return theta, jnp.broadcast_to(d, theta.shape)
+    theta = _true_anomaly(*primals, mu)
+    return theta, _anomaly_tangent(sincos(theta), primals, tangents, mu)
 
 
 _true_anomaly_host = jit(_true_anomaly, fast_compile=True)
+
+
+def true_anomaly_trig(t, e, a, theta0, mu=MU_EARTH):
+    """(sin theta, cos theta) of the target's true anomaly at time t, each (...) [-]: what the
+    Yamanaka-Ankersen motion reads of it (:mod:`._ya`), from the eccentric anomaly E of the
+    Kepler solve, cos theta = (cos E - e) / (1 - e cos E) and
+    sin theta = sqrt(1 - e^2) sin E / (1 - e cos E): one sincos a time, where theta by its
+    half-angle formula and then its sine and cosine took two and an arctangent (a fifth of
+    the eccentric planner's operations). Arguments as :func:`true_anomaly`; differentiated
+    in closed form as it is, d sin theta = cos theta d theta."""
+    if _traced(t, e, a, theta0, mu):
+        return _true_anomaly_trig(t, e, a, theta0, mu)
+    return _true_anomaly_trig_host(t, e, a, theta0, mu)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(4,))
+def _true_anomaly_trig(t, e, a, theta0, mu):
+    E = _reduced_eccentric_anomaly(t, e, a, theta0, mu)[0]
+    sE, cE = sincos(E)
+    w = 1.0 / (1.0 - e * cE)
+    return jnp.sqrt(1.0 - e * e) * sE * w, (cE - e) * w
+
+
+@_true_anomaly_trig.defjvp
+def _true_anomaly_trig_jvp(mu, primals, tangents):
+    sn, cs = _true_anomaly_trig(*primals, mu)
+    d = _anomaly_tangent((sn, cs), primals, tangents, mu)
+    return (sn, cs), (cs * d, -sn * d)
+
+
+_true_anomaly_trig_host = jit(_true_anomaly_trig, fast_compile=True)

@@ -10,8 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import _scalar
-from ._cw import MU_EARTH, R_EARTH, sincos
-from ._kepler import true_anomaly
+from ._cw import MU_EARTH, R_EARTH
+from ._kepler import true_anomaly, true_anomaly_trig
 
 
 def _k2(e, a, mu):
@@ -88,6 +88,11 @@ class TargetOrbit(NamedTuple):
         """(...) the target's true anomaly at time t [s] (continuous in t) [rad]."""
         return true_anomaly(t, self.eccentricity, self.semi_major_axis, self.true_anomaly0)
 
+    def anomaly_trig(self, t):
+        """(sin, cos) of :meth:`anomaly` at time t [s], each (...) [-]: one Kepler solve and
+        one sincos (:func:`glideslope_jax._kepler.true_anomaly_trig`)."""
+        return true_anomaly_trig(t, self.eccentricity, self.semi_major_axis, self.true_anomaly0)
+
     def k2(self):
         """() k^2 = sqrt(mu / p^3), p = a (1 - e^2) [rad/s]; theta-dot = k^2 rho^2."""
         return _k2(self.eccentricity, self.semi_major_axis, MU_EARTH)
@@ -97,7 +102,7 @@ class TargetOrbit(NamedTuple):
         mu / R^3 [1/s^2], R the target's orbit radius, and R [m], each (...). ``trig``:
         sincos of the true anomaly at t, if the caller has it (no Kepler solve then)."""
         e, k2 = self.eccentricity, self.k2()
-        sn, cs = sincos(self.anomaly(t)) if trig is None else trig
+        sn, cs = self.anomaly_trig(t) if trig is None else trig
         rho = 1.0 + e * cs
         k4 = k2 * k2
         p = self.semi_major_axis * (1.0 - e * e)

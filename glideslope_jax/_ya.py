@@ -189,16 +189,18 @@ class YA(NamedTuple):
         c = tuple(q * (r[0] * tilde[0] + r[1] * tilde[1] + r[2] * tilde[2] + r[3] * tilde[3]) for r in inv)
         return c, (rho * y, es * y + w * vy)
 
-    def _at_end(self, th0, th1, J):
-        # What _evaluate reads at th1: sincos(th1), sincos(th1 - th0), the fundamental rows.
-        trig1 = sincos(th1)
-        return trig1, sincos(th1 - th0), _fundamental_rows(trig1, J, self.orbit.eccentricity)
+    def _at_end(self, trig0, trig1, J):
+        # What _evaluate reads at the arc's end from the (sin, cos) of the anomaly at its two
+        # ends: those at the end, of their difference (by angle subtraction: the anomaly itself
+        # is never formed) and the fundamental rows.
+        (s0, c0), (s1, c1) = trig0, trig1
+        return trig1, (s1 * c0 - c1 * s0, c1 * c0 + s1 * s0), _fundamental_rows(trig1, J, self.orbit.eccentricity)
 
-    def _evaluate(self, th0, th1, J, consts, velocity=True, shared=None):
-        # The state at th1 from an arc's constants; shared: _at_end's, when the caller has it.
+    def _evaluate(self, trig0, trig1, J, consts, velocity=True, shared=None):
+        # The state at trig1 from an arc's constants; shared: _at_end's, when the caller has it.
         e, k2 = self.orbit.eccentricity, self.orbit.k2()
         c, (y0, yp0) = consts
-        trig1, (sd, cd), rows = self._at_end(th0, th1, J) if shared is None else shared
+        trig1, (sd, cd), rows = self._at_end(trig0, trig1, J) if shared is None else shared
         # Positions need the first two rows only.
         tilde = [r[0] * c[0] + r[1] * c[1] + r[2] * c[2] + r[3] * c[3] for r in rows[: 4 if velocity else 2]]
         xt, zt = tilde[0], tilde[1]
@@ -215,8 +217,8 @@ class YA(NamedTuple):
 
     def state_components(self, t0, tau, r0, v0):
         """(r, v) after ``tau`` [s] from (r0, v0) at time ``t0``, as tuples of components."""
-        th0, th1 = self.orbit.anomaly(t0), self.orbit.anomaly(t0 + tau)
-        return self._evaluate(th0, th1, self.orbit.k2() * tau, self._constants(sincos(th0), r0, v0))
+        trig0, trig1 = self.orbit.anomaly_trig(t0), self.orbit.anomaly_trig(t0 + tau)
+        return self._evaluate(trig0, trig1, self.orbit.k2() * tau, self._constants(trig0, r0, v0))
 
     def state(self, t0, tau, r0, v0):
         """(r, v) after ``tau`` [s] from (r0, v0) at time ``t0``: (..., 3) [m], (..., 3) [m/s]."""
@@ -228,29 +230,28 @@ class YA(NamedTuple):
                 jnp.stack([jnp.broadcast_to(x, shape) for x in v], axis=-1))  # fmt: skip
 
     def phase(self, t0, tau, r0, v0):
-        """What every state of an arc shares, for :meth:`state_near`: the true anomaly at its
-        start ``t0`` [s] and the Tschauner-Hempel constants of its start state (r0, v0), so
+        """What every state of an arc shares, for :meth:`state_near`: the (sin, cos) of the true
+        anomaly at its start ``t0`` [s] and the Tschauner-Hempel constants of its start state (r0, v0), so
         that the field-of-view polish pays one Kepler solve per step, not two and a matrix
         inverse. ``tau`` (the reference sample) buys nothing here."""
         del tau
-        th0 = self.orbit.anomaly(t0)
-        return th0, self._constants(sincos(th0), r0, v0)
+        trig0 = self.orbit.anomaly_trig(t0)
+        return trig0, self._constants(trig0, r0, v0)
 
     def state_near(self, t0, tau, tau_ref, ref_phase, r0, v0):
         """:meth:`state_components` from the arc's :meth:`phase` (``r0``, ``v0`` are in it)."""
         del tau_ref, r0, v0
-        th0, consts = ref_phase
-        th1 = self.orbit.anomaly(t0 + tau)
-        return self._evaluate(th0, th1, self.orbit.k2() * tau, consts)
+        trig0, consts = ref_phase
+        return self._evaluate(trig0, self.orbit.anomaly_trig(t0 + tau), self.orbit.k2() * tau, consts)
 
     def motion_near(self, t0, tau, tau_ref, ref_phase, r0, v0):
         """(r, v) of :meth:`state_near` and the :meth:`acceleration` there, components: one
         Kepler solve and one sincos of the anomaly for both (the field-of-view polish's step)."""
         del tau_ref, r0, v0
-        th0, consts = ref_phase
-        th1, J = self.orbit.anomaly(t0 + tau), self.orbit.k2() * tau
-        shared = self._at_end(th0, th1, J)
-        r, v = self._evaluate(th0, th1, J, consts, shared=shared)
+        trig0, consts = ref_phase
+        trig1, J = self.orbit.anomaly_trig(t0 + tau), self.orbit.k2() * tau
+        shared = self._at_end(trig0, trig1, J)
+        r, v = self._evaluate(trig0, trig1, J, consts, shared=shared)
         return r, v, self.acceleration(t0 + tau, r, v, trig=shared[0])
 
     def acceleration(self, t, r, v, trig=None):
@@ -275,24 +276,24 @@ class YA(NamedTuple):
             (x, y, z) position components, each (M, S) [m].
         """
         spread = lambda v: fbroadcast(v, samples, 1)  # noqa: E731
-        th0 = self.orbit.anomaly(t0)
-        c, (y0, yp0) = self._constants(sincos(th0), r0, v0)
+        trig0 = self.orbit.anomaly_trig(t0)
+        c, (y0, yp0) = self._constants(trig0, r0, v0)
         tau = spread(dts / (samples - 1)) * last_axis(jnp.arange(samples, dtype=dts.dtype), dts.ndim + 1)
-        th1 = self.orbit.anomaly(spread(t0) + tau)
+        trig1 = self.orbit.anomaly_trig(spread(t0) + tau)
         consts = (tuple(map(spread, c)), (spread(y0), spread(yp0)))
-        return self._evaluate(spread(th0), th1, self.orbit.k2() * tau, consts, velocity=False)[0]
+        return self._evaluate(tuple(map(spread, trig0)), trig1, self.orbit.k2() * tau, consts, velocity=False)[0]
 
     def target(self, t0, dt, r_start, r_end):
         """Two-point targeting of arcs on components: (v_plus, v_minus, singular), as
         :func:`glideslope_jax.cw_target` (the in-plane and out-of-plane blocks decouple here
         too; singular: the block's condition is beyond working precision)."""
         e, k2 = self.orbit.eccentricity, self.orbit.k2()
-        th0, th1 = self.orbit.anomaly(t0), self.orbit.anomaly(t0 + dt)
+        trig0, trig1 = self.orbit.anomaly_trig(t0), self.orbit.anomaly_trig(t0 + dt)
         J = k2 * dt
         # The position rows of the in-plane transition, F(th1, J)[:2] Finv(th0) (2 x 4, on
         # [x~ z~ x~' z~'] at the start), formed once: both blocks of the targeting and the
         # free motion come from it (second derivatives of this are the Newton stage's cost).
-        trig0, shared = sincos(th0), self._at_end(th0, th1, J)
+        shared = self._at_end(trig0, trig1, J)
         trig1, (sd, cd), rows = shared
         F = rows[:2]
         inv = _fundamental_inverse_rows(trig0, e)
@@ -326,5 +327,5 @@ class YA(NamedTuple):
         singular_out = (jnp.abs(dt) > thresh * jnp.abs(py)) & (dy != 0)
         vy = dy / jnp.where(jnp.abs(py) > 0, py, 1.0)
         v_plus = (vx, vy, vz)
-        _, v_minus = self._evaluate(th0, th1, J, self._constants(trig0, r_start, v_plus, inv), shared=shared)
+        _, v_minus = self._evaluate(trig0, trig1, J, self._constants(trig0, r_start, v_plus, inv), shared=shared)
         return v_plus, v_minus, singular_in | singular_out

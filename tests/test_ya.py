@@ -10,7 +10,7 @@ from scipy.integrate import solve_ivp
 import glideslope_jax as gs
 from glideslope_jax import cw_stm, mean_motion
 from glideslope_jax._cw import MU_EARTH, R_EARTH
-from glideslope_jax._kepler import eccentric_anomaly, true_anomaly
+from glideslope_jax._kepler import eccentric_anomaly, true_anomaly, true_anomaly_trig
 from glideslope_jax._orbit import MAX_SEMI_MAJOR_AXIS
 from glideslope_jax._ya import ya_fundamental, ya_fundamental_inverse, ya_stm
 
@@ -73,6 +73,57 @@ def test_true_anomaly_is_continuous_and_keplerian():
     rate = np.sqrt(MU_EARTH / p**3) * (1 + e * np.cos(th)) ** 2
     fd = np.gradient(th, t)
     assert np.max(np.abs(fd[1:-1] - rate[1:-1]) / rate[1:-1]) < 1e-5
+
+
+_trig = jax.jit(true_anomaly_trig)
+# Each output's derivatives in (t, e, a, theta0), forward mode as the Newton stage's passes.
+_trig_jac = jax.jit(jax.vmap(jax.jacfwd(lambda *x: jax.numpy.stack(true_anomaly_trig(*x)), argnums=(0, 1, 2, 3)),
+                             in_axes=(0, None, None, None)))  # fmt: skip
+
+
+@pytest.mark.parametrize("e", [0.0, 0.3, 0.8, 0.95])
+def test_true_anomaly_trig_is_the_sine_and_cosine_of_the_true_anomaly(e):
+    """(sin, cos) of the anomaly from E without the anomaly itself: against Kepler's equation
+    solved in extended precision and the half-angle formula for theta, over three
+    revolutions from three starting anomalies; derivatives against central differences."""
+    a = 9e6
+    period = 2 * np.pi * np.sqrt(a**3 / MU_EARTH)
+    t = np.linspace(-0.4 * period, 3 * period, 3001)
+    for th0 in (0.0, 2.0, -3.0):
+        sn, cs = (np.asarray(x) for x in _trig(t, e, a, th0))
+        # The reference: M from theta0 and t in long double, Newton on Kepler's equation, theta.
+        el, al = np.longdouble(e), np.longdouble(a)
+        E0 = 2 * np.arctan2(
+            np.sqrt(1 - el) * np.sin(np.longdouble(th0) / 2), np.sqrt(1 + el) * np.cos(np.longdouble(th0) / 2)
+        )
+        M = E0 - el * np.sin(E0) + np.sqrt(np.longdouble(MU_EARTH) / al**3) * t.astype(np.longdouble)
+        E = M.copy()
+        for _ in range(60):
+            E = E - (E - el * np.sin(E) - M) / (1 - el * np.cos(E))
+        th = 2 * np.arctan2(np.sqrt(1 + el) * np.sin(E / 2), np.sqrt(1 - el) * np.cos(E / 2))
+        # The library's M rounds in float64 (an ulp of |M|), which d theta / dM
+        # = (1 + e cos theta)^2 / (1 - e^2)^1.5 magnifies; the solve adds about 1e-15 (above).
+        rate = (1 + el * np.cos(th)) ** 2 / (1 - el * el) ** 1.5
+        tol = 4 * np.finfo(float).eps * (1 + np.abs(M)) * rate + 2e-15
+        assert np.all(np.abs(sn - np.sin(th)) < tol) and np.all(np.abs(cs - np.cos(th)) < tol)
+        # The same to rounding as sin and cos of true_anomaly.
+        th_lib = np.asarray(true_anomaly(t, e, a, th0))
+        assert float(np.max(np.abs(sn - np.sin(th_lib)) + np.abs(cs - np.cos(th_lib)))) < 1e-14
+    t5 = np.array([-300.0, 100.0, 2000.0, 0.7 * period, 2.2 * period])
+    x0 = (e, a, 2.0)
+    J = np.asarray(jax.numpy.stack(_trig_jac(t5, *x0), axis=-1))  # (5, 2, 4)
+    for k, h in enumerate((1e-2, 1e-6, 1.0, 1e-6)):
+        if k == 1 and e == 0.0:
+            continue  # e = 0 is the edge of the orbits: no central difference there
+        up, dn = list(x0), list(x0)
+        if k == 0:
+            fd = (np.stack(_trig(t5 + h, *x0)) - np.stack(_trig(t5 - h, *x0))) / (2 * h)
+        else:
+            up[k - 1] += h
+            dn[k - 1] -= h
+            fd = (np.stack(_trig(t5, *up)) - np.stack(_trig(t5, *dn))) / (2 * h)
+        scale = np.max(np.abs(fd)) + 1e-30
+        assert float(np.max(np.abs(J[:, :, k].T - fd))) < 1e-6 * scale, k
 
 
 @pytest.mark.parametrize("e", [0.0, 0.1, 0.5, 0.7])
