@@ -127,9 +127,9 @@ def true_anomaly_trig(t, e, a, theta0, mu=MU_EARTH):
     Yamanaka-Ankersen motion reads of it (:mod:`._ya`), from the eccentric anomaly E of the
     Kepler solve, cos theta = (cos E - e) / (1 - e cos E) and
     sin theta = sqrt(1 - e^2) sin E / (1 - e cos E): one sincos a time, where theta by its
-    half-angle formula and then its sine and cosine took two and an arctangent (a fifth of
-    the eccentric planner's operations). Arguments as :func:`true_anomaly`; differentiated
-    in closed form as it is, d sin theta = cos theta d theta."""
+    half-angle formula and then its sine and cosine took two and an arctangent. Arguments as
+    :func:`true_anomaly`; differentiated in closed form as it is, d sin theta = cos theta
+    d theta."""
     if _traced(t, e, a, theta0, mu):
         return _true_anomaly_trig(t, e, a, theta0, mu)
     return _true_anomaly_trig_host(t, e, a, theta0, mu)
