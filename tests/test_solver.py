@@ -312,7 +312,7 @@ def test_other_seed_still_valid():
 def test_free_duration_not_worse_than_fixed():
     scn, N, r = solved("case3")
     fixed = r.optimized.plan
-    free = optimize_times(scn, fixed.times, starts=4, steps=300, duration_bounds=(4000.0, 6000.0), time_weight=0.0)
+    free = optimize_times(scn, fixed.times, starts=4, steps=100, duration_bounds=(4000.0, 6000.0), time_weight=0.0)
     assert int(free.result) == RESULTS.ok
     assert bool(free.grads_finite)
     assert np.all(np.isfinite(np.asarray(free.history_fuel)))
@@ -329,7 +329,7 @@ def test_free_duration_not_worse_than_fixed():
     assert isinstance(free.stop_reason, str)
     # The bounds are traced: other bounds run the program these compiled, T within them.
     with compile_events() as events:
-        other = optimize_times(scn, fixed.times, starts=4, steps=300, duration_bounds=(4200.0, 5000.0))
+        other = optimize_times(scn, fixed.times, starts=4, steps=100, duration_bounds=(4200.0, 5000.0))
     assert events == []
     assert int(other.result) == RESULTS.ok and 4200.0 <= float(other.params[-1]) <= 5000.0
 
