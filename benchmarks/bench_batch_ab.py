@@ -31,11 +31,14 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def old_package(rev, into):
-    """The package at ``rev`` as ``glideslope_jax_old`` under ``into`` (its imports are relative)."""
+    """The package at ``rev`` as ``glideslope_jax_old`` under ``into`` (its imports are relative);
+    returns the commit ``rev`` names, abbreviated (for the results: ``HEAD`` moves)."""
     arch = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "glideslope_jax"], capture_output=True, check=True)
     subprocess.run(["tar", "-x", "-C", str(into)], input=arch.stdout, check=True)
     (into / "glideslope_jax").rename(into / "glideslope_jax_old")
     sys.path.insert(0, str(into))
+    out = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", rev], capture_output=True, check=True)
+    return out.stdout.decode().strip()
 
 
 def main():
@@ -48,7 +51,7 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp())
-    old_package(args.rev, tmp)
+    old_rev = old_package(args.rev, tmp)
 
     from glideslope_jax import split_host_devices
 
@@ -86,7 +89,7 @@ def main():
     both = same & (res["new"].status == 0)
     rel = (b[both] - a[both]) / a[both]
     out = {
-        "benchmark": "bench_batch_ab", "old": args.rev, "rows": args.rows, "seed": args.seed, "N": 6,
+        "benchmark": "bench_batch_ab", "old": old_rev, "rows": args.rows, "seed": args.seed, "N": 6,
         "old_chunk": args.old_chunk, "new_chunk": args.new_chunk, "devices": [str(d) for d in jax.devices()],
         "cores": os.cpu_count(), "first_call_s": first, "best_rows_per_s": {k: args.rows / v for k, v in best.items()},
         "status_same": int(np.sum(same)), "ok_both": int(np.sum(both)),

@@ -49,8 +49,9 @@ call, ecc = sys.argv[2], float(sys.argv[3])
 target = {"eccentricity": ecc, "perigee_altitude": 400e3} if ecc > 0 else None
 scn = gs.paper_approach()
 if target:
-    scn = gs.Scenario.create(scn.r0, scn.v0, scn.rT, scn.vT, scn.duration, fov_deg=40.0, min_gap=100.0, max_dv=15.0,
-                             target=target)
+    import math
+    scn = gs.Scenario.create(scn.r0, scn.v0, scn.rT, scn.vT, scn.duration, fov_deg=math.degrees(float(scn.fov)),
+                             min_gap=float(scn.min_gap), max_dv=float(scn.max_dv), target=target)
 if call == "evaluate":
     times = gs.logmap_times(scn.duration, 6, 8.6, 1.3)
 elif call == "plan_batch":
@@ -81,7 +82,7 @@ def main():
     ap.add_argument("--eccentricity", type=float, default=0.0, help="target orbit's e (0: CW, no target)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp())
-    old_package(args.rev, tmp)
+    old_rev = old_package(args.rev, tmp)
     env = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", "GLIDESLOPE_EXECUTABLE_CACHE")}
     env["PYTHONPATH"] = os.pathsep.join([str(tmp), env.get("PYTHONPATH", "")])
     times, values = {"old": [], "new": []}, {}
@@ -98,7 +99,7 @@ def main():
     print(
         f"{args.call} first call, mean of {args.reps}: {args.rev} {mean['old']:.2f} s, this checkout {mean['new']:.2f} s"
     )
-    out = {"benchmark": "first_call_ab", "call": args.call, "eccentricity": args.eccentricity, "old": args.rev,
+    out = {"benchmark": "first_call_ab", "call": args.call, "eccentricity": args.eccentricity, "old": old_rev,
            "reps": args.reps, "seconds": times,
            "mean_s": mean, "value": values, "cores": os.cpu_count()}  # fmt: skip
     name = (

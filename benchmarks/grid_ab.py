@@ -29,7 +29,7 @@ def main():
     ap.add_argument("--rev", required=True, help="the earlier commit")
     ap.add_argument("--reps", type=int, default=5)
     args = ap.parse_args()
-    old_package(args.rev, Path(tempfile.mkdtemp()))
+    old_rev = old_package(args.rev, Path(tempfile.mkdtemp()))
     import jax
     import numpy as np
 
@@ -38,7 +38,7 @@ def main():
 
     import glideslope_jax as new
 
-    out = {"benchmark": "grid_ab", "old": args.rev, "reps": args.reps, "grids": []}
+    out = {"benchmark": "grid_ab", "old": old_rev, "reps": args.reps, "grids": []}
     for refine in (1, 2):
         # bench_grid.py's grids: the paper's, then its spacing halved.
         a = np.round(np.linspace(new.PAPER_A[0], new.PAPER_A[-1], refine * (new.PAPER_A.size - 1) + 1), 10)

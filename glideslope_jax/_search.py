@@ -290,16 +290,11 @@ def grid_program(N, enforce_bounds, chunk, fov_samples, mesh):
     if mesh.devices.size > 1:
         return grid_jit(N, enforce_bounds, chunk, fov_samples, mesh)
     # The head is the scenario's alone (_grid_head_jit); the other two follow the grid's settings.
+    _, cand_fn, select_fn = _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh)
+    key = (N, enforce_bounds, chunk, fov_samples, mesh)
+    candidates = jit(cand_fn, one_module=True, cache_key=("grid_candidates", *key))
     # The refinement and choice run for well under a millisecond: LLVM's O1 (LIGHT_OPTIMISER).
-    candidates, select = (
-        jit(
-            f,
-            one_module=True,
-            light=light,
-            cache_key=(f"grid_{f.__name__}", N, enforce_bounds, chunk, fov_samples, mesh),
-        )
-        for f, light in zip(_grid_steps(N, enforce_bounds, chunk, fov_samples, mesh)[1:], (False, True))
-    )
+    select = jit(select_fn, one_module=True, light=True, cache_key=("grid_select", *key))
     # x: the program's arguments (scn, a_grid, n_grid); o: the outputs of the steps before.
     # The candidates' program goes to XLA only after select's, the longest compile: first
     # calls 3.11 -> 3.00 and 3.26 -> 3.15 s (first_call_ab.py, 8 fresh processes each).
