@@ -246,11 +246,15 @@ def _grid_steps(N, enforce_bounds, chunk, fov_samples, mesh):
         times = _grid_times(scn.duration, N, a_grid, n_grid)
         C = times.shape[0]
         times = _pad_candidates(times, padded_size(C, ndev))
+        # check_vma off (as rows_program): the varying-axis checks traced a pvary for each
+        # replicated value a candidate meets, about a third of this program's tracing on the
+        # first call (0.40 -> 0.26 s, the same numbers bit for bit); every candidate is its own.
         cands = jax.shard_map(
             lambda s, tab, t: _candidates(s, tab, t, chunk, fov_samples),
             mesh=mesh,
             in_specs=(PartitionSpec(), PartitionSpec(), spec),
             out_specs=spec,
+            check_vma=False,
         )(scn, table, times)
         return cands.first(C)
 
