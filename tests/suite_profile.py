@@ -8,11 +8,12 @@ Record (a cold suite, as CI runs it; the log goes to ``$SUITE_PROFILE_DIR``, def
     rm -rf .cache && PYTHONPATH=tests python -m pytest -p suite_profile
 
 then ``python tests/suite_profile.py report [--dir DIR]`` prints the seconds in tests,
-XLA compile, tracing and lowering (worker processes only: the tests' own subprocesses,
-notebooks, CLI runs and multi-process runs, are in their tests' time but not in the
-events), the slowest test files and tests with their compile share, and the planner programs
-the executable cache stored more than once (compiled twice, by both workers or again), and
-those it stored under names that differ only by an argument's weak type.
+XLA compile (with how many compiles took 3 s or more, and how long), tracing and lowering
+(worker processes only: the tests' own subprocesses, notebooks, CLI runs and multi-process
+runs, are in their tests' time but not in the events), the slowest test files and tests
+with their compile share, and the planner programs the executable cache stored more than
+once (compiled twice, by both workers or again), and those it stored under names that
+differ only by an argument's weak type.
 """
 
 from __future__ import annotations
@@ -90,6 +91,8 @@ def report(directory):
             total[k] += v
     print(f"tests {total['test']:.0f} s; in the workers: XLA compile {total['compile']:.0f} s, "
           f"tracing {total['trace']:.0f} s, lowering {total['lower']:.0f} s")  # fmt: skip
+    big = [r["s"] for r in rows if r.get("kind") == "compile" and r["s"] >= 3.0]
+    print(f"XLA compiles of 3 s or more: {len(big)}, {sum(big):.0f} s")
     files = collections.defaultdict(lambda: collections.defaultdict(float))
     for t, d in per_test.items():
         for k, v in d.items():
